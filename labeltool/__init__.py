@@ -1,0 +1,1 @@
+"""The viser web app in which annotators label edge traversability."""

@@ -1,0 +1,1 @@
+"""Torch models: backbones, the traversability network and the behaviour-cloning policy."""

@@ -1,0 +1,1 @@
+"""The explorer loop and the robot backends (MuJoCo simulator, ROS)."""

@@ -1,0 +1,1 @@
+"""Planning on the topological map: heuristics, A* and the explorer's decisions."""
