@@ -1,0 +1,1 @@
+"""The SQLAlchemy store of sites, maps, recordings, labels and predictions."""
