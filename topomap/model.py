@@ -217,12 +217,14 @@ class TopoMap:
     @property
     def visited_mask(self) -> npt.NDArray[np.bool_]:
         """(N,) True where the node is visited."""
-        return self.node_kinds == NodeKind.VISITED.code
+        mask: npt.NDArray[np.bool_] = self.node_kinds == NodeKind.VISITED.code
+        return mask
 
     @property
     def frontier_mask(self) -> npt.NDArray[np.bool_]:
         """(N,) True where the node is a frontier."""
-        return self.node_kinds == NodeKind.FRONTIER.code
+        mask: npt.NDArray[np.bool_] = self.node_kinds == NodeKind.FRONTIER.code
+        return mask
 
     def node(self, index: int) -> Node:
         """Node ``index`` as a value."""

@@ -110,7 +110,9 @@ class VelocityLimits:
 
     def __post_init__(self) -> None:
         if not self.v_min_mps < self.v_max_mps:
-            raise ConfigError(f"v_min_mps={self.v_min_mps} must be below v_max_mps={self.v_max_mps}")
+            raise ConfigError(
+                f"v_min_mps={self.v_min_mps} must be below v_max_mps={self.v_max_mps}"
+            )
         if not self.omega_min_radps < self.omega_max_radps:
             raise ConfigError(
                 f"omega_min_radps={self.omega_min_radps} must be below "
@@ -204,7 +206,9 @@ class _Reader:
 
 
 def _parse_intrinsics(r: _Reader, data: object, where: str) -> Intrinsics:
-    block = r.mapping(data, where, {"width", "height", "fx", "fy", "cx", "cy", "distortion", "coeffs"})
+    block = r.mapping(
+        data, where, {"width", "height", "fx", "fy", "cx", "cy", "distortion", "coeffs"}
+    )
     for key in ("width", "height", "fx", "fy", "cx", "cy"):
         if key not in block:
             raise r.fail(f"{where}.{key}", "is required")
@@ -246,7 +250,9 @@ def _parse_camera(r: _Reader, name: str, data: object) -> CameraSpec:
     if "topic" not in block:
         raise r.fail(f"{where}.topic", "is required")
     topic = r.text(block["topic"], f"{where}.topic")
-    info_topic = r.text(block["info_topic"], f"{where}.info_topic") if "info_topic" in block else None
+    info_topic = (
+        r.text(block["info_topic"], f"{where}.info_topic") if "info_topic" in block else None
+    )
     intrinsics = (
         _parse_intrinsics(r, block["intrinsics"], f"{where}.intrinsics")
         if block.get("intrinsics") is not None
@@ -273,9 +279,16 @@ def _parse_camera(r: _Reader, name: str, data: object) -> CameraSpec:
 
 
 _TOP_KEYS = {
-    "name", "topics", "cameras", "gps_antenna_m", "map", "frontiers", "limits", "control_hz",
+    "name",
+    "topics",
+    "cameras",
+    "gps_antenna_m",
+    "map",
+    "frontiers",
+    "limits",
+    "control_hz",
     "base_frame",
-}  # fmt: skip
+}
 
 
 def parse_robot_config(data: object, path: Path | None = None) -> RobotConfig:
@@ -304,10 +317,13 @@ def parse_robot_config(data: object, path: Path | None = None) -> RobotConfig:
                 {"node_spacing_m": float, "neighbour_radius_m": float, "image_tolerance_s": float},
             )
         )
+        frontier_fields = r.dataclass_fields(
+            top.get("frontiers", {}), "frontiers", {"cell_size_m": float, "zone_cells": int}
+        )
+        default_frontiers = FrontierConfig()
         frontiers = FrontierConfig(
-            **r.dataclass_fields(
-                top.get("frontiers", {}), "frontiers", {"cell_size_m": float, "zone_cells": int}
-            )
+            cell_size_m=float(frontier_fields.get("cell_size_m", default_frontiers.cell_size_m)),
+            zone_cells=int(frontier_fields.get("zone_cells", default_frontiers.zone_cells)),
         )
         limits = VelocityLimits(
             **r.dataclass_fields(
@@ -368,9 +384,15 @@ def robot_config_to_dict(config: RobotConfig) -> dict[str, object]:
         if spec.intrinsics is not None:
             i = spec.intrinsics
             entry["intrinsics"] = {
-                "width": i.width, "height": i.height, "fx": i.fx, "fy": i.fy, "cx": i.cx,
-                "cy": i.cy, "distortion": i.distortion.value, "coeffs": list(i.coeffs),
-            }  # fmt: skip
+                "width": i.width,
+                "height": i.height,
+                "fx": i.fx,
+                "fy": i.fy,
+                "cx": i.cx,
+                "cy": i.cy,
+                "distortion": i.distortion.value,
+                "coeffs": list(i.coeffs),
+            }
         entry["extrinsics"] = {
             "xyz_m": spec.T_base_camera[:3, 3].tolist(),
             "ypr_deg": _ypr_of(spec.T_base_camera).tolist(),
@@ -380,9 +402,11 @@ def robot_config_to_dict(config: RobotConfig) -> dict[str, object]:
         "name": config.name,
         "base_frame": config.base_frame,
         "topics": {
-            "gps": config.topics.gps, "imu": config.topics.imu, "odom": config.topics.odom,
+            "gps": config.topics.gps,
+            "imu": config.topics.imu,
+            "odom": config.topics.odom,
             "cmd": config.topics.cmd,
-        },  # fmt: skip
+        },
         "cameras": cameras,
         "gps_antenna_m": config.gps_antenna_m.tolist(),
         "map": {
@@ -395,10 +419,11 @@ def robot_config_to_dict(config: RobotConfig) -> dict[str, object]:
             "zone_cells": config.frontiers.zone_cells,
         },
         "limits": {
-            "v_min_mps": config.limits.v_min_mps, "v_max_mps": config.limits.v_max_mps,
+            "v_min_mps": config.limits.v_min_mps,
+            "v_max_mps": config.limits.v_max_mps,
             "omega_min_radps": config.limits.omega_min_radps,
             "omega_max_radps": config.limits.omega_max_radps,
-        },  # fmt: skip
+        },
         "control_hz": config.control_hz,
     }
 

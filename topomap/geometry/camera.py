@@ -40,7 +40,7 @@ class Distortion(Enum):
 _COEFF_COUNTS = {Distortion.NONE: (0,), Distortion.RADTAN: (4, 5), Distortion.EQUIDISTANT: (4,)}
 
 
-def _radial_limit(coeffs: tuple[float, ...], polynomial_in_sq: bool, upper: float) -> float:
+def _radial_limit(coeffs: tuple[float, ...], upper: float) -> float:
     """Largest argument below ``upper`` over which the distortion stays monotonic.
 
     For radtan the argument is the undistorted radius r and the map r -> r(1 + k1 r^2 + ...);
@@ -54,7 +54,7 @@ def _radial_limit(coeffs: tuple[float, ...], polynomial_in_sq: bool, upper: floa
     for k in coeffs:
         power = power * sq
         poly = poly + k * power
-    mapped = grid * poly if polynomial_in_sq else grid * poly
+    mapped = grid * poly
     turning = np.nonzero(np.diff(mapped) <= 0.0)[0]
     return float(grid[turning[0]]) if len(turning) else upper
 
@@ -76,11 +76,13 @@ class CameraModel:
     T_base_camera: FloatArray = field(default_factory=lambda: np.eye(4))
     """(4, 4) pose of the camera's optical frame in base_link."""
     max_radius: float = field(init=False, repr=False, compare=False, default=math.inf)
-    """Radius (radtan: in normalised coordinates; equidistant: angle) beyond which distortion folds."""
+    """Beyond this the lens model folds back: radtan radius (normalised), equidistant angle."""
 
     def __post_init__(self) -> None:
         if self.width <= 0 or self.height <= 0:
-            raise ConfigError(f"camera {self.name!r}: image size {self.width}x{self.height} invalid")
+            raise ConfigError(
+                f"camera {self.name!r}: image size {self.width}x{self.height} invalid"
+            )
         for key in ("fx", "fy"):
             value = getattr(self, key)
             if not (math.isfinite(value) and value > 0):
@@ -105,9 +107,9 @@ class CameraModel:
             radial = (self.coeffs[0], self.coeffs[1]) + (
                 (self.coeffs[4],) if len(self.coeffs) == 5 else ()
             )
-            limit = _radial_limit(radial, True, 20.0)
+            limit = _radial_limit(radial, 20.0)
         elif self.distortion is Distortion.EQUIDISTANT:
-            limit = _radial_limit(self.coeffs, True, math.pi / 2)
+            limit = _radial_limit(self.coeffs, math.pi / 2)
         else:
             limit = math.inf
         object.__setattr__(self, "max_radius", limit)
@@ -132,9 +134,7 @@ class CameraModel:
         )
 
 
-def project_camera(
-    camera: CameraModel, points_camera: FloatArray
-) -> tuple[FloatArray, BoolArray]:
+def project_camera(camera: CameraModel, points_camera: FloatArray) -> tuple[FloatArray, BoolArray]:
     """Project points (N, 3) in the camera's optical frame to pixels.
 
     Returns:
