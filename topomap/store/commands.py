@@ -5,6 +5,8 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
+import tyro
+
 from topomap.geometry.geodesy import GeoOrigin
 from topomap.store.records import RecordingWrite
 
@@ -37,7 +39,7 @@ def export_geojson(db: Path, map: str, out: Path | None = None) -> None:
 
 
 def import_folder(
-    folder: Path,
+    folder: tyro.conf.Positional[Path],
     db: Path,
     robot: Path = DEFAULT_ROBOT,
     site: str = "imported",
