@@ -5,8 +5,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from store_factories import ORIGIN, l_shaped_map, recording_write
+
 from topomap.cli import main
 from topomap.geometry.geodesy import LocalFrame
 from topomap.robot_config import RobotConfig
@@ -38,7 +38,9 @@ def test_geojson_export_places_nodes_in_wgs84(tmp_path: Path, robot: RobotConfig
     assert edges[0]["properties"]["state"] in {"traversable", "untraversable", "unknown"}
 
 
-def test_stats_json_on_stdout(tmp_path: Path, robot: RobotConfig, capsys: pytest.CaptureFixture[str]) -> None:
+def test_stats_json_on_stdout(
+    tmp_path: Path, robot: RobotConfig, capsys: pytest.CaptureFixture[str]
+) -> None:
     db = _store(tmp_path, robot)
     assert main(["stats", "--db", str(db), "--json"]) == 0
     stats = json.loads(capsys.readouterr().out)
