@@ -1,0 +1,271 @@
+"""Occupancy grid of λ cells around the start, and the frontier cells it yields (paper Sec. III-D).
+
+The lattice of square cells of side λ (``FrontierConfig.cell_size_m``) is anchored at the map's
+first visited node (the visited node with the lowest index), at ``start_xy``: cell ``(i, j)``
+covers ``[x0 + iλ, x0 + (i + 1)λ) x [y0 + jλ, y0 + (j + 1)λ)`` with
+``x0 = start_x - Rλ/2`` and ``y0 = start_y - Rλ/2`` (R = ``FrontierConfig.zone_cells``). A cell
+is *occupied* when a visited node lies in it, and a *frontier* when it is free, inside the grid,
+and has an occupied neighbour (8-neighbourhood when ``diagonal_neighbours``, else 4).
+
+Which cells are "inside the grid" is the :class:`GridExtent`: the paper's R x R zone, or the
+bounding box of the visited nodes padded by one cell. The second is for step-1 maps built from
+long recordings that leave the zone. Its cells lie on the same lattice, so a cell keeps its
+identity as the map grows; since every neighbour of an occupied cell lies within one cell of
+the bounding box, it amounts to a grid without bounds.
+
+Distances and cells use the horizontal (x, y) coordinates only: GPS altitude is noisy.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial import cKDTree
+
+from topomap.config import FrontierConfig
+from topomap.model import TopoMap
+from topomap.spatial import nearest_of
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+HEIGHT_NEIGHBOURS = 4
+"""k: a frontier node's height is interpolated from this many nearest visited nodes."""
+
+_TIE_TOLERANCE = 1e-9
+
+_OFFSETS_4 = np.array([[-1, 0], [1, 0], [0, -1], [0, 1]], dtype=np.int64)
+_OFFSETS_8 = np.array(
+    [[-1, -1], [-1, 0], [-1, 1], [0, -1], [0, 1], [1, -1], [1, 0], [1, 1]], dtype=np.int64
+)
+
+
+class GridExtent(Enum):
+    """Which cells of the lattice make up the occupancy grid."""
+
+    ZONE = "zone"
+    """The paper's R x R cells centred on the first visited node."""
+    VISITED = "visited"
+    """The bounding box of the visited nodes padded by one cell (no fixed bound)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FrontierGrid:
+    """The lattice of occupancy cells and the part of it that is the grid."""
+
+    origin_xy_m: FloatArray
+    """(2,) corner (x0, y0) of cell (0, 0), map-frame metres."""
+    cell_size_m: float
+    """λ."""
+    zone_cells: int | None
+    """R for :attr:`GridExtent.ZONE` (cells 0..R-1 on each axis); None for ``VISITED``."""
+    diagonal_neighbours: bool
+    """Whether cells touching at a corner are neighbours."""
+
+    @classmethod
+    def around(
+        cls, start_xy_m: FloatArray, config: FrontierConfig, extent: GridExtent = GridExtent.ZONE
+    ) -> FrontierGrid:
+        """The grid of ``config`` for a map whose first visited node is at ``start_xy_m`` (2,)."""
+        start = np.asarray(start_xy_m, dtype=np.float64).reshape(-1)[:2]
+        origin = start - config.zone_size_m / 2.0
+        origin.flags.writeable = False
+        return cls(
+            origin_xy_m=origin,
+            cell_size_m=config.cell_size_m,
+            zone_cells=config.zone_cells if extent is GridExtent.ZONE else None,
+            diagonal_neighbours=config.diagonal_neighbours,
+        )
+
+    @property
+    def offsets(self) -> IndexArray:
+        """(8, 2) or (4, 2) cell offsets of a cell's neighbours."""
+        return _OFFSETS_8 if self.diagonal_neighbours else _OFFSETS_4
+
+    def cells_of(self, xy_m: FloatArray) -> IndexArray:
+        """Cells (n, 2) holding the points ``xy_m`` (n, 2+); only the first two columns are used."""
+        xy = np.atleast_2d(np.asarray(xy_m, dtype=np.float64))[:, :2]
+        cells: IndexArray = np.floor((xy - self.origin_xy_m) / self.cell_size_m).astype(np.int64)
+        return cells
+
+    def centres_of(self, cells: IndexArray) -> FloatArray:
+        """Centres (m, 2) of ``cells`` (m, 2), map-frame metres."""
+        centres: FloatArray = self.origin_xy_m + (np.asarray(cells) + 0.5) * self.cell_size_m
+        return centres
+
+    def contains(self, cells: IndexArray) -> BoolArray:
+        """(m,) whether each of ``cells`` (m, 2) is inside the grid."""
+        cells = np.asarray(cells).reshape(-1, 2)
+        if self.zone_cells is None:
+            return np.ones(len(cells), dtype=bool)
+        inside: BoolArray = np.all((cells >= 0) & (cells < self.zone_cells), axis=1)
+        return inside
+
+
+def find_frontiers(visited_xy_m: FloatArray, grid: FrontierGrid) -> IndexArray:
+    """Frontier cells of the visited nodes at ``visited_xy_m`` (n, 2+), from scratch.
+
+    Returns:
+        (f, 2) cells, sorted by (i, j); never an occupied cell, never outside the grid.
+    """
+    if len(visited_xy_m) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    cells = grid.cells_of(visited_xy_m)
+    occupied = np.unique(cells[grid.contains(cells)], axis=0)
+    if len(occupied) == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    around = (occupied[:, None, :] + grid.offsets[None, :, :]).reshape(-1, 2)
+    around = np.unique(around[grid.contains(around)], axis=0)
+    frontier: IndexArray = around[~is_cell_in(around, occupied)]
+    return frontier
+
+
+def is_cell_in(cells: IndexArray, of: IndexArray) -> BoolArray:
+    """(m,) whether each of ``cells`` (m, 2) is one of the cells ``of`` (p, 2)."""
+    if len(cells) == 0 or len(of) == 0:
+        return np.zeros(len(cells), dtype=bool)
+    both = np.concatenate([cells, of])
+    low = both.min(axis=0)
+    span = int(both[:, 1].max() - low[1] + 1)
+    keys = (cells[:, 0] - low[0]) * span + (cells[:, 1] - low[1])
+    keys_of = (of[:, 0] - low[0]) * span + (of[:, 1] - low[1])
+    found: BoolArray = np.isin(keys, keys_of)
+    return found
+
+
+class OccupancyGrid:
+    """Per-cell counts of visited nodes, updated as nodes are added, and the active frontiers.
+
+    Adding a node touches its own cell and, when that cell becomes occupied, its neighbours:
+    O(1) work per node. Occupancy only grows, so the frontier set is kept exactly.
+    Visited nodes outside the grid occupy nothing.
+    """
+
+    def __init__(self, grid: FrontierGrid) -> None:
+        """Create an empty occupancy grid over ``grid``."""
+        self.grid = grid
+        self._counts: dict[tuple[int, int], int] = {}
+        self._frontier: set[tuple[int, int]] = set()
+        self._offsets = [(int(di), int(dj)) for di, dj in grid.offsets]
+
+    def _inside(self, i: int, j: int) -> bool:
+        r = self.grid.zone_cells
+        return r is None or (0 <= i < r and 0 <= j < r)
+
+    def add(self, visited_xy_m: FloatArray) -> None:
+        """Count visited nodes at ``visited_xy_m`` (n, 2+) in their cells."""
+        for i, j in self.grid.cells_of(np.atleast_2d(visited_xy_m)).tolist():
+            if not self._inside(i, j):
+                continue
+            count = self._counts.get((i, j), 0)
+            self._counts[(i, j)] = count + 1
+            if count:
+                continue
+            self._frontier.discard((i, j))
+            for di, dj in self._offsets:
+                cell = (i + di, j + dj)
+                if cell not in self._counts and self._inside(*cell):
+                    self._frontier.add(cell)
+
+    def count(self, cell: tuple[int, int]) -> int:
+        """Number of visited nodes counted in ``cell``."""
+        return self._counts.get(cell, 0)
+
+    def is_frontier(self, cell: tuple[int, int]) -> bool:
+        """Whether ``cell`` is an active frontier cell."""
+        return cell in self._frontier
+
+    def frontier_cells(self) -> IndexArray:
+        """(f, 2) active frontier cells, sorted by (i, j), as :func:`find_frontiers` gives."""
+        if not self._frontier:
+            return np.zeros((0, 2), dtype=np.int64)
+        return np.array(sorted(self._frontier), dtype=np.int64)
+
+    def occupied_cells(self) -> IndexArray:
+        """(o, 2) occupied cells, sorted by (i, j)."""
+        if not self._counts:
+            return np.zeros((0, 2), dtype=np.int64)
+        return np.array(sorted(self._counts), dtype=np.int64)
+
+
+def interpolate_height(distances_m: FloatArray, heights_m: FloatArray) -> float:
+    """Inverse-distance-squared weighted mean of ``heights_m`` (k,) at ``distances_m`` (k,).
+
+    A point closer than 1 mm to one of them takes that height.
+    """
+    if len(distances_m) == 0:
+        raise ValueError("interpolate_height needs at least one neighbour")
+    nearest = int(np.argmin(distances_m))
+    if distances_m[nearest] < 1e-3:
+        return float(heights_m[nearest])
+    weights = 1.0 / np.square(distances_m)
+    return float(np.dot(weights, heights_m) / weights.sum())
+
+
+def frontier_heights(
+    centres_xy_m: FloatArray,
+    visited_positions_m: FloatArray,
+    visited_tree: cKDTree,
+    k: int = HEIGHT_NEIGHBOURS,
+) -> FloatArray:
+    """Heights (m,) of frontier nodes at ``centres_xy_m`` (m, 2) from the visited nodes.
+
+    Args:
+        centres_xy_m: horizontal positions of the frontier nodes.
+        visited_positions_m: (n, 3) visited node positions, n >= 1.
+        visited_tree: ``cKDTree`` over ``visited_positions_m[:, :2]``.
+        k: how many nearest visited nodes (ties broken by lower index) to interpolate from.
+    """
+    m = len(centres_xy_m)
+    if m == 0:
+        return np.zeros(0)
+    k = min(k, len(visited_positions_m))
+    distances, _ = visited_tree.query(centres_xy_m, k=k)
+    kth = np.asarray(distances, dtype=np.float64).reshape(m, -1)[:, -1]
+    radii = kth * (1.0 + _TIE_TOLERANCE) + _TIE_TOLERANCE
+    candidate_lists = visited_tree.query_ball_point(centres_xy_m, radii)
+    heights = np.empty(m)
+    visited_xy = visited_positions_m[:, :2]
+    for row, candidates in enumerate(candidate_lists):
+        chosen, chosen_distances = nearest_of(
+            visited_xy, np.asarray(candidates, dtype=np.int64), centres_xy_m[row], k
+        )
+        heights[row] = interpolate_height(chosen_distances, visited_positions_m[chosen, 2])
+    return heights
+
+
+def map_grid(
+    topo: TopoMap, config: FrontierConfig, extent: GridExtent = GridExtent.ZONE
+) -> FrontierGrid | None:
+    """The frontier grid of ``topo`` (anchored at its first visited node); None without one."""
+    visited = np.flatnonzero(topo.visited_mask)
+    if len(visited) == 0:
+        return None
+    return FrontierGrid.around(topo.positions[visited[0], :2], config, extent)
+
+
+def active_frontier_nodes(
+    topo: TopoMap, config: FrontierConfig, extent: GridExtent = GridExtent.ZONE
+) -> IndexArray:
+    """Indices (f,), ascending, of the frontier nodes of ``topo`` whose cell is a frontier now.
+
+    A frontier node whose cell has since become occupied (or that lies outside the grid) stays
+    in the map but is not active. Planners and stores use this to agree on the frontier set.
+    """
+    grid = map_grid(topo, config, extent)
+    if grid is None:
+        return np.zeros(0, dtype=np.int64)
+    cells = find_frontiers(topo.positions[topo.visited_mask], grid)
+    frontier_nodes = np.flatnonzero(topo.frontier_mask)
+    if len(cells) == 0 or len(frontier_nodes) == 0:
+        return np.zeros(0, dtype=np.int64)
+    is_active = is_cell_in(grid.cells_of(topo.positions[frontier_nodes]), cells)
+    active: IndexArray = frontier_nodes[is_active].astype(np.int64)
+    return active
