@@ -1,0 +1,251 @@
+"""Pure alignment of decoded sensor streams: GPS to ENU poses, headings, images, 5 Hz ticks.
+
+Everything here takes numpy arrays of values already decoded from a recording and returns
+arrays; nothing reads files. Stamps are int64 nanoseconds on the header clock.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+from scipy.spatial.transform import Rotation, Slerp
+
+from topomap.geometry.frames import quaternion_from_yaw, rotation_from_quaternion, wrap_angle
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+
+TRACK_BASELINE_M = 0.5
+"""Travel over which the GPS track's heading is measured (shorter steps are mostly jitter)."""
+
+
+class HeadingSource(Enum):
+    """Where node orientations came from."""
+
+    IMU = "imu"
+    """sensor_msgs/Imu orientation, taken as the base's rotation in ENU (REP 145)."""
+    ODOM = "odom"
+    """nav_msgs/Odometry orientation, its yaw aligned to the GPS track."""
+    GPS_TRACK = "gps-track"
+    """Direction of travel of the GPS track (no IMU or odometry in the recording)."""
+
+
+@dataclass(frozen=True, slots=True)
+class FixFilter:
+    """Which GPS fixes are usable, and why the others were skipped."""
+
+    is_valid: BoolArray
+    """(T,) True for fixes to use."""
+    skipped: dict[str, int]
+    """Reason -> number of fixes skipped for it (zero counts left out)."""
+
+
+def filter_fixes(
+    status: IntArray,
+    lat_deg: FloatArray,
+    lon_deg: FloatArray,
+    alt_m: FloatArray,
+    variance_m2: FloatArray,
+    max_horizontal_std_m: float,
+) -> FixFilter:
+    """Drop fixes without a fix (status < 0), with NaN coordinates, or too uncertain.
+
+    Args:
+        status: (T,) NavSatStatus codes.
+        lat_deg: (T,) latitudes.
+        lon_deg: (T,) longitudes.
+        alt_m: (T,) altitudes.
+        variance_m2: (T, 3) east/north/up variances, NaN when the receiver gave none (kept).
+        max_horizontal_std_m: Largest accepted sqrt(max(var_e, var_n)).
+    """
+    no_fix = status < 0
+    not_finite = ~no_fix & ~(np.isfinite(lat_deg) & np.isfinite(lon_deg) & np.isfinite(alt_m))
+    horizontal = np.sqrt(
+        np.nanmax(np.where(np.isnan(variance_m2[:, :2]), 0.0, variance_m2[:, :2]), axis=1)
+    )
+    too_uncertain = ~no_fix & ~not_finite & (horizontal > max_horizontal_std_m)
+    skipped = {
+        "no fix (status < 0)": int(no_fix.sum()),
+        "NaN or infinite coordinates": int(not_finite.sum()),
+        f"horizontal std above {max_horizontal_std_m:g} m": int(too_uncertain.sum()),
+    }
+    return FixFilter(
+        is_valid=~(no_fix | not_finite | too_uncertain),
+        skipped={reason: n for reason, n in skipped.items() if n},
+    )
+
+
+def interpolate_positions(
+    stamps_ns: IntArray, positions: FloatArray, query_ns: IntArray
+) -> FloatArray:
+    """Positions (Q, 3) at ``query_ns`` (Q,), linear between samples (T,), (T, 3), held at ends."""
+    t = (stamps_ns - stamps_ns[0]).astype(np.float64)
+    q = (query_ns - stamps_ns[0]).astype(np.float64)
+    return np.stack([np.interp(q, t, positions[:, axis]) for axis in range(3)], axis=-1)
+
+
+def interpolate_orientations(
+    stamps_ns: IntArray, orientations_xyzw: FloatArray, query_ns: IntArray
+) -> FloatArray:
+    """Quaternions (Q, 4) at ``query_ns`` (Q,): slerp between samples (T,), (T, 4), ends held."""
+    if len(stamps_ns) == 1:
+        return np.repeat(orientations_xyzw[:1], len(query_ns), axis=0)
+    order = np.argsort(stamps_ns, kind="stable")
+    stamps, unique_at = np.unique(stamps_ns[order], return_index=True)
+    rotations = Rotation.from_quat(orientations_xyzw[order][unique_at])
+    if len(stamps) == 1:
+        return np.repeat(rotations.as_quat(canonical=True)[None], len(query_ns), axis=0)
+    t = (stamps - stamps[0]).astype(np.float64)
+    q = np.clip((query_ns - stamps[0]).astype(np.float64), t[0], t[-1])
+    out: FloatArray = Slerp(t, rotations)(q).as_quat(canonical=True)
+    return out
+
+
+def track_yaw(
+    positions: FloatArray, baseline_m: float = TRACK_BASELINE_M
+) -> tuple[FloatArray, BoolArray]:
+    """Heading of travel along a track of positions (T, 3), ENU.
+
+    Each sample's heading points to the first later sample at least ``baseline_m`` away
+    (horizontally). Samples with no such sample keep the last heading found.
+
+    Returns:
+        yaw (T,) rad counter-clockwise from east, and (T,) True where it was measured
+        (False where it was carried over, or 0 if the track never moves).
+    """
+    n = len(positions)
+    yaw = np.zeros(n)
+    measured = np.zeros(n, dtype=bool)
+    if n < 2:
+        return yaw, measured
+    xy = positions[:, :2]
+    # travelled[i] is the path length up to i; the target of i is the first j with chord >= d.
+    step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    travelled = np.concatenate([[0.0], np.cumsum(step)])
+    candidate = np.searchsorted(travelled, travelled + baseline_m, side="left")
+    for i in range(n):
+        j = int(candidate[i])
+        while j < n and np.hypot(*(xy[j] - xy[i])) < baseline_m:
+            j += 1
+        if j < n:
+            delta = xy[j] - xy[i]
+            yaw[i] = np.arctan2(delta[1], delta[0])
+            measured[i] = True
+    if measured.any():
+        index = np.where(measured, np.arange(n), -1)
+        last = np.maximum.accumulate(index)
+        first = int(np.argmax(measured))
+        last[last < 0] = first
+        yaw = yaw[last]
+    return yaw, measured
+
+
+def align_yaw_offset(
+    source_yaw: FloatArray, reference_yaw: FloatArray, is_used: BoolArray
+) -> float:
+    """Rotation (rad) best turning ``source_yaw`` (T,) into ``reference_yaw`` (T,) at ``is_used``.
+
+    A circular mean of the differences; 0 when no sample is used.
+    """
+    if not is_used.any():
+        return 0.0
+    diff = wrap_angle(reference_yaw[is_used] - source_yaw[is_used])
+    return float(np.arctan2(np.sin(diff).mean(), np.cos(diff).mean()))
+
+
+def rotate_yaw(orientations_xyzw: FloatArray, yaw_rad: float) -> FloatArray:
+    """Quaternions (T, 4) turned by ``yaw_rad`` about the world's z axis."""
+    turned: FloatArray = (
+        Rotation.from_quat(quaternion_from_yaw(yaw_rad)) * Rotation.from_quat(orientations_xyzw)
+    ).as_quat(canonical=True)
+    return turned
+
+
+def base_positions(
+    antenna_positions: FloatArray, orientations_xyzw: FloatArray, antenna_m: FloatArray
+) -> FloatArray:
+    """base_link positions (T, 3) from antenna positions (T, 3), base orientations (T, 4).
+
+    ``antenna_m`` (3,) is the antenna in base_link: p_antenna = p_base + R_world_base @ antenna_m.
+    """
+    R = rotation_from_quaternion(orientations_xyzw).reshape(-1, 3, 3)  # (T, 3, 3)
+    offsets: FloatArray = np.einsum("tij,j->ti", R, antenna_m)
+    return antenna_positions - offsets
+
+
+def match_nearest(query_ns: IntArray, stamps_ns: IntArray, tolerance_ns: int) -> IntArray:
+    """For each query (Q,), the index into ``stamps_ns`` (M,) of the nearest stamp, or -1.
+
+    ``stamps_ns`` need not be sorted. A stamp matches when it is at most ``tolerance_ns`` away;
+    ties go to the earlier stamp.
+    """
+    out = np.full(len(query_ns), -1, dtype=np.int64)
+    if len(stamps_ns) == 0 or len(query_ns) == 0:
+        return out
+    order = np.argsort(stamps_ns, kind="stable")
+    sorted_ns = stamps_ns[order]
+    right = np.clip(np.searchsorted(sorted_ns, query_ns, side="left"), 0, len(sorted_ns) - 1)
+    left = np.clip(right - 1, 0, len(sorted_ns) - 1)
+    d_left = np.abs(query_ns - sorted_ns[left])
+    d_right = np.abs(sorted_ns[right] - query_ns)
+    best = np.where(d_left <= d_right, left, right)
+    distance = np.minimum(d_left, d_right)
+    ok = distance <= tolerance_ns
+    out[ok] = order[best[ok]]
+    return out
+
+
+def control_ticks(start_ns: int, end_ns: int, rate_hz: float) -> IntArray:
+    """Stamps (F,) of a ``rate_hz`` clock from ``start_ns`` up to and including ``end_ns``."""
+    if end_ns < start_ns:
+        return np.zeros(0, dtype=np.int64)
+    period_ns = round(1e9 / rate_hz)
+    return np.arange(start_ns, end_ns + 1, period_ns, dtype=np.int64)
+
+
+def hold_last(
+    stamps_ns: IntArray, values: FloatArray, query_ns: IntArray, max_age_ns: int
+) -> FloatArray:
+    """Zero-order hold: the latest value (T, ...) at or before each query (Q,), 0 when too old."""
+    out = np.zeros((len(query_ns), *values.shape[1:]))
+    if len(stamps_ns) == 0:
+        return out
+    order = np.argsort(stamps_ns, kind="stable")
+    sorted_ns = stamps_ns[order]
+    index = np.searchsorted(sorted_ns, query_ns, side="right") - 1
+    ok = index >= 0
+    ok[ok] &= (query_ns[ok] - sorted_ns[index[ok]]) <= max_age_ns
+    out[ok] = values[order[index[ok]]]
+    return out
+
+
+def clock_offset_ns(header_ns: IntArray, log_ns: IntArray) -> int:
+    """Median of header stamp minus log time (ns): how far a topic's stamps are from bag time."""
+    if len(header_ns) == 0:
+        return 0
+    return int(np.median(header_ns - log_ns))
+
+
+def speeds_from_track(
+    stamps_ns: IntArray, positions: FloatArray, yaw_rad: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Forward speed (T,) m/s and yaw rate (T,) rad/s by finite differences along a track."""
+    n = len(stamps_ns)
+    if n < 2:
+        return np.zeros(n), np.zeros(n)
+    dt = np.diff(stamps_ns).astype(np.float64) / 1e9
+    dt[dt <= 0] = np.nan
+    step = np.diff(positions[:, :2], axis=0)
+    heading = np.stack([np.cos(yaw_rad[:-1]), np.sin(yaw_rad[:-1])], axis=-1)
+    v = np.einsum("ti,ti->t", step, heading) / dt
+    omega = wrap_angle(np.diff(yaw_rad)) / dt
+    v_out = np.nan_to_num(np.concatenate([v, v[-1:]]))
+    omega_out = np.nan_to_num(np.concatenate([omega, omega[-1:]]))
+    return v_out, omega_out
