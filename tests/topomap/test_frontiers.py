@@ -1,0 +1,239 @@
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.spatial import cKDTree
+
+from topomap.config import FrontierConfig, MapConfig
+from topomap.frontiers import (
+    FrontierGrid,
+    GridExtent,
+    OccupancyGrid,
+    active_frontier_nodes,
+    find_frontiers,
+    frontier_heights,
+    interpolate_height,
+)
+from topomap.geometry.frames import quaternion_from_yaw
+from topomap.graph import BuiltMap, MapBuilder, build_map
+from topomap.model import EdgeKind, NodeKind, Visibility
+
+ZONE = FrontierConfig()  # λ = 2 m, R = 10 cells: the 20 m zone
+
+
+def cells(*pairs: tuple[int, int]) -> list[list[int]]:
+    return sorted([list(p) for p in pairs])
+
+
+def line_xy(x_stop_m: float, y_m: float = 0.0) -> np.ndarray:
+    x = np.arange(0.0, x_stop_m + 1e-9, 1.0)
+    return np.column_stack([x, np.full(len(x), y_m)])
+
+
+def test_grid_is_centred_on_the_start() -> None:
+    grid = FrontierGrid.around(np.array([100.0, 50.0]), ZONE)
+    # x0 = 100 - 10 * 2 / 2 = 90, y0 = 40; (100, 50) is the corner of cells (4, 4) .. (5, 5).
+    np.testing.assert_array_equal(grid.origin_xy_m, [90.0, 40.0])
+    np.testing.assert_array_equal(grid.cells_of(np.array([[100.0, 50.0], [91.9, 40.0]])),
+                                  [[5, 5], [0, 0]])  # fmt: skip
+    np.testing.assert_array_equal(grid.centres_of(np.array([[5, 5]])), [[101.0, 51.0]])
+    assert grid.contains(np.array([[0, 0], [9, 9], [10, 3], [-1, 0]])).tolist() == [
+        True, True, False, False,
+    ]  # fmt: skip
+
+
+def test_fig2_short_straight_path_gives_the_ring_around_it() -> None:
+    # Nodes at x = 0..3 on y = 0, start at the origin: x0 = y0 = -10, so x = 0, 1 fall in
+    # cell i = 5 and x = 2, 3 in i = 6, all in row j = 5. Occupied: (5, 5), (6, 5).
+    grid = FrontierGrid.around(np.zeros(2), ZONE)
+    frontier = find_frontiers(line_xy(3.0), grid)
+    # The ring: columns 4..7 x rows 4..6 = 12 cells, less the 2 occupied ones = 10.
+    ring = [(i, j) for i in range(4, 8) for j in range(4, 7) if (i, j) not in {(5, 5), (6, 5)}]
+    assert frontier.tolist() == cells(*ring)
+    four = FrontierGrid.around(np.zeros(2), FrontierConfig(diagonal_neighbours=False))
+    # 4-neighbourhood: left of (5, 5), right of (6, 5), and above and below each: 6 cells.
+    assert find_frontiers(line_xy(3.0), four).tolist() == cells(
+        (4, 5), (7, 5), (5, 4), (5, 6), (6, 4), (6, 6)
+    )
+
+
+def test_no_frontier_outside_the_zone_but_beyond_it_with_visited_extent() -> None:
+    # Nodes x = 0..9 fill cells i = 5..9 of row 5; i = 10 is outside the 10-cell zone.
+    xy = line_xy(9.0)
+    zone = FrontierGrid.around(np.zeros(2), ZONE)
+    # Ring columns 4..10 clipped to 4..9: 6 columns x 3 rows = 18, less 5 occupied = 13.
+    frontier = find_frontiers(xy, zone)
+    assert len(frontier) == 13
+    assert frontier[:, 0].max() == 9
+    # The visited-extent grid is not clipped: 7 x 3 - 5 = 16, including column 10.
+    visited = FrontierGrid.around(np.zeros(2), ZONE, GridExtent.VISITED)
+    assert len(find_frontiers(xy, visited)) == 16
+    # Nodes outside the zone occupy nothing there.
+    far = np.array([[50.0, 50.0]])
+    assert find_frontiers(far, zone).size == 0
+    assert len(find_frontiers(far, visited)) == 8
+
+
+def brute_force_frontiers(xy: np.ndarray, grid: FrontierGrid) -> list[list[int]]:
+    occupied = {tuple(c) for c in grid.cells_of(xy).tolist() if grid.contains(np.array([c]))[0]}
+    candidates = {(i + di, j + dj) for i, j in occupied for di, dj in grid.offsets.tolist()}
+    return sorted(
+        [list(c) for c in candidates if c not in occupied and grid.contains(np.array([c]))[0]]
+    )
+
+
+coordinate = st.floats(min_value=-16.0, max_value=16.0, allow_nan=False)
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    points=st.lists(st.tuples(coordinate, coordinate), min_size=1, max_size=60),
+    zone_cells=st.integers(min_value=1, max_value=12),
+    diagonal=st.booleans(),
+    extent=st.sampled_from(list(GridExtent)),
+)
+def test_frontier_never_on_occupied_cell_and_incremental_equals_scratch(
+    points: list[tuple[float, float]], zone_cells: int, diagonal: bool, extent: GridExtent
+) -> None:
+    xy = np.asarray(points)
+    config = FrontierConfig(zone_cells=zone_cells, diagonal_neighbours=diagonal)
+    grid = FrontierGrid.around(xy[0], config, extent)
+    occupancy = OccupancyGrid(grid)
+    for k in range(len(xy)):
+        occupancy.add(xy[k])
+        scratch = find_frontiers(xy[: k + 1], grid)
+        np.testing.assert_array_equal(occupancy.frontier_cells().reshape(-1, 2), scratch)
+    frontier = find_frontiers(xy, grid)
+    occupied = {tuple(c) for c in grid.cells_of(xy).tolist()}
+    assert not any(tuple(c) in occupied for c in frontier.tolist())
+    assert grid.contains(frontier).all()
+    assert frontier.tolist() == brute_force_frontiers(xy, grid)
+    for cell in frontier.tolist():
+        assert occupancy.count((cell[0], cell[1])) == 0
+
+
+def test_occupancy_counts_nodes_per_cell() -> None:
+    occupancy = OccupancyGrid(FrontierGrid.around(np.zeros(2), ZONE))
+    occupancy.add(np.array([[0.0, 0.0], [0.5, 1.5], [2.5, 0.0]]))
+    assert occupancy.count((5, 5)) == 2
+    assert occupancy.count((6, 5)) == 1
+    assert occupancy.count((4, 4)) == 0
+    assert occupancy.is_frontier((4, 4)) and not occupancy.is_frontier((5, 5))
+    assert occupancy.occupied_cells().tolist() == [[5, 5], [6, 5]]
+
+
+def test_height_is_inverse_distance_weighted() -> None:
+    assert interpolate_height(np.array([1.0, 1.0]), np.array([2.0, 4.0])) == 3.0
+    # Weights 1/1 and 1/4: (1 * 0 + 0.25 * 5) / 1.25 = 1.
+    assert interpolate_height(np.array([1.0, 2.0]), np.array([0.0, 5.0])) == 1.0
+    assert interpolate_height(np.array([0.0, 2.0]), np.array([7.0, 5.0])) == 7.0
+    visited = np.array([[0.0, 0.0, 1.0], [2.0, 0.0, 3.0], [0.0, 2.0, 1.0], [2.0, 2.0, 3.0],
+                        [10.0, 10.0, 100.0]])  # fmt: skip
+    tree = cKDTree(visited[:, :2])
+    # The centre of the square is 1.41 m from its 4 corners: the mean 2; the far node is 5th.
+    np.testing.assert_allclose(frontier_heights(np.array([[1.0, 1.0]]), visited, tree), [2.0])
+
+
+def frontier_map(xy: np.ndarray, frontiers: FrontierConfig = ZONE) -> BuiltMap:
+    positions = np.column_stack([xy, 0.1 * xy[:, 0]])
+    yaw = np.zeros(len(xy))
+    return build_map(positions, quaternion_from_yaw(yaw), np.arange(len(xy), dtype=np.int64),
+                     MapConfig(), [], frontiers=frontiers)  # fmt: skip
+
+
+def test_frontier_nodes_sit_at_cell_centres_and_link_to_visited_nodes_within_r() -> None:
+    built = frontier_map(line_xy(3.0))
+    topo = built.topo
+    frontier = np.flatnonzero(topo.frontier_mask)
+    # 4 visited nodes, then the 10 frontier cells of the Fig. 2 case, in (i, j) order.
+    np.testing.assert_array_equal(frontier, np.arange(4, 14))
+    grid = FrontierGrid.around(np.zeros(2), ZONE)
+    np.testing.assert_allclose(
+        topo.positions[frontier, :2], grid.centres_of(find_frontiers(line_xy(3.0), grid))
+    )
+    assert np.all(topo.stamps_ns[frontier] == -1)
+    is_frontier_edge = topo.edge_kinds == EdgeKind.FRONTIER.code
+    ends = topo.edges[is_frontier_edge]
+    # Every FRONTIER edge joins a visited node (a) to a frontier node (b), within 3 m.
+    assert np.all(topo.node_kinds[ends[:, 0]] == NodeKind.VISITED.code)
+    assert np.all(topo.node_kinds[ends[:, 1]] == NodeKind.FRONTIER.code)
+    gaps = np.linalg.norm(topo.positions[ends[:, 0], :2] - topo.positions[ends[:, 1], :2], axis=1)
+    assert gaps.max() <= 3.0
+    # ... and every visited-frontier pair within 3 m has one.
+    visited = np.flatnonzero(topo.visited_mask)
+    close = [
+        (int(v), int(f)) for v in visited for f in frontier
+        if np.linalg.norm(topo.positions[v, :2] - topo.positions[f, :2]) <= 3.0
+    ]  # fmt: skip
+    assert sorted(map(tuple, ends.tolist())) == sorted(close)
+    # Cell (4, 4) has centre (-1, -1): the nearest visited nodes are x = 0, 1, 2, 3 at
+    # 1.41, 2.24, 3.16, 4.12 m with heights 0, 0.1, 0.2, 0.3; it joins x = 0 and x = 1 only.
+    node = 4
+    np.testing.assert_allclose(topo.positions[node, :2], [-1.0, -1.0])
+    d = np.hypot(np.array([1.0, 2.0, 3.0, 4.0]), 1.0)
+    w = 1.0 / d**2
+    np.testing.assert_allclose(topo.positions[node, 2], np.dot(w, [0.0, 0.1, 0.2, 0.3]) / w.sum())
+    assert sorted(ends[ends[:, 1] == node, 0].tolist()) == [0, 1]
+    # Frontier nodes have no images: a FRONTIER edge is seen from its visited end or not at all.
+    assert set(topo.edge_visibility[is_frontier_edge].tolist()) <= {
+        Visibility.A_TO_B.code,
+        Visibility.NONE.code,
+    }
+
+
+def test_frontier_node_outlives_its_cell_but_stops_being_active() -> None:
+    builder = MapBuilder(MapConfig(), [], ZONE)
+    for x in range(4):  # Fig. 2: x = 0..3
+        builder.add_node(np.array([float(x), 0.0, 0.0]), quaternion_from_yaw(0.0), x)
+    first = builder.update_frontiers()
+    assert len(first.nodes) == 10
+    np.testing.assert_array_equal(first.active, first.nodes)
+    # Drive on to x = 5 (cell 7, 5): that frontier cell becomes occupied.
+    for x in (4, 5):
+        builder.add_node(np.array([float(x), 0.0, 0.0]), quaternion_from_yaw(0.0), x)
+    before = builder.snapshot().topo
+    # The frontier node of cell (7, 5) sits at its centre (-10 + 7.5 * 2, -10 + 5.5 * 2).
+    cell_7_5 = next(n for n in first.nodes.tolist() if np.allclose(before.positions[n, :2], [5, 1]))
+    second = builder.update_frontiers()
+    topo = builder.snapshot().topo
+    # The ring around (5..7, 5) is 5 x 3 - 3 = 12 cells; 10 - 1 of the old ones remain
+    # frontiers, 3 are new: (8, 4), (8, 5), (8, 6).
+    assert len(second.nodes) == 3
+    assert len(second.active) == 12
+    assert cell_7_5 not in second.active
+    assert topo.node_kinds[cell_7_5] == NodeKind.FRONTIER.code  # kept in the map
+    # The new visited node at x = 5 (index 15) is joined to that frontier node, 1 m away.
+    assert [cell_7_5, 15] in topo.edges[topo.edge_kinds == EdgeKind.FRONTIER.code].tolist()
+    np.testing.assert_array_equal(active_frontier_nodes(topo, ZONE), second.active)
+    # Calling again adds nothing.
+    third = builder.update_frontiers()
+    assert third.nodes.size == 0 and third.edges.size == 0
+    np.testing.assert_array_equal(third.active, second.active)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(min_value=0, max_value=2**16), n=st.integers(min_value=1, max_value=80))
+def test_incremental_frontier_nodes_match_scratch_cells(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    yaw = np.cumsum(rng.normal(0.0, 0.5, n))
+    xy = np.cumsum(np.stack([np.cos(yaw), np.sin(yaw)], axis=1), axis=0)
+    config = FrontierConfig(zone_cells=6)
+    builder = MapBuilder(MapConfig(), [], config)
+    for k in range(n):
+        builder.add_node(np.append(xy[k], 0.0), quaternion_from_yaw(yaw[k]), k)
+        update = builder.update_frontiers()
+        topo = builder.snapshot().topo
+        grid = FrontierGrid.around(xy[0], config)
+        scratch = find_frontiers(xy[: k + 1], grid)
+        active_cells = grid.cells_of(topo.positions[update.active])
+        np.testing.assert_array_equal(active_cells[np.lexsort(active_cells.T[::-1])], scratch)
+        np.testing.assert_array_equal(active_frontier_nodes(topo, config), update.active)
+        # One frontier node per cell, ever.
+        all_cells = grid.cells_of(topo.positions[topo.frontier_mask])
+        assert len(np.unique(all_cells, axis=0)) == len(all_cells)
+
+
+def test_active_frontier_nodes_of_a_map_without_visited_nodes_is_empty() -> None:
+    built = build_map(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0, np.int64), MapConfig(), [])
+    assert active_frontier_nodes(built.topo, ZONE).size == 0
