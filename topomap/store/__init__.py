@@ -1,1 +1,27 @@
 """The SQLAlchemy store of sites, maps, recordings, labels and predictions."""
+
+from __future__ import annotations
+
+from topomap.store.records import (
+    ImageRecord,
+    LabelRecord,
+    MapInfo,
+    RecordingInfo,
+    RecordingWrite,
+    SampleRecord,
+    StoredLabel,
+)
+from topomap.store.store import ORACLE_ANNOTATOR, MapStats, Store
+
+__all__ = [
+    "ORACLE_ANNOTATOR",
+    "ImageRecord",
+    "LabelRecord",
+    "MapInfo",
+    "MapStats",
+    "RecordingInfo",
+    "RecordingWrite",
+    "SampleRecord",
+    "Store",
+    "StoredLabel",
+]

@@ -188,8 +188,8 @@ class LabelRow(Base):
     annotator: Mapped[str] = mapped_column(String(100))
     comment: Mapped[str] = mapped_column(Text, default="")
     created_ns: Mapped[int] = mapped_column(BigInteger)
-    is_retracted: Mapped[bool] = mapped_column(Boolean, default=False)
-    """Set by undo: the label stays on record but no longer counts."""
+    retracted_ns: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
+    """Set by undo: the label stays on record but no longer counts after this time."""
 
 
 class LabelSnapshotRow(Base):

@@ -177,7 +177,7 @@ def test_retracted_label_no_longer_counts_but_is_kept(tmp_path: Path, robot: Rob
     store.retract_label(second)
     assert store.load_map(map_id).edge(edges[0]).state is U
     assert [lbl.id for lbl in store.labels(map_id, include_retracted=True)] == [first, second]
-    with pytest.raises(StoreError, match="no label with id 12345"):
+    with pytest.raises(StoreError, match="no standing label with id 12345"):
         store.retract_label(12345)
     with pytest.raises(StoreError, match="has no edge 100000"):
         store.add_labels(map_id, [LabelRecord(100_000, T, "ann")])

@@ -169,7 +169,7 @@ def upgrade() -> None:
     sa.Column('annotator', sa.String(length=100), nullable=False),
     sa.Column('comment', sa.Text(), nullable=False),
     sa.Column('created_ns', sa.BigInteger(), nullable=False),
-    sa.Column('is_retracted', sa.Boolean(), nullable=False),
+    sa.Column('retracted_ns', sa.BigInteger(), nullable=True),
     sa.ForeignKeyConstraint(['edge_id'], ['edges.id'], ),
     sa.PrimaryKeyConstraint('id')
     )

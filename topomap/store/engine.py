@@ -1,0 +1,148 @@
+"""The store's engine: opening SQLite or PostgreSQL, schema versions, transactions."""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from types import TracebackType
+from typing import Self
+
+from alembic import command
+from alembic.config import Config
+from sqlalchemy import Engine, create_engine, event, inspect, text
+from sqlalchemy.engine import Connection
+from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.orm import Session
+
+from topomap.errors import StoreError
+from topomap.store.schema import (
+    SCHEMA_REVISION,
+)
+
+logger = logging.getLogger(__name__)
+
+_MIGRATIONS = Path(__file__).resolve().parent / "migrations"
+_SQLITE_BUSY_TIMEOUT_MS = 30_000
+
+
+def now_ns() -> int:
+    """Wall-clock time in ns, the store's timestamps."""
+    return time.time_ns()
+
+
+def database_url(target: str | Path) -> str:
+    """A SQLAlchemy URL for a SQLite path, or ``target`` itself if it is a URL."""
+    text_target = str(target)
+    if "://" in text_target:
+        return text_target
+    return f"sqlite:///{Path(text_target).expanduser().resolve()}"
+
+
+def install_sqlite_pragmas(engine: Engine) -> None:
+    """WAL, busy timeout, foreign keys; BEGIN IMMEDIATE for write transactions."""
+
+    @event.listens_for(engine, "connect")
+    def _on_connect(dbapi_connection: object, _record: object) -> None:
+        dbapi_connection.isolation_level = None  # type: ignore[attr-defined]  # we emit BEGIN
+        cursor = dbapi_connection.cursor()  # type: ignore[attr-defined]
+        cursor.execute("PRAGMA journal_mode=WAL")
+        cursor.execute(f"PRAGMA busy_timeout={_SQLITE_BUSY_TIMEOUT_MS}")
+        cursor.execute("PRAGMA foreign_keys=ON")
+        cursor.execute("PRAGMA synchronous=NORMAL")
+        cursor.close()
+
+    @event.listens_for(engine, "begin")
+    def _on_begin(connection: Connection) -> None:
+        is_write = connection.get_execution_options().get("topomap_write", False)
+        connection.exec_driver_sql("BEGIN IMMEDIATE" if is_write else "BEGIN")
+
+
+class StoreBase:
+    """Owns the engine and hands out read and write transactions."""
+
+    def __init__(self, engine: Engine, url: str) -> None:
+        self._engine = engine
+        self._write_engine = engine.execution_options(topomap_write=True)
+        self.url = url
+
+    @classmethod
+    def open(cls, target: str | Path, *, create: bool = True, upgrade: bool = False) -> Self:
+        """Open (and by default create) the store at a SQLite path or a database URL.
+
+        Raises:
+            StoreError: the file is missing and ``create`` is false, the database is not a
+                topomap store, or its schema is of another version (``upgrade`` migrates it).
+        """
+        url = database_url(target)
+        is_sqlite = url.startswith("sqlite")
+        if is_sqlite and not create:
+            path = Path(url.removeprefix("sqlite:///"))
+            if not path.exists():
+                raise StoreError(f"no store at {path}; create one with `topomap ingest`")
+        try:
+            engine = create_engine(url)
+            if is_sqlite:
+                install_sqlite_pragmas(engine)
+            store = cls(engine, url)
+            store._prepare_schema(create=create, upgrade=upgrade)
+        except OperationalError as err:
+            raise StoreError(f"cannot open store {target}: {err.orig}") from err
+        return store
+
+    def _prepare_schema(self, *, create: bool, upgrade: bool) -> None:
+        with self._engine.connect() as conn:
+            tables = set(inspect(conn).get_table_names())
+            found: str | None = None
+            if "alembic_version" in tables:
+                found = conn.execute(text("SELECT version_num FROM alembic_version")).scalar()
+        if found == SCHEMA_REVISION:
+            return
+        if found is None and tables - {"alembic_version"}:
+            raise StoreError(f"{self.url} holds tables {sorted(tables)} but is not a topomap store")
+        if found is not None and not upgrade:
+            raise StoreError(
+                f"store {self.url} has schema version {found!r}; this topomap expects "
+                f"{SCHEMA_REVISION!r}; run `topomap db-upgrade --db ...` to migrate it"
+            )
+        if found is None and not create:
+            raise StoreError(f"store {self.url} is empty")
+        self._migrate()
+
+    def _migrate(self) -> None:
+        config = Config()
+        config.set_main_option("script_location", str(_MIGRATIONS))
+        with self._write_engine.begin() as conn:
+            config.attributes["connection"] = conn
+            command.upgrade(config, "head")
+        logger.info("store %s at schema version %s", self.url, SCHEMA_REVISION)
+
+    def close(self) -> None:
+        """Release the database connections."""
+        self._engine.dispose()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    @contextlib.contextmanager
+    def _read(self) -> Iterator[Session]:
+        with Session(self._engine) as session, session.begin():
+            yield session
+
+    @contextlib.contextmanager
+    def _write(self) -> Iterator[Session]:
+        try:
+            with Session(self._write_engine) as session, session.begin():
+                yield session
+        except IntegrityError as err:
+            raise StoreError(f"store {self.url}: write rejected: {err.orig}") from err

@@ -1,0 +1,287 @@
+"""Labels, label snapshots, leases and the resolution of each edge's state."""
+
+from __future__ import annotations
+
+from collections import Counter, defaultdict
+from collections.abc import Sequence
+
+from sqlalchemy import ColumnElement, and_, delete, func, or_, select, update
+from sqlalchemy.orm import Session
+
+from topomap.errors import StoreError
+from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.store.engine import now_ns
+from topomap.store.predictions import PredictionStore
+from topomap.store.records import (
+    LabelRecord,
+    StoredLabel,
+)
+from topomap.store.schema import (
+    EdgeLeaseRow,
+    EdgeRow,
+    LabelRow,
+    LabelSnapshotRow,
+    MapRow,
+    PredictionRow,
+    RuntimeMarkRow,
+)
+
+ORACLE_ANNOTATOR = "oracle"
+"""Labels by the simulator's ground truth; never mixed with human labels."""
+
+
+class LabelStore(PredictionStore):
+    """Human and oracle labels, leases for concurrent annotators, resolved edge states."""
+
+    def load_map(
+        self,
+        map_id: int,
+        *,
+        annotators: Sequence[str] | None = None,
+        model: str | None = None,
+        threshold: float = 0.5,
+    ) -> TopoMap:
+        """The map with each edge's resolved state.
+
+        Resolution, strongest first: the latest runtime mark; the majority of the latest labels
+        per annotator (``annotators``; default every human, i.e. all but ``oracle``; "can't tell"
+        abstains; a tie counts as untraversable); the edge-level prediction of ``model``
+        (``probability >= threshold`` is traversable); the state the edge was built with.
+        Driven edges stay traversable unless a runtime mark says otherwise.
+        """
+        with self._read() as s:
+            topo = self._load_topo(s, map_id)
+            edge_ids = self._edge_ids(s, map_id)
+            states = topo.edge_states.copy()
+            if model is not None:
+                model_id = self._model_id(s, model)
+                for edge_id, probability in s.execute(
+                    select(PredictionRow.edge_id, PredictionRow.probability)
+                    .where(PredictionRow.model_id == model_id, PredictionRow.edge_id.is_not(None))
+                    .order_by(PredictionRow.id)
+                ):
+                    idx = edge_ids.get(int(edge_id or 0))
+                    if idx is not None and topo.edge_kinds[idx] != EdgeKind.DRIVEN.code:
+                        states[idx] = (
+                            Traversability.TRAVERSABLE.code
+                            if probability >= threshold
+                            else Traversability.UNTRAVERSABLE.code
+                        )
+            for idx, state in self._label_states(s, map_id, edge_ids, annotators).items():
+                if topo.edge_kinds[idx] != EdgeKind.DRIVEN.code:
+                    states[idx] = state.code
+            for edge_id, mark in s.execute(
+                select(RuntimeMarkRow.edge_id, RuntimeMarkRow.state)
+                .join(EdgeRow, EdgeRow.id == RuntimeMarkRow.edge_id)
+                .where(EdgeRow.map_id == map_id)
+                .order_by(RuntimeMarkRow.id)
+            ):
+                states[edge_ids[int(edge_id)]] = Traversability(mark).code
+        return topo.with_edge_states(states)
+
+    @staticmethod
+    def _standing(s: Session, snapshot_id: int | None) -> ColumnElement[bool]:
+        """Filter for labels that count: not retracted (as of the snapshot, if given)."""
+        if snapshot_id is None:
+            return LabelRow.retracted_ns.is_(None)
+        snapshot = s.get(LabelSnapshotRow, snapshot_id)
+        if snapshot is None:
+            raise StoreError(f"no label snapshot {snapshot_id}")
+        return and_(
+            LabelRow.id <= snapshot.max_label_id,
+            or_(LabelRow.retracted_ns.is_(None), LabelRow.retracted_ns > snapshot.created_ns),
+        )
+
+    def _latest_labels(
+        self,
+        s: Session,
+        map_id: int,
+        annotators: Sequence[str] | None,
+        snapshot_id: int | None = None,
+    ) -> dict[tuple[int, str], LabelRow]:
+        """(edge id, annotator) -> that annotator's latest standing label on the edge."""
+        query = (
+            select(LabelRow)
+            .join(EdgeRow, EdgeRow.id == LabelRow.edge_id)
+            .where(EdgeRow.map_id == map_id, self._standing(s, snapshot_id))
+            .order_by(LabelRow.id)
+        )
+        if annotators is None:
+            query = query.where(LabelRow.annotator != ORACLE_ANNOTATOR)
+        else:
+            query = query.where(LabelRow.annotator.in_(list(annotators)))
+        latest: dict[tuple[int, str], LabelRow] = {}
+        for row in s.scalars(query):
+            latest[(row.edge_id, row.annotator)] = row
+        return latest
+
+    def _label_states(
+        self,
+        s: Session,
+        map_id: int,
+        edge_ids: dict[int, int],
+        annotators: Sequence[str] | None,
+    ) -> dict[int, Traversability]:
+        votes: dict[int, Counter[Traversability]] = defaultdict(Counter)
+        for (edge_id, _), row in self._latest_labels(s, map_id, annotators).items():
+            state = Traversability(row.state)
+            if state is not Traversability.UNKNOWN:
+                votes[edge_ids[edge_id]][state] += 1
+        out: dict[int, Traversability] = {}
+        for idx, counter in votes.items():
+            yes = counter[Traversability.TRAVERSABLE]
+            no = counter[Traversability.UNTRAVERSABLE]
+            out[idx] = Traversability.TRAVERSABLE if yes > no else Traversability.UNTRAVERSABLE
+        return out
+
+    def add_labels(self, map_id: int, labels: Sequence[LabelRecord]) -> list[int]:
+        """Store labels for edges of a map (by edge index); returns their ids.
+
+        Raises:
+            StoreError: an edge index is not in the map.
+        """
+        with self._write() as s:
+            by_idx = {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+            now = now_ns()
+            rows = []
+            for label in labels:
+                if label.edge_index not in by_idx:
+                    raise StoreError(
+                        f"map id {map_id} has no edge {label.edge_index} "
+                        f"(edges 0..{len(by_idx) - 1})"
+                    )
+                rows.append(
+                    LabelRow(
+                        edge_id=by_idx[label.edge_index],
+                        state=label.state.value,
+                        annotator=label.annotator,
+                        comment=label.comment,
+                        created_ns=now,
+                    )
+                )
+            s.add_all(rows)
+            s.flush()
+            return [r.id for r in rows]
+
+    def retract_label(self, label_id: int) -> None:
+        """Undo a label: it stays on record, marked retracted, and no longer counts."""
+        with self._write() as s:
+            result = s.execute(
+                update(LabelRow)
+                .where(LabelRow.id == label_id, LabelRow.retracted_ns.is_(None))
+                .values(retracted_ns=now_ns())
+            )
+            if result.rowcount != 1:  # type: ignore[attr-defined]
+                raise StoreError(f"no standing label with id {label_id}")
+
+    def labels(
+        self, map_id: int, *, include_retracted: bool = False, snapshot_id: int | None = None
+    ) -> list[StoredLabel]:
+        """Every standing label on the map's edges, oldest first.
+
+        Args:
+            map_id: The map.
+            include_retracted: Also return labels that were undone.
+            snapshot_id: Only the labels that stood in this snapshot (see
+                :meth:`snapshot_labels`), so a training run's data can be reproduced.
+        """
+        with self._read() as s:
+            edge_ids = self._edge_ids(s, map_id)
+            query = (
+                select(LabelRow)
+                .join(EdgeRow, EdgeRow.id == LabelRow.edge_id)
+                .where(EdgeRow.map_id == map_id)
+                .order_by(LabelRow.id)
+            )
+            if not include_retracted or snapshot_id is not None:
+                query = query.where(self._standing(s, snapshot_id))
+            return [
+                StoredLabel(
+                    id=r.id,
+                    edge_index=edge_ids[r.edge_id],
+                    state=Traversability(r.state),
+                    annotator=r.annotator,
+                    comment=r.comment,
+                    created_ns=r.created_ns,
+                )
+                for r in s.scalars(query)
+            ]
+
+    def label_counts(
+        self, map_id: int | None = None, *, annotators: Sequence[str] | None = None
+    ) -> dict[Traversability, int]:
+        """Standing labels (latest per annotator and edge) per state, over one map or all."""
+        with self._read() as s:
+            map_ids = [map_id] if map_id is not None else list(s.scalars(select(MapRow.id)))
+            counts: Counter[Traversability] = Counter()
+            for m in map_ids:
+                for row in self._latest_labels(s, m, annotators).values():
+                    counts[Traversability(row.state)] += 1
+        return dict(counts)
+
+    def labelled_edges(self, map_id: int, annotators: Sequence[str] | None = None) -> set[int]:
+        """Indices of edges with a standing label (default: by any human annotator)."""
+        with self._read() as s:
+            edge_ids = self._edge_ids(s, map_id)
+            return {edge_ids[e] for e, _ in self._latest_labels(s, map_id, annotators)}
+
+    def snapshot_labels(self, description: str = "") -> int:
+        """Freeze the current set of labels; returns a snapshot id for :meth:`labels`."""
+        with self._write() as s:
+            max_id = s.scalar(select(func.max(LabelRow.id))) or 0
+            row = LabelSnapshotRow(
+                max_label_id=int(max_id), description=description, created_ns=now_ns()
+            )
+            s.add(row)
+            s.flush()
+            return row.id
+
+    def acquire_lease(
+        self, map_id: int, candidates: Sequence[int], annotator: str, duration_s: float
+    ) -> int | None:
+        """Lease the first candidate edge not leased to another annotator, atomically.
+
+        A live lease held by ``annotator`` is renewed. Returns the edge index, or None when
+        every candidate is leased to someone else.
+        """
+        now = now_ns()
+        with self._write() as s:
+            by_idx = {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+            wanted = [by_idx[c] for c in candidates if c in by_idx]
+            held = {
+                edge_id: (owner, expires)
+                for edge_id, owner, expires in s.execute(
+                    select(
+                        EdgeLeaseRow.edge_id, EdgeLeaseRow.annotator, EdgeLeaseRow.expires_ns
+                    ).where(EdgeLeaseRow.edge_id.in_(wanted))
+                )
+            }
+            for edge_id in wanted:
+                owner_expires = held.get(edge_id)
+                if owner_expires is not None:
+                    owner, expires = owner_expires
+                    if owner != annotator and expires > now:
+                        continue
+                    s.execute(delete(EdgeLeaseRow).where(EdgeLeaseRow.edge_id == edge_id))
+                s.add(
+                    EdgeLeaseRow(
+                        edge_id=edge_id,
+                        annotator=annotator,
+                        expires_ns=now + round(duration_s * 1e9),
+                    )
+                )
+                s.flush()
+                return next(idx for idx, i in by_idx.items() if i == edge_id)
+        return None
+
+    def release_lease(self, map_id: int, edge_index: int, annotator: str) -> None:
+        """Give back ``annotator``'s lease on an edge (no-op when not held)."""
+        with self._write() as s:
+            edge_id = s.scalar(
+                select(EdgeRow.id).where(EdgeRow.map_id == map_id, EdgeRow.idx == edge_index)
+            )
+            s.execute(
+                delete(EdgeLeaseRow).where(
+                    EdgeLeaseRow.edge_id == edge_id, EdgeLeaseRow.annotator == annotator
+                )
+            )

@@ -1,0 +1,541 @@
+"""Maps, recordings, nodes, images and samples in the store."""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+from sqlalchemy import func, insert, select
+from sqlalchemy.orm import Session
+
+from topomap.errors import StoreError
+from topomap.geometry.camera import CameraModel
+from topomap.geometry.geodesy import GeoOrigin
+from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibility
+from topomap.robot_config import RobotConfig, parse_robot_config, robot_config_to_dict
+from topomap.store.camera_json import camera_from_dict, camera_to_dict
+from topomap.store.engine import StoreBase, now_ns
+from topomap.store.records import (
+    ImageRecord,
+    MapInfo,
+    RecordingInfo,
+    RecordingWrite,
+    SampleRecord,
+)
+from topomap.store.schema import (
+    EdgeRow,
+    ImageBlobRow,
+    ImageRow,
+    MapRow,
+    NodeRow,
+    RecordingRow,
+    SampleRow,
+    SiteRow,
+    VisibilityRow,
+)
+
+if TYPE_CHECKING:
+    from topomap.graph import BuiltMap
+
+
+logger = logging.getLogger(__name__)
+
+_CHUNK = 50_000
+
+
+class MapStore(StoreBase):
+    """Writes and reads maps as built: nodes, edges, images, visibility, samples."""
+
+    def get_or_create_map(
+        self, site: str, name: str, origin: GeoOrigin, robot: RobotConfig
+    ) -> MapInfo:
+        """The map ``name`` of ``site``, created with ``origin`` and ``robot`` if absent.
+
+        Raises:
+            StoreError: the map exists in another site or for another robot.
+        """
+        with self._write() as s:
+            row = s.scalars(select(MapRow).where(MapRow.name == name)).one_or_none()
+            if row is None:
+                site_row = s.scalars(select(SiteRow).where(SiteRow.name == site)).one_or_none()
+                if site_row is None:
+                    site_row = SiteRow(name=site, created_ns=now_ns())
+                    s.add(site_row)
+                    s.flush()
+                row = MapRow(
+                    site_id=site_row.id,
+                    name=name,
+                    origin_lat_deg=origin.lat_deg,
+                    origin_lon_deg=origin.lon_deg,
+                    origin_alt_m=origin.alt_m,
+                    robot_json=json.dumps(robot_config_to_dict(robot)),
+                    cameras_json="[]",
+                    created_ns=now_ns(),
+                )
+                s.add(row)
+                s.flush()
+                logger.info("created map %r in site %r", name, site)
+            info = self._map_info(s, row)
+        if info.site != site:
+            raise StoreError(f"map {name!r} belongs to site {info.site!r}, not {site!r}")
+        if info.robot.name != robot.name:
+            raise StoreError(
+                f"map {name!r} was made with robot {info.robot.name!r}, not {robot.name!r}"
+            )
+        return info
+
+    def _map_info(self, s: Session, row: MapRow) -> MapInfo:
+        site = s.get(SiteRow, row.site_id)
+        assert site is not None  # foreign key
+        cameras = tuple(camera_from_dict(c) for c in json.loads(row.cameras_json))
+        return MapInfo(
+            id=row.id,
+            site=site.name,
+            name=row.name,
+            origin=GeoOrigin(row.origin_lat_deg, row.origin_lon_deg, row.origin_alt_m),
+            robot=parse_robot_config(json.loads(row.robot_json)),
+            cameras=cameras,
+        )
+
+    def get_map(self, name: str) -> MapInfo:
+        """The map called ``name``.
+
+        Raises:
+            StoreError: no such map; the message lists the maps present.
+        """
+        with self._read() as s:
+            row = s.scalars(select(MapRow).where(MapRow.name == name)).one_or_none()
+            if row is None:
+                names = sorted(s.scalars(select(MapRow.name)))
+                raise StoreError(f"no map {name!r} in {self.url}; maps present: {names}")
+            return self._map_info(s, row)
+
+    def list_maps(self) -> list[MapInfo]:
+        """All maps, by name."""
+        with self._read() as s:
+            return [self._map_info(s, r) for r in s.scalars(select(MapRow).order_by(MapRow.name))]
+
+    def find_recording(self, sha256: str) -> RecordingInfo | None:
+        """The recording with content hash ``sha256``, if it was ingested."""
+        with self._read() as s:
+            row = s.scalars(select(RecordingRow).where(RecordingRow.sha256 == sha256)).first()
+            return None if row is None else self._recording_info(row)
+
+    @staticmethod
+    def _recording_info(row: RecordingRow) -> RecordingInfo:
+        return RecordingInfo(
+            id=row.id,
+            map_id=row.map_id,
+            sha256=row.sha256,
+            path=row.path,
+            format=row.format,
+            summary=json.loads(row.summary_json),
+        )
+
+    def recordings(self, map_id: int) -> list[RecordingInfo]:
+        """Recordings of a map, in ingest order."""
+        with self._read() as s:
+            rows = s.scalars(
+                select(RecordingRow).where(RecordingRow.map_id == map_id).order_by(RecordingRow.id)
+            )
+            return [self._recording_info(r) for r in rows]
+
+    def add_recording(self, map_id: int, write: RecordingWrite) -> RecordingInfo:
+        """Add a recording's nodes, images, edges, visibility and samples in one transaction.
+
+        Raises:
+            StoreError: the recording is already in the store, the map's existing nodes differ
+                from ``write.built``, or the cameras differ from the map's.
+        """
+        with self._write() as s:
+            if s.scalars(
+                select(RecordingRow.id).where(RecordingRow.sha256 == write.sha256)
+            ).first():
+                raise StoreError(
+                    f"recording {write.path} (sha256 {write.sha256[:12]}) is already in the store"
+                )
+            map_row = s.get(MapRow, map_id)
+            if map_row is None:
+                raise StoreError(f"no map with id {map_id}")
+            self._check_cameras(map_row, write.cameras)
+            existing = s.scalar(select(func.count()).where(NodeRow.map_id == map_id)) or 0
+            if existing != write.first_new_node:
+                raise StoreError(
+                    f"map {map_row.name!r} has {existing} nodes but the write starts new nodes at "
+                    f"{write.first_new_node}; reload the map and rebuild"
+                )
+            rec = RecordingRow(
+                map_id=map_id,
+                sha256=write.sha256,
+                path=write.path,
+                format=write.format,
+                summary_json=json.dumps(write.summary),
+                created_ns=now_ns(),
+            )
+            s.add(rec)
+            s.flush()
+            self._insert_graph(s, map_id, rec.id, write.built, write.first_new_node, write.images)
+            self._insert_samples(s, rec.id, write.samples)
+            info = self._recording_info(rec)
+        logger.info(
+            "stored recording %s: %d new nodes, %d images, %d samples",
+            write.path,
+            write.built.topo.num_nodes - write.first_new_node,
+            len(write.images),
+            len(write.samples),
+        )
+        return info
+
+    def _check_cameras(self, map_row: MapRow, cameras: Sequence[CameraModel]) -> None:
+        stored = json.loads(map_row.cameras_json)
+        given = [camera_to_dict(c) for c in cameras]
+        if not stored:
+            map_row.cameras_json = json.dumps(given)
+        elif stored != json.loads(json.dumps(given)):
+            raise StoreError(
+                f"map {map_row.name!r} was built with cameras "
+                f"{[c['name'] for c in stored]} of other intrinsics or extrinsics than "
+                f"{[c.name for c in cameras]}; use another map"
+            )
+
+    def _insert_graph(
+        self,
+        s: Session,
+        map_id: int,
+        recording_id: int | None,
+        built: BuiltMap,
+        first_new_node: int,
+        images: Sequence[ImageRecord],
+    ) -> None:
+        topo = built.topo
+        node_kind_names = [k.value for k in NodeKind]
+        new = range(first_new_node, topo.num_nodes)
+        pos, quat = topo.positions, topo.orientations
+        node_rows = [
+            {
+                "map_id": map_id,
+                "idx": i,
+                "kind": node_kind_names[topo.node_kinds[i]],
+                "x_m": float(pos[i, 0]),
+                "y_m": float(pos[i, 1]),
+                "z_m": float(pos[i, 2]),
+                "qx": float(quat[i, 0]),
+                "qy": float(quat[i, 1]),
+                "qz": float(quat[i, 2]),
+                "qw": float(quat[i, 3]),
+                "stamp_ns": int(topo.stamps_ns[i]),
+                "recording_id": recording_id
+                if topo.node_kinds[i] == NodeKind.VISITED.code
+                else None,
+            }
+            for i in new
+        ]
+        self._bulk(s, NodeRow, node_rows)
+        existing_edges = s.scalar(select(func.count()).where(EdgeRow.map_id == map_id)) or 0
+        is_new_edge = (
+            topo.edges.max(axis=1) >= first_new_node if topo.num_edges else np.zeros(0, bool)
+        )
+        new_edges = np.nonzero(is_new_edge)[0]
+        if len(new_edges) and new_edges[0] < existing_edges:
+            raise StoreError("new edges must come after the map's existing edges")
+        kinds = [k.value for k in EdgeKind]
+        states = [t.value for t in Traversability]
+        vis = [v.value for v in Visibility]
+        edge_rows = [
+            {
+                "map_id": map_id,
+                "idx": int(e),
+                "a_idx": int(topo.edges[e, 0]),
+                "b_idx": int(topo.edges[e, 1]),
+                "kind": kinds[topo.edge_kinds[e]],
+                "state": states[topo.edge_states[e]],
+                "visibility": vis[topo.edge_visibility[e]],
+            }
+            for e in new_edges
+        ]
+        self._bulk(s, EdgeRow, edge_rows)
+        blobs_present = (
+            set(
+                s.scalars(
+                    select(ImageBlobRow.sha256).where(
+                        ImageBlobRow.sha256.in_({_sha(i.data) for i in images})
+                    )
+                )
+            )
+            if images
+            else set()
+        )
+        blob_rows: dict[str, dict[str, object]] = {}
+        image_rows = []
+        for image in images:
+            digest = _sha(image.data)
+            if digest not in blobs_present and digest not in blob_rows:
+                blob_rows[digest] = {"sha256": digest, "data": image.data}
+            image_rows.append(
+                {
+                    "map_id": map_id,
+                    "node_idx": image.node_index,
+                    "camera": image.camera,
+                    "stamp_ns": image.stamp_ns,
+                    "sha256": digest,
+                    "width": image.width,
+                    "height": image.height,
+                    "encoding": image.encoding,
+                    "blob_sha256": digest,
+                    "path": None,
+                }
+            )
+        self._bulk(s, ImageBlobRow, list(blob_rows.values()))
+        self._bulk(s, ImageRow, image_rows)
+        table = built.visibility
+        is_new_vis = (table.viewer >= first_new_node) | (table.target >= first_new_node)
+        rows_new = np.nonzero(is_new_vis)[0]
+        if len(rows_new):
+            camera_names = self._camera_names(s, map_id)
+            image_ids = {
+                (node_idx, camera): image_id
+                for image_id, node_idx, camera in s.execute(
+                    select(ImageRow.id, ImageRow.node_idx, ImageRow.camera).where(
+                        ImageRow.map_id == map_id
+                    )
+                )
+            }
+            vis_rows: list[dict[str, object]] = []
+            for k in rows_new:
+                viewer = int(table.viewer[k])
+                camera_idx = int(table.camera[k])
+                image_id = image_ids.get((viewer, camera_names[camera_idx]))
+                if image_id is None:
+                    raise StoreError(
+                        f"visibility row for node {viewer} camera {camera_names[camera_idx]!r} "
+                        "has no image"
+                    )
+                vis_rows.append(
+                    {
+                        "map_id": map_id,
+                        "image_id": image_id,
+                        "viewer_idx": viewer,
+                        "camera_idx": camera_idx,
+                        "target_idx": int(table.target[k]),
+                        "u_px": float(table.pixel[k, 0]),
+                        "v_px": float(table.pixel[k, 1]),
+                    }
+                )
+            self._bulk(s, VisibilityRow, vis_rows)
+
+    @staticmethod
+    def _camera_names(s: Session, map_id: int) -> list[str]:
+        cameras_json = s.scalar(select(MapRow.cameras_json).where(MapRow.id == map_id))
+        return [str(c["name"]) for c in json.loads(cameras_json or "[]")]
+
+    @staticmethod
+    def _bulk(s: Session, row_type: type[object], rows: Sequence[dict[str, object]]) -> None:
+        table = row_type.__table__  # type: ignore[attr-defined]
+        for start in range(0, len(rows), _CHUNK):
+            s.execute(insert(table), list(rows[start : start + _CHUNK]))
+
+    @staticmethod
+    def _insert_samples(s: Session, recording_id: int, samples: Sequence[SampleRecord]) -> None:
+        rows = [
+            {
+                "recording_id": recording_id,
+                "seq": seq,
+                "stamp_ns": sample.stamp_ns,
+                "x_m": float(sample.position[0]),
+                "y_m": float(sample.position[1]),
+                "z_m": float(sample.position[2]),
+                "qx": float(sample.orientation[0]),
+                "qy": float(sample.orientation[1]),
+                "qz": float(sample.orientation[2]),
+                "qw": float(sample.orientation[3]),
+                "cmd_v_mps": sample.cmd_v_mps,
+                "cmd_omega_radps": sample.cmd_omega_radps,
+                "meas_v_mps": sample.meas_v_mps,
+                "meas_omega_radps": sample.meas_omega_radps,
+                "image_stamps_json": json.dumps(sample.image_stamps_ns),
+                "episode": 0,
+                "is_intervention": False,
+                "is_collision": False,
+            }
+            for seq, sample in enumerate(samples)
+        ]
+        MapStore._bulk(s, SampleRow, rows)
+
+    def samples(self, recording_id: int) -> list[SampleRecord]:
+        """The 5 Hz ticks of a recording, in time order."""
+        with self._read() as s:
+            rows = s.scalars(
+                select(SampleRow)
+                .where(SampleRow.recording_id == recording_id)
+                .order_by(SampleRow.seq)
+            )
+            return [
+                SampleRecord(
+                    stamp_ns=r.stamp_ns,
+                    position=np.array([r.x_m, r.y_m, r.z_m]),
+                    orientation=np.array([r.qx, r.qy, r.qz, r.qw]),
+                    cmd_v_mps=r.cmd_v_mps,
+                    cmd_omega_radps=r.cmd_omega_radps,
+                    meas_v_mps=r.meas_v_mps,
+                    meas_omega_radps=r.meas_omega_radps,
+                    image_stamps_ns={k: int(v) for k, v in json.loads(r.image_stamps_json).items()},
+                )
+                for r in rows
+            ]
+
+    def _load_topo(self, s: Session, map_id: int) -> TopoMap:
+        kind_codes = {k.value: k.code for k in NodeKind}
+        nodes = s.execute(
+            select(
+                NodeRow.idx,
+                NodeRow.kind,
+                NodeRow.x_m,
+                NodeRow.y_m,
+                NodeRow.z_m,
+                NodeRow.qx,
+                NodeRow.qy,
+                NodeRow.qz,
+                NodeRow.qw,
+                NodeRow.stamp_ns,
+            )
+            .where(NodeRow.map_id == map_id)
+            .order_by(NodeRow.idx)
+        ).all()
+        n = len(nodes)
+        if n:
+            cols = list(zip(*nodes, strict=True))
+            if not np.array_equal(np.asarray(cols[0]), np.arange(n)):
+                raise StoreError(f"map id {map_id}: node indices are not 0..{n - 1}")
+            positions = np.array(cols[2:5], dtype=np.float64).T
+            orientations = np.array(cols[5:9], dtype=np.float64).T
+            node_kinds = np.array([kind_codes[k] for k in cols[1]], dtype=np.int8)
+            stamps = np.array(cols[9], dtype=np.int64)
+        else:
+            positions, orientations = np.zeros((0, 3)), np.zeros((0, 4))
+            node_kinds, stamps = np.zeros(0, np.int8), np.zeros(0, np.int64)
+        edge_kind_codes = {k.value: k.code for k in EdgeKind}
+        state_codes = {t.value: t.code for t in Traversability}
+        vis_codes = {v.value: v.code for v in Visibility}
+        edges = s.execute(
+            select(EdgeRow.a_idx, EdgeRow.b_idx, EdgeRow.kind, EdgeRow.state, EdgeRow.visibility)
+            .where(EdgeRow.map_id == map_id)
+            .order_by(EdgeRow.idx)
+        ).all()
+        if edges:
+            a, b, kinds, states, vis = zip(*edges, strict=True)
+            edge_array = np.stack([np.array(a), np.array(b)], axis=1).astype(np.int64)
+            edge_kinds = np.array([edge_kind_codes[k] for k in kinds], np.int8)
+            edge_states = np.array([state_codes[t] for t in states], np.int8)
+            edge_vis = np.array([vis_codes[v] for v in vis], np.int8)
+        else:
+            edge_array = np.zeros((0, 2), np.int64)
+            edge_kinds = edge_states = edge_vis = np.zeros(0, np.int8)
+        return TopoMap(
+            positions=positions,
+            orientations=orientations,
+            node_kinds=node_kinds,
+            stamps_ns=stamps,
+            edges=edge_array,
+            edge_kinds=edge_kinds,
+            edge_states=edge_states,
+            edge_visibility=edge_vis,
+        )
+
+    def load_built(self, map_id: int) -> BuiltMap | None:
+        """The map as built (edge states as built or imported) with its visibility table.
+
+        Returns None for a map without nodes.
+        """
+        from topomap.graph import BuiltMap, VisibilityTable
+
+        with self._read() as s:
+            topo = self._load_topo(s, map_id)
+            if topo.num_nodes == 0:
+                return None
+            rows = s.execute(
+                select(
+                    VisibilityRow.viewer_idx,
+                    VisibilityRow.camera_idx,
+                    VisibilityRow.target_idx,
+                    VisibilityRow.u_px,
+                    VisibilityRow.v_px,
+                )
+                .where(VisibilityRow.map_id == map_id)
+                .order_by(VisibilityRow.id)
+            ).all()
+        if rows:
+            cols = list(zip(*rows, strict=True))
+            table = VisibilityTable(
+                viewer=np.array(cols[0], np.int64),
+                camera=np.array(cols[1], np.int64),
+                target=np.array(cols[2], np.int64),
+                pixel=np.stack([np.array(cols[3]), np.array(cols[4])], axis=1).astype(np.float64),
+            )
+        else:
+            table = VisibilityTable.empty()
+        return BuiltMap(topo=topo, visibility=table)
+
+    def node_images(self, map_id: int, node_index: int) -> list[ImageRecord]:
+        """The images of a visited node, in the map's camera order."""
+        with self._read() as s:
+            order = {name: i for i, name in enumerate(self._camera_names(s, map_id))}
+            out = self._images(s, map_id, node_index, None)
+        return sorted(out, key=lambda r: order.get(r.camera, len(order)))
+
+    def image(self, map_id: int, node_index: int, camera: str) -> ImageRecord:
+        """One image of a visited node.
+
+        Raises:
+            StoreError: the node has no image from ``camera``.
+        """
+        with self._read() as s:
+            found = self._images(s, map_id, node_index, camera)
+            if not found:
+                have = [r.camera for r in self._images(s, map_id, node_index, None)]
+                raise StoreError(
+                    f"map id {map_id}: node {node_index} has no {camera!r} image; it has {have}"
+                )
+            return found[0]
+
+    @staticmethod
+    def _images(s: Session, map_id: int, node_index: int, camera: str | None) -> list[ImageRecord]:
+        query = (
+            select(ImageRow, ImageBlobRow.data)
+            .join(ImageBlobRow, ImageBlobRow.sha256 == ImageRow.blob_sha256, isouter=True)
+            .where(ImageRow.map_id == map_id, ImageRow.node_idx == node_index)
+        )
+        if camera is not None:
+            query = query.where(ImageRow.camera == camera)
+        out = []
+        for row, data in s.execute(query).all():
+            payload = data if data is not None else Path(str(row.path)).read_bytes()
+            out.append(
+                ImageRecord(
+                    node_index=row.node_idx,
+                    camera=row.camera,
+                    stamp_ns=row.stamp_ns,
+                    data=payload,
+                    encoding=row.encoding,
+                    width=row.width,
+                    height=row.height,
+                )
+            )
+        return out
+
+    @staticmethod
+    def _edge_ids(s: Session, map_id: int) -> dict[int, int]:
+        """Database edge id -> edge index."""
+        return {
+            int(i): int(idx)
+            for i, idx in s.execute(select(EdgeRow.id, EdgeRow.idx).where(EdgeRow.map_id == map_id))
+        }
+
+
+def _sha(data: bytes) -> str:
+    import hashlib
+
+    return hashlib.sha256(data).hexdigest()

@@ -1,0 +1,173 @@
+"""Models, their predictions, and runtime marks set by the robot."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+
+from sqlalchemy import delete, select
+from sqlalchemy.orm import Session
+
+from topomap.errors import StoreError
+from topomap.model import Traversability
+from topomap.store.engine import now_ns
+from topomap.store.maps import MapStore
+from topomap.store.schema import (
+    EdgeRow,
+    ImageRow,
+    ModelRow,
+    PredictionRow,
+    RuntimeMarkRow,
+)
+
+MODEL_KINDS = ("trav", "bc")
+
+
+class PredictionStore(MapStore):
+    """Trained models and their edge- and image-level predictions."""
+
+    @staticmethod
+    def _model_id(s: Session, model: str) -> int:
+        model_id = s.scalar(select(ModelRow.id).where(ModelRow.name == model))
+        if model_id is None:
+            names = sorted(s.scalars(select(ModelRow.name)))
+            raise StoreError(f"no model {model!r} in the store; models: {names}")
+        return int(model_id)
+
+    def register_model(
+        self,
+        name: str,
+        kind: str,
+        path: str,
+        config: Mapping[str, object],
+        label_snapshot_id: int | None = None,
+    ) -> int:
+        """Record a trained model (idempotent by name); returns its id."""
+        if kind not in MODEL_KINDS:
+            raise StoreError(f"model kind {kind!r} is not one of {list(MODEL_KINDS)}")
+        with self._write() as s:
+            row = s.scalars(select(ModelRow).where(ModelRow.name == name)).one_or_none()
+            if row is None:
+                row = ModelRow(
+                    name=name,
+                    kind=kind,
+                    path=path,
+                    config_json=json.dumps(dict(config)),
+                    label_snapshot_id=label_snapshot_id,
+                    created_ns=now_ns(),
+                )
+                s.add(row)
+                s.flush()
+            return row.id
+
+    def add_predictions(
+        self,
+        map_id: int,
+        model: str,
+        edge_probabilities: Mapping[int, float],
+        image_probabilities: Sequence[tuple[int, str, int, float]] = (),
+    ) -> None:
+        """Replace ``model``'s predictions on a map.
+
+        Args:
+            map_id: The map.
+            model: A registered model name.
+            edge_probabilities: Edge index -> probability that the edge is traversable.
+            image_probabilities: (viewer node index, camera, target node index, probability)
+                for image-level predictions (paper Definition 1).
+        """
+        with self._write() as s:
+            model_id = self._model_id(s, model)
+            by_idx = {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+            images = {
+                (node, camera): image_id
+                for image_id, node, camera in s.execute(
+                    select(ImageRow.id, ImageRow.node_idx, ImageRow.camera).where(
+                        ImageRow.map_id == map_id
+                    )
+                )
+            }
+            edge_ids = list(by_idx.values())
+            image_ids = list(images.values())
+            s.execute(
+                delete(PredictionRow).where(
+                    PredictionRow.model_id == model_id,
+                    PredictionRow.edge_id.in_(edge_ids) | PredictionRow.image_id.in_(image_ids),
+                )
+            )
+            now = now_ns()
+            rows: list[dict[str, object]] = []
+            for edge_index, probability in edge_probabilities.items():
+                if edge_index not in by_idx:
+                    raise StoreError(f"map id {map_id} has no edge {edge_index}")
+                rows.append(
+                    {
+                        "model_id": model_id,
+                        "edge_id": by_idx[edge_index],
+                        "image_id": None,
+                        "target_idx": None,
+                        "probability": float(probability),
+                        "created_ns": now,
+                    }
+                )
+            for viewer, camera, target, probability in image_probabilities:
+                image_id = images.get((viewer, camera))
+                if image_id is None:
+                    raise StoreError(f"map id {map_id}: node {viewer} has no {camera!r} image")
+                rows.append(
+                    {
+                        "model_id": model_id,
+                        "edge_id": None,
+                        "image_id": image_id,
+                        "target_idx": target,
+                        "probability": float(probability),
+                        "created_ns": now,
+                    }
+                )
+            self._bulk(s, PredictionRow, rows)
+
+    def edge_predictions(self, map_id: int, model: str) -> dict[int, float]:
+        """Edge index -> ``model``'s probability that the edge is traversable."""
+        with self._read() as s:
+            model_id = self._model_id(s, model)
+            return {
+                int(idx): float(p)
+                for idx, p in s.execute(
+                    select(EdgeRow.idx, PredictionRow.probability)
+                    .join(EdgeRow, EdgeRow.id == PredictionRow.edge_id)
+                    .where(PredictionRow.model_id == model_id, EdgeRow.map_id == map_id)
+                )
+            }
+
+    def image_predictions(self, map_id: int, model: str) -> list[tuple[int, str, int, float]]:
+        """(viewer node, camera, target node, probability) rows of ``model`` on a map."""
+        with self._read() as s:
+            model_id = self._model_id(s, model)
+            return [
+                (int(node), str(camera), int(target or 0), float(p))
+                for node, camera, target, p in s.execute(
+                    select(
+                        ImageRow.node_idx,
+                        ImageRow.camera,
+                        PredictionRow.target_idx,
+                        PredictionRow.probability,
+                    )
+                    .join(ImageRow, ImageRow.id == PredictionRow.image_id)
+                    .where(PredictionRow.model_id == model_id, ImageRow.map_id == map_id)
+                    .order_by(PredictionRow.id)
+                )
+            ]
+
+    def add_runtime_mark(
+        self, map_id: int, edge_index: int, state: Traversability, cause: str
+    ) -> None:
+        """Record that the robot found an edge ``state`` at run time (kept apart from labels)."""
+        with self._write() as s:
+            edge_id = s.scalar(
+                select(EdgeRow.id).where(EdgeRow.map_id == map_id, EdgeRow.idx == edge_index)
+            )
+            if edge_id is None:
+                raise StoreError(f"map id {map_id} has no edge {edge_index}")
+            s.add(
+                RuntimeMarkRow(edge_id=edge_id, state=state.value, cause=cause, created_ns=now_ns())
+            )
