@@ -86,7 +86,7 @@ class SiteConfig:
     ponds_per_400m2: float = 0.7
     stream_probability: float = 0.4
     """Chance that a stream crosses the site."""
-    hill_height_m: float = 1.5
+    hill_height_m: float = 1.2
     """Amplitude of the gentle rolling terrain."""
     steep_hills_per_400m2: float = 0.6
     """Mounds whose flanks are too steep to drive."""
@@ -236,10 +236,11 @@ def _far_from_centre(x: float, y: float, centre: FloatArray, radius_m: float) ->
 
 def _terrain(rng: np.random.Generator, config: SiteConfig, nx: int, ny: int) -> FloatArray:
     """Rolling ground plus a few steep mounds, (ny, nx)."""
-    sigma_cells = 3.0 / config.cell_m
-    noise = gaussian_filter(rng.standard_normal((ny, nx)), sigma_cells, mode="reflect")
-    noise /= max(float(np.abs(noise).max()), 1e-12)
-    heights = config.hill_height_m * noise
+    sigma_cells = 4.0 / config.cell_m
+    # Filtered white noise has std 1 / (2 sqrt(pi) sigma); scaling by its inverse keeps the
+    # terrain's statistics (and slopes) the same whatever the site's size.
+    noise = gaussian_filter(rng.standard_normal((ny, nx)), sigma_cells, mode="wrap")
+    heights = 0.5 * config.hill_height_m * noise * (2.0 * math.sqrt(math.pi) * sigma_cells)
     gx = np.arange(nx) * config.cell_m
     gy = np.arange(ny) * config.cell_m
     X, Y = np.meshgrid(gx, gy)
@@ -254,7 +255,11 @@ def _terrain(rng: np.random.Generator, config: SiteConfig, nx: int, ny: int) -> 
         peak = rng.uniform(1.2, 2.0) * radius
         r = np.hypot(X - cx, Y - cy)
         heights += peak * np.clip(1.0 - r / radius, 0.0, None) ** 1.2
-    result: FloatArray = heights - heights[ny // 2, nx // 2]
+    heights = heights - heights[ny // 2, nx // 2]
+    # Level the start area so that every recording begins on safe ground.
+    r = np.hypot(X - centre[0], Y - centre[1])
+    t = np.clip((r - config.clear_radius_m) / 2.0, 0.0, 1.0)
+    result: FloatArray = heights * t * t * (3.0 - 2.0 * t)
     return result
 
 
