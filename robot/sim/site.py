@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import math
+import re
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
@@ -106,6 +107,30 @@ class SiteConfig:
             )
         if self.cell_m > 0.5:
             raise ConfigError(f"SiteConfig.cell_m={self.cell_m} must be at most 0.5 m")
+
+
+_SITE_NAME = re.compile(r"^sim-(?P<seed>-?\d+)-(?P<sx>[0-9.]+)x(?P<sy>[0-9.]+)$")
+
+
+def site_name(seed: int, size_x_m: float, size_y_m: float) -> str:
+    """Store site name of a procedural site, e.g. ``sim-7-20x20`` (see :func:`parse_site_name`)."""
+    return f"sim-{seed}-{size_x_m:g}x{size_y_m:g}"
+
+
+def parse_site_name(name: str) -> tuple[int, SiteConfig]:
+    """Seed and config of a site named by :func:`site_name`, so the site can be rebuilt.
+
+    Raises:
+        ConfigError: ``name`` is not of the form ``sim-SEED-WxH``.
+    """
+    found = _SITE_NAME.match(name)
+    if found is None:
+        raise ConfigError(
+            f"site {name!r} is not a simulated site; names look like 'sim-7-20x20' "
+            f"(sim-SEED-WIDTHxHEIGHT, as printed by 'topomap sim record')"
+        )
+    config = SiteConfig(size_x_m=float(found["sx"]), size_y_m=float(found["sy"]))
+    return int(found["seed"]), config
 
 
 def parse_size(text: str) -> tuple[float, float]:
@@ -371,7 +396,7 @@ def generate_site(seed: int, config: SiteConfig | None = None) -> Site:
         water=tuple(water),
         origin=config.origin,
         seed=seed,
-        name=f"sim-{seed}-{size_x:g}x{size_y:g}",
+        name=site_name(seed, size_x, size_y),
     )
     logger.debug(
         "site %s: %d trees, %d logs, %d rocks, %d brush, %d water discs",

@@ -1,0 +1,168 @@
+"""The oracle labeler: ground-truth image- and edge-level traversability (Definitions 1 and 2).
+
+Image level: from the node's pose, is there a path to the target on safe ground whose every
+point is visible in that one image? The robot's own footprint, under the cameras, counts as
+seen. Edge level combines the image-level results of both ends with
+:func:`topomap.model.combine_image_level`. Occlusion by trees is not modelled: a point counts as
+in view when it projects inside the image.
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from robot.sim.site import Site
+from robot.sim.truth import TruthGrid, has_safe_path
+from topomap.geometry.camera import CameraModel, project
+from topomap.geometry.frames import transform_from_pose
+from topomap.geometry.geodesy import GeoOrigin, LocalFrame
+from topomap.graph import BuiltMap
+from topomap.model import EdgeKind, Traversability, combine_image_level
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+BoolArray = npt.NDArray[np.bool_]
+
+
+@dataclass(frozen=True, slots=True)
+class OracleConfig:
+    """How far the oracle looks and what it counts as the robot's own spot."""
+
+    view_range_m: float = 8.0
+    """Only ground this close to the camera counts as in view."""
+    start_radius_m: float = 0.8
+    """Ground this close to the viewing node counts as seen (it is under the robot)."""
+    snap_m: float = 0.3
+    """Start and goal are reached from safe ground this close (absorbs GPS noise)."""
+
+
+@dataclass(frozen=True, slots=True)
+class OracleLabel:
+    """The oracle's verdict on one edge."""
+
+    edge_index: int
+    state: Traversability
+    images: int
+    """Images (of either end) in which the other end is visible."""
+
+
+def view_mask(
+    site: Site,
+    T_world_robot: FloatArray,
+    camera: CameraModel,
+    config: OracleConfig | None = None,
+) -> BoolArray:
+    """(ny, nx) grid vertices whose ground point is visible in ``camera`` at ``T_world_robot``."""
+    config = config or OracleConfig()
+    ny, nx = site.heights_m.shape
+    cell = site.cell_m
+    reach = config.view_range_m
+    x0, y0 = T_world_robot[0, 3], T_world_robot[1, 3]
+    c0 = max(0, int((x0 - reach) / cell))
+    c1 = min(nx, int((x0 + reach) / cell) + 2)
+    r0 = max(0, int((y0 - reach) / cell))
+    r1 = min(ny, int((y0 + reach) / cell) + 2)
+    mask = np.zeros((ny, nx), dtype=bool)
+    if c0 >= c1 or r0 >= r1:
+        return mask
+    cols, rows = np.meshgrid(np.arange(c0, c1), np.arange(r0, r1))
+    points = np.stack(
+        [cols.ravel() * cell, rows.ravel() * cell, site.heights_m[rows, cols].ravel()], axis=1
+    )
+    _, visible = project(points, T_world_robot, camera)
+    near = np.hypot(points[:, 0] - x0, points[:, 1] - y0) <= reach
+    mask[r0:r1, c0:c1] = (visible & near).reshape(rows.shape)
+    return mask
+
+
+def image_traversable(
+    site: Site,
+    truth: TruthGrid,
+    T_world_robot: FloatArray,
+    camera: CameraModel,
+    goal: FloatArray,
+    config: OracleConfig | None = None,
+) -> bool:
+    """Definition 1: a safe path from the robot to ``goal`` (3,) that stays in the image.
+
+    Args:
+        site: The site.
+        truth: Its ground truth.
+        T_world_robot: (4, 4) pose of the viewing node, site frame.
+        camera: The camera that took the image.
+        goal: (3,) target position, site frame.
+        config: View range and tolerances.
+    """
+    config = config or OracleConfig()
+    _, goal_visible = project(goal[None, :], T_world_robot, camera)
+    if not goal_visible[0]:
+        return False
+    allowed = view_mask(site, T_world_robot, camera, config)
+    gx, gy = site.grid_xy()
+    start = T_world_robot[:2, 3]
+    allowed |= np.hypot(gx - start[0], gy - start[1]) <= config.start_radius_m
+    return has_safe_path(truth, start, goal[:2], allowed, snap_m=config.snap_m)
+
+
+def map_to_site(positions_map: FloatArray, map_origin: GeoOrigin, site: Site) -> FloatArray:
+    """Positions (N, 3) in a map's ENU frame expressed in the site frame, through WGS84."""
+    lat, lon, alt = LocalFrame(map_origin).to_wgs84(positions_map)
+    out: FloatArray = LocalFrame(site.origin).to_enu(lat, lon, alt)
+    return out.reshape(-1, 3)
+
+
+def label_edges(
+    site: Site,
+    truth: TruthGrid,
+    built: BuiltMap,
+    cameras: tuple[CameraModel, ...],
+    map_origin: GeoOrigin,
+    config: OracleConfig | None = None,
+) -> list[OracleLabel]:
+    """Oracle labels for every non-driven edge whose ends see each other in some image.
+
+    Args:
+        site: The site the map's recordings were made in.
+        truth: Its ground truth.
+        built: The map with its visibility rows.
+        cameras: Camera models in the map's camera-index order.
+        map_origin: WGS84 origin of the map's ENU frame.
+        config: View range and tolerances.
+    """
+    topo = built.topo
+    positions = map_to_site(topo.positions, map_origin, site)
+    vis = built.visibility
+    index_of = {
+        (int(a), int(b)): k for k, (a, b) in enumerate(topo.edges) if
+        EdgeKind.from_code(int(topo.edge_kinds[k])) is not EdgeKind.DRIVEN
+    }  # fmt: skip
+    results: dict[int, list[Traversability]] = {}
+    poses: dict[int, FloatArray] = {}
+    for viewer, cam, target in zip(vis.viewer, vis.camera, vis.target, strict=True):
+        a, b = sorted((int(viewer), int(target)))
+        edge = index_of.get((a, b))
+        if edge is None:
+            continue
+        v = int(viewer)
+        if v not in poses:
+            poses[v] = transform_from_pose(positions[v], topo.orientations[v])
+        ok = image_traversable(
+            site, truth, poses[v], cameras[int(cam)], positions[int(target)], config
+        )
+        results.setdefault(edge, []).append(
+            Traversability.TRAVERSABLE if ok else Traversability.UNTRAVERSABLE
+        )
+    labels = [
+        OracleLabel(edge, combine_image_level(found), len(found))
+        for edge, found in sorted(results.items())
+    ]
+    logger.info(
+        "oracle labelled %d edges: %d traversable",
+        len(labels), sum(lab.state is Traversability.TRAVERSABLE for lab in labels),
+    )  # fmt: skip
+    return labels
