@@ -472,18 +472,19 @@ def _samples(
 
 
 def _camera_models(
-    path: Path, robot: RobotConfig, streams: _Streams, map_info: MapInfo
-) -> tuple[list[CameraModel], dict[str, dict[str, object]]]:
+    path: Path, robot: RobotConfig, streams: _Streams, map_name: str,
+    map_cameras: tuple[CameraModel, ...],
+) -> tuple[list[CameraModel], dict[str, dict[str, object]]]:  # fmt: skip
     """Camera models and where their parameters came from.
 
     Intrinsics come from the robot config (scaled to the recorded image size) or else from
     CameraInfo; extrinsics from /tf_static when it links the camera's frame to the base frame.
     """
     if not streams.cameras:
-        if map_info.cameras:
+        if map_cameras:
             raise RecordingError(
                 path,
-                f"map {map_info.name!r} has cameras {[c.name for c in map_info.cameras]}, so its "
+                f"map {map_name!r} has cameras {[c.name for c in map_cameras]}, so its "
                 "nodes need images; ingest this recording without --no-images or into another map",
             )
         return [], {}
@@ -652,12 +653,18 @@ def ingest_recording(
             raise RecordingError(
                 path, f"GPS topic {topics.gps!r}: no message has a fix (of {len(streams.gps)})"
             )
-        map_info = store.get_or_create_map(
-            site, map_name, GeoOrigin(first_fix.lat_deg, first_fix.lon_deg, first_fix.alt_m), robot
+        # A new map is created only once everything is read, right before the recording's
+        # transaction, so a bad recording leaves no empty map behind.
+        map_info = _find_map(store, site, map_name, robot)
+        origin = (
+            map_info.origin
+            if map_info is not None
+            else GeoOrigin(first_fix.lat_deg, first_fix.lon_deg, first_fix.alt_m)
         )
-        plan = _plan(path, streams, topics, robot, LocalFrame(map_info.origin), options)
-        models, camera_notes = _camera_models(path, robot, streams, map_info)
-        existing = store.load_built(map_info.id)
+        plan = _plan(path, streams, topics, robot, LocalFrame(origin), options)
+        map_cameras = map_info.cameras if map_info is not None else ()
+        models, camera_notes = _camera_models(path, robot, streams, map_name, map_cameras)
+        existing = store.load_built(map_info.id) if map_info is not None else None
         built, first_new, node_indices, old_edges = _extend_map(existing, plan, robot, models)
         images = _fetch_images(recording, streams, plan, node_indices, options.workers, progress)
         summary = _summary(
@@ -675,6 +682,8 @@ def ingest_recording(
             samples=plan.samples,
             cameras=models,
         )
+    if map_info is None:
+        map_info = store.get_or_create_map(site, map_name, origin, robot)
     info = store.add_recording(map_info.id, write)
     logger.info(
         "ingested %s: %d nodes, %d images, %d samples into map %r in %.1f s",
@@ -682,6 +691,14 @@ def ingest_recording(
         time.perf_counter() - started,
     )  # fmt: skip
     return IngestResult(path, sha256, False, info.id, summary)
+
+
+def _find_map(store: Store, site: str, map_name: str, robot: RobotConfig) -> MapInfo | None:
+    """The existing map ``map_name`` (checked to be of ``site`` and ``robot``), or None."""
+    for info in store.list_maps():
+        if info.name == map_name:
+            return store.get_or_create_map(site, map_name, info.origin, robot)
+    return None
 
 
 def _summary(

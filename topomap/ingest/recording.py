@@ -181,7 +181,7 @@ class Recording:
         self.is_ros2 = self.format is not RecordingFormat.ROS1
         self._stack = ExitStack()
         self._any: AnyReader | None = None
-        self._mcap: McapReader | None = None
+        self._mcaps: list[McapReader] = []
         self._typestore: Typestore = typestore_for(Stores.ROS2_HUMBLE)
         self._connections: dict[str, list[Connection]] = {}
         self.topics: Mapping[str, TopicInfo] = {}
@@ -198,7 +198,7 @@ class Recording:
         """
         recording = cls(path)
         try:
-            if path.is_file() and path.suffix == ".mcap":
+            if recording.format is RecordingFormat.ROS2_MCAP:
                 recording._open_mcap()
             else:
                 recording._open_rosbags()
@@ -211,7 +211,8 @@ class Recording:
         return recording
 
     def _open_rosbags(self) -> None:
-        source = self.path.parent if self.path.suffix == ".db3" else self.path
+        is_db3_file = self.path.is_file() and self.path.suffix == ".db3"
+        source = self.path.parent if is_db3_file else self.path
         reader = AnyReader([source], default_typestore=self._typestore)
         self._stack.enter_context(reader)
         self._any = reader
@@ -226,37 +227,45 @@ class Recording:
         self.message_count = reader.message_count
 
     def _open_mcap(self) -> None:
-        stream: BinaryIO = self._stack.enter_context(self.path.open("rb"))
-        reader = make_reader(stream)
-        summary = reader.get_summary()
-        if summary is None:
-            raise McapError("no summary section (the file is truncated or was not closed)")
+        """Read mcap storage with the mcap library (rosbags finds no messages in some files)."""
+        files = [self.path] if self.path.is_file() else _data_files(self.path)
         types: dict[str, object] = {}
-        for schema in summary.schemas.values():
-            text = schema.data.decode("utf-8")
-            if schema.encoding == "ros2msg" and text:
-                types.update(get_types_from_msg(text, schema.name))
-            elif schema.encoding == "ros2idl" and text:
-                types.update(get_types_from_idl(text))
+        counts: dict[str, int] = {}
+        msgtypes: dict[str, str] = {}
+        starts, ends = [], []
+        for file in files:
+            stream: BinaryIO = self._stack.enter_context(file.open("rb"))
+            reader = make_reader(stream)
+            summary = reader.get_summary()
+            if summary is None:
+                raise McapError(f"{file.name} has no summary section (truncated or not closed)")
+            for schema in summary.schemas.values():
+                text = schema.data.decode("utf-8")
+                if schema.encoding == "ros2msg" and text:
+                    types.update(get_types_from_msg(text, schema.name))
+                elif schema.encoding == "ros2idl" and text:
+                    types.update(_idl_types(text))
+            channel_counts = summary.statistics.channel_message_counts if summary.statistics else {}
+            for channel in summary.channels.values():
+                channel_schema = summary.schemas.get(channel.schema_id)
+                msgtypes[channel.topic] = channel_schema.name if channel_schema else "<no schema>"
+                counts[channel.topic] = counts.get(channel.topic, 0) + channel_counts.get(
+                    channel.id, 0
+                )
+            if summary.statistics and summary.statistics.message_count:
+                starts.append(summary.statistics.message_start_time)
+                ends.append(summary.statistics.message_end_time)
+            self._mcaps.append(reader)
         if types:
             store = _get_typestore(Stores.EMPTY)
+            defaults = self._typestore.fielddefs
+            store.register({k: v for k, v in defaults.items() if k not in types})
             store.register(types)  # type: ignore[arg-type]  # Typesdict values from the parser
             self._typestore = store
-        counts = summary.statistics.channel_message_counts if summary.statistics else {}
-        topics: dict[str, TopicInfo] = {}
-        for channel in summary.channels.values():
-            channel_schema = summary.schemas.get(channel.schema_id)
-            topics[channel.topic] = TopicInfo(
-                channel.topic,
-                channel_schema.name if channel_schema else "<no schema>",
-                counts.get(channel.id, 0),
-            )
-        self.topics = dict(sorted(topics.items()))
-        if summary.statistics:
-            self.start_ns = summary.statistics.message_start_time
-            self.end_ns = summary.statistics.message_end_time
-            self.message_count = summary.statistics.message_count
-        self._mcap = reader
+        self.topics = {t: TopicInfo(t, msgtypes[t], counts[t]) for t in sorted(msgtypes)}
+        self.start_ns = min(starts, default=0)
+        self.end_ns = max(ends, default=0)
+        self.message_count = sum(counts.values())
 
     def __enter__(self) -> Self:
         return self
@@ -273,7 +282,7 @@ class Recording:
         """Close the underlying files."""
         self._stack.close()
         self._any = None
-        self._mcap = None
+        self._mcaps = []
 
     def describe_topics(self) -> str:
         """``'/a (type), /b (type)'`` for error messages."""
@@ -317,16 +326,17 @@ class Recording:
         if not wanted:
             return
         try:
-            if self._mcap is not None:
-                for schema, channel, message in self._mcap.iter_messages(
-                    topics=wanted, log_time_order=True
-                ):
-                    yield RawMessage(
-                        channel.topic,
-                        schema.name if schema else "",
-                        message.log_time,
-                        message.data,
-                    )
+            if self._mcaps:
+                for reader in self._mcaps:
+                    for schema, channel, message in reader.iter_messages(
+                        topics=wanted, log_time_order=True
+                    ):
+                        yield RawMessage(
+                            channel.topic,
+                            schema.name if schema else "",
+                            message.log_time,
+                            message.data,
+                        )
             elif self._any is not None:
                 connections = [c for t in wanted for c in self._connections[t]]
                 for connection, log_time_ns, data in self._any.messages(connections=connections):
@@ -362,6 +372,18 @@ class Recording:
                 self.path,
                 f"topic {message.topic!r}: message of {len(message.data)} bytes has no header",
             ) from err
+
+
+def _idl_types(text: str) -> dict[str, object]:
+    """Types of an IDL schema, which may hold several '=== IDL: name' sections."""
+    separator = "=" * 80 + "\n"
+    if not text.startswith(separator + "IDL: "):
+        return dict(get_types_from_idl(text))
+    types: dict[str, object] = {}
+    for section in text.split(separator)[1:]:
+        _, idl = section.split("\n", 1)
+        types.update(get_types_from_idl(idl))
+    return types
 
 
 def _describe(err: BaseException) -> str:

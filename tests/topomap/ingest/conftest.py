@@ -1,0 +1,177 @@
+"""Recordings written for the ingest tests with RecordingWriter, and where the real bags are."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from topomap.geometry.frames import quaternion_from_yaw
+from topomap.geometry.geodesy import GeoOrigin, LocalFrame
+from topomap.ingest.messages import StaticTransform
+from topomap.ingest.recording import RecordingFormat
+from topomap.ingest.writer import RecordingWriter
+from topomap.robot_config import RobotConfig, load_robot_config
+
+REPO = Path(__file__).resolve().parents[3]
+REAL_BAGS = REPO / ".." / "shared" / "data" / "real-bags"
+SIM_ROBOT = REPO / "data" / "robots" / "sim-husky.yaml"
+ORIGIN = GeoOrigin(45.5017, -73.5673, 30.0)
+START_NS = 1_700_000_000_000_000_000
+
+SUFFIX = {
+    RecordingFormat.ROS1: "run.bag",
+    RecordingFormat.ROS2_SQLITE3: "run_db3",
+    RecordingFormat.ROS2_MCAP: "run_mcap",
+}
+
+
+@pytest.fixture
+def robot() -> RobotConfig:
+    return load_robot_config(SIM_ROBOT)
+
+
+def real_bags() -> Path:
+    """The shared real recordings, or skip the test."""
+    if not REAL_BAGS.is_dir():
+        pytest.skip(f"real recordings not found at {REAL_BAGS.resolve()}")
+    return REAL_BAGS
+
+
+@dataclass(frozen=True)
+class Drive:
+    """What a synthetic drive contains."""
+
+    duration_s: float = 30.0
+    radius_m: float = 4.0
+    speed_mps: float = 1.0
+    gps_hz: float = 10.0
+    imu_hz: float = 50.0
+    camera_hz: float = 5.0
+    image_size: int = 56
+    gps_status: int = 0
+    no_fix_every: int = 0
+    """Every n-th GPS fix has status -1 (0: none)."""
+    header_offset_ns: int = 0
+    """Header stamps = log time + this."""
+    cameras: tuple[str, ...] = ("left", "front", "right")
+    with_imu: bool = True
+    with_cmd: bool = True
+    image_format: str = "rgb8; jpeg compressed bgr8"
+    """CompressedImage format string; the payload is a standard (BGR-order) JPEG."""
+    raw_encoding: str | None = None
+    """Write raw sensor_msgs/Image in this encoding (rgb8 or bgr8 pixels) instead."""
+    start_ns: int = START_NS
+    centre_offset_m: tuple[float, float] = (0.0, 0.0)
+
+
+def pose_at(t_s: float, drive: Drive) -> tuple[np.ndarray, float]:
+    """ENU position (3,) and yaw of a circle driven counter-clockwise from the origin."""
+    omega = drive.speed_mps / drive.radius_m
+    angle = omega * t_s
+    x = drive.centre_offset_m[0] + drive.radius_m * np.sin(angle)
+    y = drive.centre_offset_m[1] + drive.radius_m * (1.0 - np.cos(angle))
+    return np.array([x, y, 0.0]), angle
+
+
+def image_for(camera: str, index: int, size: int) -> np.ndarray:
+    """An RGB image (size, size, 3) whose colour depends on the camera."""
+    colour = {"left": (200, 30, 30), "front": (30, 200, 30), "right": (30, 30, 200)}[camera]
+    image = np.empty((size, size, 3), np.uint8)
+    image[:] = colour
+    cv2.putText(
+        image, str(index % 100), (4, size // 2), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255)
+    )
+    return image
+
+
+def write_drive(
+    path: Path, fmt: RecordingFormat, robot: RobotConfig, drive: Drive = Drive()
+) -> Path:
+    """Write a drive around a circle: GPS, IMU, cmd_vel, three cameras, CameraInfo, tf_static."""
+    frame = LocalFrame(ORIGIN)
+    with RecordingWriter(path, fmt) as writer:
+        transforms = [
+            StaticTransform(robot.base_frame, f"{spec.name}_optical", spec.T_base_camera)
+            for spec in robot.cameras
+        ]
+        writer.write_tf_static(drive.start_ns, transforms)
+        events: list[tuple[int, str, int]] = []
+        for kind, hz in (("gps", drive.gps_hz), ("imu", drive.imu_hz), ("cam", drive.camera_hz)):
+            if kind == "imu" and not drive.with_imu:
+                continue
+            n = int(drive.duration_s * hz)
+            events += [(drive.start_ns + round(i * 1e9 / hz), kind, i) for i in range(n)]
+        events.sort()
+        for log_ns, kind, i in events:
+            t_s = (log_ns - drive.start_ns) / 1e9
+            stamp = log_ns + drive.header_offset_ns
+            position, yaw = pose_at(t_s, drive)
+            if kind == "gps":
+                antenna = position + robot.gps_antenna_m
+                lat, lon, alt = frame.to_wgs84(antenna[None])
+                status = drive.gps_status
+                if drive.no_fix_every and i % drive.no_fix_every == 0:
+                    status = -1
+                writer.write_gps_fix(
+                    robot.topics.gps or "/gps/fix",
+                    stamp,
+                    lat_deg=float(lat[0]),
+                    lon_deg=float(lon[0]),
+                    alt_m=float(alt[0]),
+                    status=status,
+                    log_time_ns=log_ns,
+                )
+            elif kind == "imu":
+                writer.write_imu(
+                    robot.topics.imu or "/imu/data",
+                    stamp,
+                    quaternion_from_yaw(yaw),
+                    angular_velocity_radps=(0.0, 0.0, drive.speed_mps / drive.radius_m),
+                    log_time_ns=log_ns,
+                )
+            else:
+                if drive.with_cmd:
+                    writer.write_twist(
+                        robot.topics.cmd or "/cmd_vel",
+                        log_ns,
+                        drive.speed_mps,
+                        drive.speed_mps / drive.radius_m,
+                    )
+                for spec in robot.cameras:
+                    if spec.name not in drive.cameras:
+                        continue
+                    pixels = image_for(spec.name, i, drive.image_size)
+                    if drive.raw_encoding is not None:
+                        raw = pixels[..., ::-1] if drive.raw_encoding == "bgr8" else pixels
+                        writer.write_image(
+                            spec.topic,
+                            stamp,
+                            np.ascontiguousarray(raw),
+                            drive.raw_encoding,
+                            frame_id=f"{spec.name}_optical",
+                            log_time_ns=log_ns,
+                        )
+                    else:
+                        ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(pixels, cv2.COLOR_RGB2BGR))
+                        assert ok
+                        writer.write_compressed_image(
+                            spec.topic,
+                            stamp,
+                            jpeg.tobytes(),
+                            drive.image_format,
+                            frame_id=f"{spec.name}_optical",
+                            log_time_ns=log_ns,
+                        )
+                    if i == 0 and spec.info_topic is not None:
+                        writer.write_camera_info(
+                            spec.info_topic,
+                            stamp,
+                            spec.model(),
+                            frame_id=f"{spec.name}_optical",
+                            log_time_ns=log_ns,
+                        )
+    return path
