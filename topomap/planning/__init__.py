@@ -1,1 +1,53 @@
-"""Planning on the topological map: heuristics, A* and the explorer's decisions."""
+"""Planning for the explorer: frontier costs, A* on traversable edges, explore decisions."""
+
+from topomap.planning.astar import (
+    Adjacency,
+    Path,
+    build_adjacency,
+    map_adjacency,
+    plan_path,
+    traversable_edges,
+)
+from topomap.planning.explore import (
+    Decision,
+    Event,
+    ExploreConfig,
+    check_waypoint,
+    mark_untraversable,
+    nearest_visited_node,
+    plan_next,
+    reachable_frontiers,
+    select_frontier,
+    zone_nodes,
+)
+from topomap.planning.heuristic import (
+    Selection,
+    euclidean_distances_m,
+    kinematic_times_s,
+    selection_costs,
+    turn_angles_rad,
+)
+
+__all__ = [
+    "Adjacency",
+    "Decision",
+    "Event",
+    "ExploreConfig",
+    "Path",
+    "Selection",
+    "build_adjacency",
+    "check_waypoint",
+    "euclidean_distances_m",
+    "kinematic_times_s",
+    "map_adjacency",
+    "mark_untraversable",
+    "nearest_visited_node",
+    "plan_next",
+    "plan_path",
+    "reachable_frontiers",
+    "select_frontier",
+    "selection_costs",
+    "traversable_edges",
+    "turn_angles_rad",
+    "zone_nodes",
+]

@@ -1,0 +1,115 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibility
+from topomap.planning.astar import build_adjacency, map_adjacency, plan_path, traversable_edges
+
+
+def _random_graph(seed: int, n: int, p: float) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    positions = rng.uniform(0, 10, (n, 3))
+    pairs = np.array([(a, b) for a in range(n) for b in range(a + 1, n)], dtype=np.int64)
+    keep = rng.uniform(size=len(pairs)) < p if len(pairs) else np.zeros(0, bool)
+    return positions, pairs[keep].reshape(-1, 2)
+
+
+def _dijkstra_lengths(positions: np.ndarray, edges: np.ndarray, start: int) -> np.ndarray:
+    n = len(positions)
+    w = np.linalg.norm(positions[edges[:, 0]] - positions[edges[:, 1]], axis=1)
+    graph = csr_matrix((w, (edges[:, 0], edges[:, 1])), shape=(n, n))
+    return np.asarray(dijkstra(graph, directed=False, indices=start))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(0, 2**31),
+    n=st.integers(2, 30),
+    p=st.floats(0.05, 0.6),
+    data=st.data(),
+)
+def test_astar_length_equals_dijkstra_on_random_graphs(
+    seed: int, n: int, p: float, data: st.DataObject
+) -> None:
+    positions, edges = _random_graph(seed, n, p)
+    start = data.draw(st.integers(0, n - 1))
+    goal = data.draw(st.integers(0, n - 1))
+    adjacency = build_adjacency(positions, edges)
+    path = plan_path(adjacency, start, goal)
+    expected = _dijkstra_lengths(positions, edges, start)[goal]
+    if not np.isfinite(expected):
+        assert path is None
+        return
+    assert path is not None
+    assert path.length_m == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    assert path.nodes[0] == start and path.nodes[-1] == goal
+    # The path walks real edges and its length is the sum of theirs.
+    walked = edges[path.edges]
+    for (u, v), (a, b) in zip(
+        zip(path.nodes[:-1], path.nodes[1:], strict=True), walked, strict=True
+    ):
+        assert {int(u), int(v)} == {int(a), int(b)}
+    lengths = np.linalg.norm(positions[walked[:, 0]] - positions[walked[:, 1]], axis=1)
+    assert lengths.sum() == pytest.approx(path.length_m)
+
+
+def _line_map(states: list[Traversability], kinds: list[EdgeKind]) -> TopoMap:
+    n = len(states) + 1
+    positions = np.stack([np.arange(n, dtype=float), np.zeros(n), np.zeros(n)], axis=1)
+    return TopoMap(
+        positions=positions,
+        orientations=np.tile([0.0, 0, 0, 1], (n, 1)),
+        node_kinds=np.full(n, NodeKind.VISITED.code, np.int8),
+        stamps_ns=np.arange(n, dtype=np.int64),
+        edges=np.stack([np.arange(n - 1), np.arange(1, n)], axis=1),
+        edge_kinds=np.array([k.code for k in kinds], np.int8),
+        edge_states=np.array([s.code for s in states], np.int8),
+        edge_visibility=np.full(n - 1, Visibility.NONE.code, np.int8),
+    )
+
+
+def test_unknown_edges_are_never_walked() -> None:
+    topo = _line_map(
+        [Traversability.TRAVERSABLE, Traversability.UNKNOWN],
+        [EdgeKind.NEIGHBOUR, EdgeKind.NEIGHBOUR],
+    )
+    assert traversable_edges(topo).tolist() == [True, False]
+    adjacency = map_adjacency(topo)
+    assert plan_path(adjacency, 0, 1) is not None
+    assert plan_path(adjacency, 0, 2) is None
+
+
+def test_driven_edges_count_unless_marked_untraversable() -> None:
+    topo = _line_map(
+        [Traversability.TRAVERSABLE, Traversability.UNTRAVERSABLE, Traversability.UNKNOWN],
+        [EdgeKind.DRIVEN, EdgeKind.DRIVEN, EdgeKind.DRIVEN],
+    )
+    assert traversable_edges(topo).tolist() == [True, False, True]
+
+
+def test_path_avoids_nodes_outside_allowed_set() -> None:
+    # Square 0-1-2 with a shortcut 0-3-2 through a node that is not allowed.
+    positions = np.array([[0, 0, 0], [0, 2, 0], [2, 2, 0], [1, 1, 0]], dtype=float)
+    edges = np.array([[0, 1], [1, 2], [0, 3], [2, 3]])
+    allowed = np.array([True, True, True, False])
+    free = plan_path(build_adjacency(positions, edges), 0, 2)
+    fenced = plan_path(build_adjacency(positions, edges, allowed_nodes=allowed), 0, 2)
+    assert free is not None and free.nodes.tolist() == [0, 3, 2]
+    assert fenced is not None and fenced.nodes.tolist() == [0, 1, 2]
+
+
+def test_start_equal_goal_is_an_empty_path() -> None:
+    adjacency = build_adjacency(np.zeros((1, 3)), np.zeros((0, 2), np.int64))
+    path = plan_path(adjacency, 0, 0)
+    assert path is not None and path.nodes.tolist() == [0] and path.length_m == 0.0
+
+
+def test_bad_node_index_names_the_range() -> None:
+    adjacency = build_adjacency(np.zeros((2, 3)), np.array([[0, 1]]))
+    with pytest.raises(ValueError, match=r"nodes 0\.\.1"):
+        plan_path(adjacency, 0, 5)

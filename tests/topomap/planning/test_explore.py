@@ -1,0 +1,161 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from topomap.config import FrontierConfig, MapConfig
+from topomap.errors import ConfigError
+from topomap.graph import MapBuilder
+from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.planning.explore import (
+    Event,
+    ExploreConfig,
+    check_waypoint,
+    mark_untraversable,
+    plan_next,
+    select_frontier,
+    zone_nodes,
+)
+from topomap.planning.heuristic import Selection
+
+FRONTIERS = FrontierConfig(cell_size_m=2.0, zone_cells=10)
+_T = Traversability.TRAVERSABLE.code
+
+
+def _map(xy: list[tuple[float, float]]) -> TopoMap:
+    """Visited nodes driven in order, frontiers added, every frontier edge predicted traversable."""
+    builder = MapBuilder(MapConfig(), cameras=(), frontiers=FRONTIERS)
+    for k, (x, y) in enumerate(xy):
+        builder.add_node(np.array([x, y, 0.0]), np.array([0.0, 0, 0, 1]), k)
+    builder.update_frontiers()
+    topo = builder.snapshot().topo
+    states = topo.edge_states.copy()
+    states[topo.edge_kinds == EdgeKind.FRONTIER.code] = _T
+    return topo.with_edge_states(states)
+
+
+def _points(xy: list[tuple[float, float]]) -> TopoMap:
+    n = len(xy)
+    return TopoMap(
+        positions=np.array([(x, y, 0.0) for x, y in xy]),
+        orientations=np.tile([0.0, 0, 0, 1], (n, 1)),
+        node_kinds=np.ones(n, np.int8),
+        stamps_ns=np.full(n, -1, np.int64),
+        edges=np.zeros((0, 2), np.int64),
+        edge_kinds=np.zeros(0, np.int8),
+        edge_states=np.zeros(0, np.int8),
+        edge_visibility=np.zeros(0, np.int8),
+    )
+
+
+def test_selection_on_hand_cases() -> None:
+    # Robot at the origin facing east. Ahead 3 m, behind 1.5 m, left 2 m.
+    topo = _points([(3.0, 0.0), (-1.5, 0.0), (0.0, 2.0)])
+    candidates = np.arange(3)
+    here = np.zeros(2)
+    # Turning at 1 rad/s: 3.0 s ahead, pi + 1.5 = 4.6 s behind, pi/2 + 2 = 3.6 s left.
+    assert select_frontier(topo, candidates, here, 0.0, ExploreConfig(max_turn_radps=1.0)) == 0
+    # Turning at 10 rad/s: 3.0, 1.8, 2.2 s: behind wins.
+    assert select_frontier(topo, candidates, here, 0.0, ExploreConfig(max_turn_radps=10.0)) == 1
+    # Straight-line distance ignores the heading: behind is nearest.
+    euclidean = ExploreConfig(selection=Selection.EUCLIDEAN)
+    assert select_frontier(topo, candidates, here, 0.0, euclidean) == 1
+    # Facing north, the left one is now ahead: 2 s.
+    assert select_frontier(topo, candidates, here, np.pi / 2, ExploreConfig()) == 2
+    # Only candidates count.
+    assert select_frontier(topo, np.array([0, 2]), here, np.pi, ExploreConfig()) == 2
+    assert select_frontier(topo, np.zeros(0, np.int64), here, 0.0, ExploreConfig()) is None
+
+
+def test_ties_go_to_the_lowest_index() -> None:
+    topo = _map([(0.0, 0.0)])
+    frontier = np.flatnonzero(topo.frontier_mask)
+    chosen = select_frontier(
+        topo,
+        frontier[::-1],
+        np.array([0.0, 0.0]),
+        0.0,
+        ExploreConfig(selection=Selection.EUCLIDEAN),
+    )
+    distances = np.linalg.norm(topo.positions[frontier, :2], axis=1)
+    assert chosen == int(frontier[np.isclose(distances, distances.min())][0])
+
+
+def test_plan_returns_only_the_first_waypoint_toward_the_frontier() -> None:
+    topo = _map([(float(x), 0.0) for x in range(5)])
+    decision = plan_next(topo, FRONTIERS, 0, np.array([0.0, 0.0]), np.pi, ExploreConfig())
+    assert not decision.is_done
+    assert decision.path is not None and decision.waypoint == int(decision.path.nodes[1])
+    assert decision.edge == int(decision.path.edges[0])
+    a, b = topo.edges[decision.edge]
+    assert {int(a), int(b)} == {0, decision.waypoint}
+
+
+def test_unknown_frontier_edges_make_frontiers_unreachable() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)])
+    states = topo.edge_states.copy()
+    states[topo.edge_kinds == EdgeKind.FRONTIER.code] = Traversability.UNKNOWN.code
+    decision = plan_next(
+        topo.with_edge_states(states), FRONTIERS, 1, np.array([1.0, 0]), 0.0, ExploreConfig()
+    )
+    assert decision.is_done and len(decision.active) > 0 and len(decision.candidates) == 0
+
+
+def test_timeout_marks_the_edge_and_the_replan_avoids_it() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)])
+    config = ExploreConfig(goal_timeout_s=10.0)
+    first = plan_next(topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config)
+    assert first.edge is not None and first.waypoint is not None
+    waypoint_xy = topo.positions[first.waypoint, :2]
+    assert check_waypoint(np.array([1.0, 0.0]), waypoint_xy, 5.0, config) is None
+    event = check_waypoint(np.array([1.0, 0.0]), waypoint_xy, 10.5, config)
+    assert event is Event.GOAL_TIMEOUT
+    marked = topo.with_edge_states(mark_untraversable(topo.edge_states, first.edge))
+    assert marked.edge_states[first.edge] == Traversability.UNTRAVERSABLE.code
+    second = plan_next(marked, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config)
+    assert second.edge is not None and second.edge != first.edge
+    assert second.path is not None and first.edge not in second.path.edges.tolist()
+
+
+def test_arrival_within_radius() -> None:
+    config = ExploreConfig(arrival_radius_m=0.5)
+    assert check_waypoint(np.zeros(2), np.array([0.3, 0.3]), 0.0, config) is Event.ARRIVED
+    assert check_waypoint(np.zeros(2), np.array([0.4, 0.4]), 0.0, config) is None
+
+
+def test_every_frontier_blocked_means_done() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)])
+    states = topo.edge_states.copy()
+    for edge in np.flatnonzero(topo.edge_kinds == EdgeKind.FRONTIER.code):
+        states = mark_untraversable(states, int(edge))
+    decision = plan_next(
+        topo.with_edge_states(states), FRONTIERS, 0, np.zeros(2), 0.0, ExploreConfig()
+    )
+    assert decision.is_done and decision.path is None and decision.waypoint is None
+
+
+def test_paths_never_leave_the_zone() -> None:
+    # Zone of 4 x 4 cells of 2 m around (0, 0): x, y in [-4, 4). A detour leaves it.
+    frontiers = FrontierConfig(cell_size_m=2.0, zone_cells=4)
+    builder = MapBuilder(MapConfig(), cameras=(), frontiers=frontiers)
+    route = [(0.0, 0.0), (1.0, 0.0), (2.0, 0.0), (3.0, 0.0), (3.5, 1.0), (4.5, 1.5), (3.5, 2.5)]
+    for k, (x, y) in enumerate(route):
+        builder.add_node(np.array([x, y, 0.0]), np.array([0.0, 0, 0, 1]), k)
+    builder.update_frontiers()
+    topo = builder.snapshot().topo
+    states = topo.edge_states.copy()
+    states[topo.edge_kinds == EdgeKind.FRONTIER.code] = _T
+    topo = topo.with_edge_states(states)
+    inside = zone_nodes(topo, frontiers)
+    assert not inside[5]
+    for start in (0, 3):
+        decision = plan_next(
+            topo, frontiers, start, topo.positions[start, :2], 0.0, ExploreConfig()
+        )
+        assert decision.path is not None
+        assert inside[decision.path.nodes].all()
+
+
+def test_config_rejects_non_positive_values() -> None:
+    with pytest.raises(ConfigError, match=r"goal_timeout_s=0"):
+        ExploreConfig(goal_timeout_s=0)

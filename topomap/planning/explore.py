@@ -1,0 +1,214 @@
+"""The explorer's decisions as pure step functions: pick a frontier, plan, first waypoint, events.
+
+The loop in ``robot.explorer`` calls these at 5 Hz and does all I/O; nothing here keeps time or
+state. One decision (paper Sec. III-D):
+
+1. the active frontier nodes (:func:`topomap.frontiers.active_frontier_nodes`, zone only) that
+   the robot can reach over traversable edges (:func:`topomap.planning.astar.traversable_edges`)
+   without leaving the zone are the candidates;
+2. the candidate with the least turn-then-drive time from the robot's pose is selected
+   (:class:`Selection.EUCLIDEAN` ranks by distance instead, for comparison);
+3. A* gives the path, and only its first waypoint goes to the goal controller. On arrival the
+   explorer replans; on a goal timeout or an intervention the edge toward the waypoint is marked
+   untraversable (:func:`mark_untraversable`) and the explorer replans;
+4. when no candidate is left the run is done.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+
+from topomap.config import FrontierConfig
+from topomap.errors import ConfigError
+from topomap.frontiers import GridExtent, active_frontier_nodes, map_grid
+from topomap.model import TopoMap, Traversability
+from topomap.planning.astar import Adjacency, Path, map_adjacency, plan_path
+from topomap.planning.heuristic import Selection, selection_costs
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
+CodeArray = npt.NDArray[np.int8]
+
+
+@dataclass(frozen=True, slots=True)
+class ExploreConfig:
+    """How the explorer chooses and pursues frontiers."""
+
+    selection: Selection = Selection.KINEMATIC
+    """Frontier ranking: the paper's turn-then-drive time, or straight-line distance."""
+    max_speed_mps: float = 1.0
+    """Top speed used by the kinematic cost (the robot config's v_max)."""
+    max_turn_radps: float = 1.0
+    """Top turn rate used by the kinematic cost (the robot config's omega_max)."""
+    arrival_radius_m: float = 0.5
+    """A waypoint is reached when the robot is this close to it (horizontally)."""
+    goal_timeout_s: float = 30.0
+    """A waypoint not reached after this long marks its edge untraversable (π_θ gave up)."""
+
+    def __post_init__(self) -> None:
+        for name in ("max_speed_mps", "max_turn_radps", "arrival_radius_m", "goal_timeout_s"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"ExploreConfig.{name}={value!r} must be a positive number")
+
+
+class Event(Enum):
+    """What happened to the current waypoint; each one triggers a replan."""
+
+    ARRIVED = "arrived"
+    GOAL_TIMEOUT = "goal_timeout"
+    """The goal controller did not reach the waypoint in time: the edge is untraversable."""
+    INTERVENTION = "intervention"
+    """A human (or the simulator's supervisor) stopped the robot: the edge is untraversable."""
+
+
+@dataclass(frozen=True, slots=True)
+class Decision:
+    """The outcome of one planning step."""
+
+    frontier: int | None
+    """The selected frontier node; None when no reachable frontier is left (done)."""
+    path: Path | None
+    """The A* path from the start node to the frontier."""
+    candidates: IndexArray
+    """(c,) reachable active frontier nodes that were ranked."""
+    active: IndexArray
+    """(f,) all active frontier nodes in the zone, reachable or not."""
+
+    @property
+    def is_done(self) -> bool:
+        """No reachable frontier is left in the zone: exploration ends."""
+        return self.frontier is None
+
+    @property
+    def waypoint(self) -> int | None:
+        """The first node after the start on the path (the only one sent to π_θ)."""
+        if self.path is None or len(self.path.nodes) < 2:
+            return None
+        return int(self.path.nodes[1])
+
+    @property
+    def edge(self) -> int | None:
+        """The map edge from the start node to :attr:`waypoint`."""
+        if self.path is None or len(self.path.edges) == 0:
+            return None
+        return int(self.path.edges[0])
+
+
+def zone_nodes(topo: TopoMap, frontiers: FrontierConfig) -> BoolArray:
+    """(N,) True for nodes inside the R x R zone around the first visited node."""
+    grid = map_grid(topo, frontiers, GridExtent.ZONE)
+    if grid is None:
+        return np.zeros(topo.num_nodes, dtype=bool)
+    inside: BoolArray = grid.contains(grid.cells_of(topo.positions))
+    return inside
+
+
+def reachable_frontiers(
+    topo: TopoMap, adjacency: Adjacency, start: int, frontiers: FrontierConfig
+) -> tuple[IndexArray, IndexArray]:
+    """Active frontier nodes (f,) in the zone, and those (c,) connected to ``start``."""
+    active = active_frontier_nodes(topo, frontiers, GridExtent.ZONE)
+    if len(active) == 0:
+        return active, active
+    labels = adjacency.components()
+    reachable: IndexArray = active[labels[active] == labels[start]]
+    return active, reachable
+
+
+def select_frontier(
+    topo: TopoMap,
+    candidates: IndexArray,
+    xy_m: FloatArray,
+    yaw_rad: float,
+    config: ExploreConfig,
+) -> int | None:
+    """The candidate node with the least cost under ``config.selection``; ties -> lowest index.
+
+    Args:
+        topo: the map.
+        candidates: (c,) frontier node indices.
+        xy_m: (2,) robot position, map frame.
+        yaw_rad: robot heading.
+        config: selection and the kinematic limits.
+    """
+    if len(candidates) == 0:
+        return None
+    order = np.sort(np.asarray(candidates, dtype=np.int64))
+    costs = selection_costs(
+        config.selection,
+        xy_m,
+        yaw_rad,
+        topo.positions[order],
+        config.max_speed_mps,
+        config.max_turn_radps,
+    )
+    return int(order[int(np.argmin(costs))])
+
+
+def nearest_visited_node(topo: TopoMap, xy_m: FloatArray) -> int | None:
+    """The visited node horizontally nearest to ``xy_m`` (2,); None in an empty map."""
+    visited = np.flatnonzero(topo.visited_mask)
+    if len(visited) == 0:
+        return None
+    d = np.linalg.norm(topo.positions[visited, :2] - np.asarray(xy_m)[:2], axis=1)
+    return int(visited[int(np.argmin(d))])
+
+
+def plan_next(
+    topo: TopoMap,
+    frontiers: FrontierConfig,
+    start: int,
+    xy_m: FloatArray,
+    yaw_rad: float,
+    config: ExploreConfig,
+) -> Decision:
+    """Select the frontier and plan to it from node ``start`` with the robot at (xy, yaw).
+
+    The path never leaves the zone: nodes outside it are dropped from the planning graph.
+    """
+    allowed = zone_nodes(topo, frontiers)
+    allowed[start] = True
+    adjacency = map_adjacency(topo, allowed)
+    active, candidates = reachable_frontiers(topo, adjacency, start, frontiers)
+    frontier = select_frontier(topo, candidates, xy_m, yaw_rad, config)
+    if frontier is None:
+        logger.debug(
+            "no reachable frontier: %d active, none connected to node %d", len(active), start
+        )
+        return Decision(None, None, candidates, active)
+    path = plan_path(adjacency, start, frontier)
+    if path is None:  # connected components said reachable; A* must agree
+        raise RuntimeError(f"A* found no path from {start} to connected frontier {frontier}")
+    return Decision(frontier, path, candidates, active)
+
+
+def check_waypoint(
+    xy_m: FloatArray,
+    waypoint_xy_m: FloatArray,
+    elapsed_s: float,
+    config: ExploreConfig,
+) -> Event | None:
+    """ARRIVED within the arrival radius, GOAL_TIMEOUT past the timeout, else None (driving)."""
+    distance = float(np.hypot(*(np.asarray(waypoint_xy_m)[:2] - np.asarray(xy_m)[:2])))
+    if distance <= config.arrival_radius_m:
+        return Event.ARRIVED
+    if elapsed_s > config.goal_timeout_s:
+        return Event.GOAL_TIMEOUT
+    return None
+
+
+def mark_untraversable(states: CodeArray, edge: int) -> CodeArray:
+    """A copy of edge ``states`` (E,) with ``edge`` UNTRAVERSABLE (a runtime mark)."""
+    out: CodeArray = np.array(states, dtype=np.int8, copy=True)
+    out[edge] = Traversability.UNTRAVERSABLE.code
+    return out
