@@ -1,0 +1,1 @@
+"""The labeling app's panels: edge view (panoramas, buttons), map view, queue controls."""

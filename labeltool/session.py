@@ -1,0 +1,302 @@
+"""Per-client labeling state (current edge, annotator, undo history) and edge leases."""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import numpy.typing as npt
+
+from topomap.model import TopoMap, Traversability
+from topomap.queue import QueueKind, probability_array, rank_edges, vote_counts
+from topomap.store.records import LabelRecord, MapInfo
+from topomap.store.store import ORACLE_ANNOTATOR, Store
+
+logger = logging.getLogger(__name__)
+
+DEFAULT_LEASE_S = 300.0
+"""How long an edge stays reserved for the annotator it was offered to."""
+
+
+class LeaseBook:
+    """Edge leases among the clients of this server: one annotator per edge until it expires.
+
+    Thread-safe (viser callbacks run on a thread pool). Leases are kept in this process, so two
+    labeling servers on one database do not see each other's leases; they still never lose or
+    mix labels, which the store keeps per annotator.
+    """
+
+    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._held: dict[tuple[int, int], tuple[str, float]] = {}
+        """(map id, edge index) -> (holder, expiry in clock seconds)."""
+
+    def acquire(
+        self, map_id: int, candidates: Sequence[int], holder: str, duration_s: float
+    ) -> int | None:
+        """Lease the first candidate no one else holds (renewing one's own); None if none."""
+        now = self._clock()
+        with self._lock:
+            for edge in candidates:
+                key = (map_id, int(edge))
+                held = self._held.get(key)
+                if held is None or held[0] == holder or held[1] <= now:
+                    self._held[key] = (holder, now + duration_s)
+                    return int(edge)
+        return None
+
+    def release(self, map_id: int, edge: int, holder: str) -> None:
+        """Give back ``holder``'s lease of an edge (no-op if someone else holds it)."""
+        with self._lock:
+            key = (map_id, int(edge))
+            held = self._held.get(key)
+            if held is not None and held[0] == holder:
+                del self._held[key]
+
+    def holder(self, map_id: int, edge: int) -> str | None:
+        """Who holds a live lease of the edge."""
+        with self._lock:
+            held = self._held.get((map_id, int(edge)))
+        return held[0] if held is not None and held[1] > self._clock() else None
+
+
+@dataclass(frozen=True, slots=True)
+class MapContext:
+    """A map loaded for labeling, shared read-only by all clients."""
+
+    info: MapInfo
+    topo: TopoMap
+    """As built; label states are read from the store when needed."""
+
+
+@dataclass(frozen=True, slots=True)
+class Status:
+    """What the status line shows."""
+
+    remaining: int
+    """Edges left in the annotator's queue (including the current one)."""
+    labelled_today: int
+    """Labels by anyone on this map since local midnight."""
+    rate_per_h: float
+    """This client's labels per hour since it connected."""
+    by_annotator: int
+    """Standing labels by this annotator on this map."""
+
+    def describe(self) -> str:
+        """One line, as shown in the app."""
+        return (
+            f"{self.remaining} left in queue · {self.labelled_today} labelled today · "
+            f"{self.rate_per_h:.0f}/h · {self.by_annotator} by you"
+        )
+
+
+@dataclass(slots=True)
+class ClientSession:
+    """One browser tab's labeling state. Mutable; touched only under its own lock."""
+
+    client_id: int
+    annotator: str
+    context: MapContext
+    queue: QueueKind = QueueKind.FRONTIER
+    model: str | None = None
+    """Model whose predictions drive the uncertain and disagreement queues."""
+    current_edge: int | None = None
+    history: list[tuple[int, int]] = field(default_factory=list)
+    """(label id, edge index) of this session's labels, newest last, for undo."""
+    skipped: set[int] = field(default_factory=set)
+    remaining: int = 0
+    """Length of the queue when the current edge was chosen."""
+    is_authorized: bool = False
+    started_s: float = field(default_factory=time.monotonic)
+    lock: threading.Lock = field(default_factory=threading.Lock)
+
+
+def read_predictions(store: Store, map_id: int, model: str) -> dict[int, float]:
+    """Edge index -> probability traversable of ``model`` on the map (empty if none stored)."""
+    reader = getattr(store, "edge_predictions", None)
+    if reader is None:  # Store.edge_predictions has not landed in this store version
+        logger.warning("store %s cannot read edge predictions yet", store.url)
+        return {}
+    found: dict[int, float] = reader(map_id, model)
+    return found
+
+
+class Labeler:
+    """The labeling workflow over a store: offer an edge, store a label, undo, skip.
+
+    Every method is one short sequence of store transactions, safe to call from viser's
+    callback threads; each client's state is guarded by its session's lock.
+    """
+
+    def __init__(self, store: Store, leases: LeaseBook, lease_s: float = DEFAULT_LEASE_S) -> None:
+        self.store = store
+        self.leases = leases
+        self.lease_s = lease_s
+
+    def candidates(self, session: ClientSession) -> npt.NDArray[np.int64]:
+        """(K,) edge indices of the session's queue, best first (the queue's own order)."""
+        topo = session.context.topo
+        map_id = session.context.info.id
+        labels = self.store.labels(map_id)
+        triples = [
+            (s.edge_index, s.annotator, s.state) for s in labels if s.annotator != ORACLE_ANNOTATOR
+        ]
+        n = topo.num_edges
+        labelled = np.zeros(n, bool)
+        labelled[[e for e, _, _ in triples]] = True
+        votes = vote_counts(triples, n)
+        probabilities = (
+            probability_array(read_predictions(self.store, map_id, session.model), n)
+            if session.model
+            else None
+        )
+        ranked = rank_edges(
+            topo, session.queue, labelled=labelled, probabilities=probabilities, votes=votes
+        )
+        if session.skipped:
+            ranked = ranked[~np.isin(ranked, list(session.skipped))]
+        return ranked
+
+    def next_edge(self, session: ClientSession) -> int | None:
+        """Lease and return the session's next edge (None when its queue is empty)."""
+        with session.lock:
+            return self._next_locked(session)
+
+    def _next_locked(self, session: ClientSession) -> int | None:
+        map_id = session.context.info.id
+        if session.current_edge is not None:
+            self.leases.release(map_id, session.current_edge, session.annotator)
+        ranked = self.candidates(session)
+        session.remaining = len(ranked)
+        edge = self.leases.acquire(
+            map_id, [int(e) for e in ranked], session.annotator, self.lease_s
+        )
+        session.current_edge = edge
+        logger.debug("client %d (%s): edge %s", session.client_id, session.annotator, edge)
+        return edge
+
+    def open_edge(self, session: ClientSession, edge: int) -> bool:
+        """Make ``edge`` current (from a map click) if no one else holds it."""
+        with session.lock:
+            map_id = session.context.info.id
+            got = self.leases.acquire(map_id, [edge], session.annotator, self.lease_s)
+            if got is None:
+                return False
+            if session.current_edge is not None and session.current_edge != edge:
+                self.leases.release(map_id, session.current_edge, session.annotator)
+            session.current_edge = edge
+            return True
+
+    def submit(
+        self, session: ClientSession, state: Traversability, comment: str = ""
+    ) -> tuple[int, int | None] | None:
+        """Store a label for the current edge, then lease the next one.
+
+        The label is committed before this returns, so anything acknowledged to the user is
+        in the store.
+
+        Returns:
+            (label id, next edge or None), or None when there was no current edge.
+        """
+        with session.lock:
+            edge = session.current_edge
+            if edge is None:
+                return None
+            map_id = session.context.info.id
+            (label_id,) = self.store.add_labels(
+                map_id, [LabelRecord(edge, state, session.annotator, comment)]
+            )
+            session.history.append((label_id, edge))
+            logger.info(
+                "label %d: edge %d %s by %s", label_id, edge, state.value, session.annotator
+            )
+            return label_id, self._next_locked(session)
+
+    def skip(self, session: ClientSession) -> int | None:
+        """Put the current edge aside for this session and move on."""
+        with session.lock:
+            if session.current_edge is not None:
+                session.skipped.add(session.current_edge)
+            return self._next_locked(session)
+
+    def undo(self, session: ClientSession) -> int | None:
+        """Retract this session's latest label and reopen its edge; None if nothing to undo."""
+        with session.lock:
+            if not session.history:
+                return None
+            label_id, edge = session.history.pop()
+            self.store.retract_label(label_id)
+            map_id = session.context.info.id
+            if session.current_edge is not None and session.current_edge != edge:
+                self.leases.release(map_id, session.current_edge, session.annotator)
+            self.leases.acquire(map_id, [edge], session.annotator, self.lease_s)
+            session.current_edge = edge
+            logger.info("retracted label %d on edge %d", label_id, edge)
+            return edge
+
+    def release(self, session: ClientSession) -> None:
+        """Give back the session's lease (client disconnected)."""
+        with session.lock:
+            if session.current_edge is not None:
+                self.leases.release(
+                    session.context.info.id, session.current_edge, session.annotator
+                )
+                session.current_edge = None
+
+    def status(self, session: ClientSession) -> Status:
+        """Counts for the status line (queue length as of the last edge chosen)."""
+        labels = self.store.labels(session.context.info.id)
+        midnight_ns = int(time.mktime((*time.localtime()[:3], 0, 0, 0, 0, 0, -1)) * 1_000_000_000)
+        today = sum(1 for s in labels if s.created_ns >= midnight_ns)
+        latest = {(s.edge_index, s.annotator) for s in labels if s.annotator == session.annotator}
+        hours = max((time.monotonic() - session.started_s) / 3600.0, 1e-9)
+        return Status(
+            remaining=session.remaining,
+            labelled_today=today,
+            rate_per_h=len(session.history) / hours if session.history else 0.0,
+            by_annotator=len(latest),
+        )
+
+
+class SessionBook:
+    """Client id -> :class:`ClientSession`, for one server."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._sessions: dict[int, ClientSession] = {}
+
+    def add(self, session: ClientSession) -> None:
+        """Register a newly connected client's session."""
+        with self._lock:
+            self._sessions[session.client_id] = session
+
+    def get(self, client_id: int) -> ClientSession | None:
+        """The client's session, if it is connected."""
+        with self._lock:
+            return self._sessions.get(client_id)
+
+    def pop(self, client_id: int) -> ClientSession | None:
+        """Forget a disconnected client."""
+        with self._lock:
+            return self._sessions.pop(client_id, None)
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self._sessions)
+
+
+__all__ = [
+    "DEFAULT_LEASE_S",
+    "ClientSession",
+    "Labeler",
+    "LeaseBook",
+    "MapContext",
+    "SessionBook",
+    "Status",
+    "read_predictions",
+]
