@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components
+from scipy.sparse.csgraph import connected_components, dijkstra
 
 from topomap.model import EdgeKind, TopoMap, Traversability
 
@@ -57,6 +57,8 @@ class Adjacency:
     """(2M,) the map edge of each directed entry."""
     positions_m: FloatArray
     """(N, 3) node positions, for the A* heuristic."""
+    rows: tuple[list[int], list[int], list[float]]
+    """``indptr``, ``indices`` and ``weights_m`` as Python lists, for the search loop."""
 
     @property
     def num_nodes(self) -> int:
@@ -107,6 +109,11 @@ def build_adjacency(
         weights_m=np.concatenate([length, length])[order],
         edge_ids=np.concatenate([ids, ids])[order],
         positions_m=positions,
+        rows=(
+            indptr.tolist(),
+            dst[order].tolist(),
+            np.concatenate([length, length])[order].tolist(),
+        ),
     )
 
 
@@ -126,22 +133,75 @@ class Path:
     length_m: float
 
 
-def plan_path(adjacency: Adjacency, start: int, goal: int) -> Path | None:
+@dataclass(frozen=True, slots=True)
+class Landmarks:
+    """Graph distances from a few landmark nodes, for the ALT lower bound of A*.
+
+    ALT: A*, landmarks, triangle inequality: ``|d(L, goal) - d(L, v)| <= d(v, goal)`` for
+    every landmark L.
+
+    Computed once per planning graph with :func:`choose_landmarks`; worth it for many queries
+    on a large, unchanging graph.
+    """
+
+    nodes: IndexArray
+    """(L,) landmark nodes."""
+    distances_m: FloatArray
+    """(L, N) shortest-path distances from each landmark; inf where unreachable."""
+
+
+def choose_landmarks(adjacency: Adjacency, count: int = 8, seed_node: int = 0) -> Landmarks:
+    """``count`` landmarks by farthest-point selection over graph distance from ``seed_node``."""
+    n = adjacency.num_nodes
+    graph = csr_matrix((adjacency.weights_m, adjacency.indices, adjacency.indptr), shape=(n, n))
+    nodes: list[int] = []
+    rows: list[FloatArray] = []
+    closest = np.asarray(dijkstra(graph, directed=True, indices=seed_node), dtype=np.float64)
+    for _ in range(count):
+        reachable = np.isfinite(closest)
+        node = int(np.argmax(np.where(reachable, closest, -1.0)))
+        row = np.asarray(dijkstra(graph, directed=True, indices=node), dtype=np.float64)
+        nodes.append(node)
+        rows.append(row)
+        closest = np.minimum(closest, row) if nodes[1:] else row
+    return Landmarks(nodes=np.array(nodes, dtype=np.int64), distances_m=np.stack(rows))
+
+
+def _heuristic(adjacency: Adjacency, goal: int, landmarks: Landmarks | None) -> FloatArray:
+    """(N,) lower bounds on the distance to ``goal``: straight line, or ALT if larger."""
+    diff = adjacency.positions_m - adjacency.positions_m[goal]
+    h: FloatArray = np.sqrt(np.einsum("ij,ij->i", diff, diff))
+    if landmarks is None:
+        return h
+    d = landmarks.distances_m
+    to_goal = d[:, goal : goal + 1]
+    with np.errstate(invalid="ignore"):
+        bound = np.abs(to_goal - d)
+    # inf - inf: neither reaches that landmark, no information; inf - finite: unreachable.
+    bound = np.where(np.isnan(bound), 0.0, bound)
+    np.maximum(h, bound.max(axis=0), out=h)
+    return h
+
+
+def plan_path(
+    adjacency: Adjacency, start: int, goal: int, landmarks: Landmarks | None = None
+) -> Path | None:
     """The shortest path from ``start`` to ``goal`` by A*, or None when the goal is unreachable.
 
     Edge weights are Euclidean lengths, so the straight-line distance to the goal is an
-    admissible and consistent heuristic: the path is optimal.
+    admissible and consistent heuristic and the path is optimal. With ``landmarks`` the
+    heuristic is the larger of that and the ALT bound, still consistent, and much tighter on
+    large graphs with detours.
     """
     n = adjacency.num_nodes
     if not (0 <= start < n and 0 <= goal < n):
         raise ValueError(f"start {start} and goal {goal} must be nodes 0..{n - 1}")
     if start == goal:
         return Path(np.array([start], np.int64), np.zeros(0, np.int64), 0.0)
-    diff = adjacency.positions_m - adjacency.positions_m[goal]
-    h = np.sqrt(np.einsum("ij,ij->i", diff, diff)).tolist()
-    indptr = adjacency.indptr.tolist()
-    indices = adjacency.indices.tolist()
-    weights = adjacency.weights_m.tolist()
+    h = _heuristic(adjacency, goal, landmarks).tolist()
+    if math.isinf(h[start]):
+        return None
+    indptr, indices, weights = adjacency.rows
     g: dict[int, float] = {start: 0.0}
     parent: dict[int, int] = {start: -1}
     closed: set[int] = set()
@@ -156,10 +216,8 @@ def plan_path(adjacency: Adjacency, start: int, goal: int) -> Path | None:
         closed.add(u)
         for k in range(indptr[u], indptr[u + 1]):
             v = indices[k]
-            if v in closed:
-                continue
             new_cost = cost + weights[k]
-            if new_cost < g.get(v, math.inf):
+            if new_cost < g.get(v, math.inf) and v not in closed:
                 g[v] = new_cost
                 parent[v] = k
                 push(heap, (new_cost + h[v], new_cost, v))
@@ -168,7 +226,7 @@ def plan_path(adjacency: Adjacency, start: int, goal: int) -> Path | None:
 
 def _trace(adjacency: Adjacency, parent: dict[int, int], goal: int, cost: float) -> Path:
     """Walk the parent entries (CSR positions) back from ``goal``."""
-    indptr = adjacency.indptr.tolist()
+    indptr = adjacency.rows[0]
     entries: list[int] = []
     nodes = [goal]
     node = goal

@@ -8,7 +8,13 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibility
-from topomap.planning.astar import build_adjacency, map_adjacency, plan_path, traversable_edges
+from topomap.planning.astar import (
+    build_adjacency,
+    choose_landmarks,
+    map_adjacency,
+    plan_path,
+    traversable_edges,
+)
 
 
 def _random_graph(seed: int, n: int, p: float) -> tuple[np.ndarray, np.ndarray]:
@@ -41,11 +47,14 @@ def test_astar_length_equals_dijkstra_on_random_graphs(
     goal = data.draw(st.integers(0, n - 1))
     adjacency = build_adjacency(positions, edges)
     path = plan_path(adjacency, start, goal)
+    landmarks = choose_landmarks(adjacency, count=3, seed_node=start)
+    path_alt = plan_path(adjacency, start, goal, landmarks)
     expected = _dijkstra_lengths(positions, edges, start)[goal]
     if not np.isfinite(expected):
-        assert path is None
+        assert path is None and path_alt is None
         return
-    assert path is not None
+    assert path is not None and path_alt is not None
+    assert path_alt.length_m == pytest.approx(expected, rel=1e-9, abs=1e-9)
     assert path.length_m == pytest.approx(expected, rel=1e-9, abs=1e-9)
     assert path.nodes[0] == start and path.nodes[-1] == goal
     # The path walks real edges and its length is the sum of theirs.
