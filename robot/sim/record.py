@@ -21,6 +21,7 @@ import numpy as np
 
 from robot.sim.driver import DriverConfig, ExpertDriver
 from robot.sim.husky import HuskyConfig, Observation, SimHusky
+from robot.sim.picture import save_site_picture
 from robot.sim.render import ImageArray
 from robot.sim.site import Site, SiteConfig, generate_site
 from robot.sim.truth import FootprintConfig, compute_truth
@@ -153,6 +154,7 @@ def record_drive(
     driver: DriverConfig | None = None,
     footprint: FootprintConfig | None = None,
     on_progress: Callable[[int], None] | None = None,
+    picture: Path | None = None,
 ) -> RecordSummary:
     """Drive the expert through ``site`` for ``config.duration_s`` and record it at ``out``.
 
@@ -167,6 +169,7 @@ def record_drive(
         driver: How the expert picks routes.
         footprint: The robot the ground truth is computed for.
         on_progress: Called with the number of ticks done, every tick.
+        picture: Where to save a top-down PNG of the site with the route driven, if given.
 
     Raises:
         RecordingError: ``out`` exists already.
@@ -184,6 +187,7 @@ def record_drive(
     cameras = [spec.model() for spec in robot.cameras]
     distance = 0.0
     collisions = unsafe = images = 0
+    route: list[tuple[float, float]] = []
     with (
         SimHusky(
             world, truth, robot, rng, husky_config, start_time_ns=config.start_ns,
@@ -206,6 +210,7 @@ def record_drive(
                             spec.info_topic, husky.stamp_ns, model, frame_id=f"{spec.name}_optical"
                         )
             report = husky.command(v, omega)
+            route.append((husky.xy_yaw[0], husky.xy_yaw[1]))
             distance += math.hypot(husky.xy_yaw[0] - x, husky.xy_yaw[1] - y)
             collisions += report.is_collision
             unsafe += not report.is_safe
@@ -235,6 +240,8 @@ def record_drive(
             "robot": str(robot.source) if robot.source else robot.name,
         },
     )
+    if picture is not None:
+        save_site_picture(site, truth, picture, np.array(route))
     sidecar = out.parent / f"{out.name}.sim.json"
     sidecar.write_text(json.dumps(asdict(summary), indent=2) + "\n", encoding="utf-8")
     logger.info(
@@ -251,8 +258,9 @@ def record_site(
     config: RecordConfig | None = None,
     site_config: SiteConfig | None = None,
     on_progress: Callable[[int], None] | None = None,
+    picture: Path | None = None,
 ) -> RecordSummary:
     """Generate site ``seed`` and record a drive through it (see :func:`record_drive`)."""
     site_config = site_config or SiteConfig()
     site = generate_site(seed, site_config)
-    return record_drive(site, robot, out, config, on_progress=on_progress)
+    return record_drive(site, robot, out, config, on_progress=on_progress, picture=picture)

@@ -195,11 +195,35 @@ def _site_xml(site: Site, landmarks: Sequence[Landmark]) -> list[str]:
     return parts
 
 
+def terrain_heights(site: Site, terrain_cell_m: float) -> FloatArray:
+    """(rows, cols) site heights resampled at about ``terrain_cell_m`` for the MuJoCo hfield.
+
+    A coarser mesh renders much faster in software GL; the robot still rides on the site's own
+    heights, so this only changes what the cameras see, by millimetres on smooth ground.
+    """
+    if terrain_cell_m <= site.cell_m:
+        return site.heights_m
+    cols = math.ceil(site.size_x_m / terrain_cell_m) + 1
+    rows = math.ceil(site.size_y_m / terrain_cell_m) + 1
+    gx, gy = np.meshgrid(
+        np.linspace(0.0, site.size_x_m, cols), np.linspace(0.0, site.size_y_m, rows)
+    )
+    return site.height_at(np.stack([gx.ravel(), gy.ravel()], axis=1)).reshape(rows, cols)
+
+
 def world_xml(
-    site: Site, robot: RobotConfig, start_xy: FloatArray, landmarks: Sequence[Landmark] = ()
+    site: Site,
+    robot: RobotConfig,
+    start_xy: FloatArray,
+    landmarks: Sequence[Landmark] = (),
+    terrain_cell_m: float = 0.2,
+    offsamples: int = 0,
 ) -> str:
-    """MJCF of ``site`` with the robot at ``start_xy`` (2,); heights are set after compiling."""
-    heights = site.heights_m
+    """MJCF of ``site`` with the robot at ``start_xy`` (2,); heights are set after compiling.
+
+    ``offsamples`` is the offscreen multisampling (0: none, the fastest in software GL).
+    """
+    heights = terrain_heights(site, terrain_cell_m)
     zmin, zmax = float(heights.min()), float(heights.max())
     zrange = max(zmax - zmin, 1e-3)
     sx, sy = site.size_x_m, site.size_y_m
@@ -215,7 +239,7 @@ def world_xml(
   <statistic extent="{extent:.6g}" center="{_f(sx / 2, sy / 2, 0)}"/>
   <visual>
     <global offwidth="{max(width, 640)}" offheight="{max(height, 480)}"/>
-    <quality shadowsize="0"/>
+    <quality shadowsize="0" offsamples="{offsamples}"/>
     <map znear="{0.03 / extent:.6g}" zfar="{300.0 / extent:.6g}" haze="0.2"/>
     <headlight ambient="0.35 0.35 0.35" diffuse="0.45 0.45 0.45" specular="0 0 0"/>
     <rgba haze="0.75 0.82 0.88 1"/>
@@ -253,8 +277,11 @@ def build_world(
     robot: RobotConfig,
     start_xy: FloatArray | None = None,
     landmarks: Sequence[Landmark] = (),
+    terrain_cell_m: float = 0.2,
 ) -> World:
     """Compile the MuJoCo world of ``site`` with the robot at ``start_xy`` (default: the centre).
+
+    ``terrain_cell_m`` is the spacing of the rendered terrain mesh (see :func:`terrain_heights`).
 
     Raises:
         ConfigError: a camera of ``robot`` cannot be simulated (distortion, off-centre
@@ -263,8 +290,8 @@ def build_world(
     import mujoco
 
     start = site.centre_m if start_xy is None else np.asarray(start_xy, dtype=np.float64)
-    model = mujoco.MjModel.from_xml_string(world_xml(site, robot, start, landmarks))
-    heights = site.heights_m
+    model = mujoco.MjModel.from_xml_string(world_xml(site, robot, start, landmarks, terrain_cell_m))
+    heights = terrain_heights(site, terrain_cell_m)
     zmin = float(heights.min())
     zrange = max(float(heights.max()) - zmin, 1e-3)
     model.hfield_data[:] = ((heights - zmin) / zrange).ravel()

@@ -1,0 +1,197 @@
+"""``topomap sim record`` and ``topomap sim label``: simulated recordings and oracle labels.
+
+Registered in the ``topomap.commands`` entry-point group as ``sim.record`` and ``sim.label``.
+MuJoCo and the simulator are imported inside the functions, so ``topomap --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Literal
+
+logger = logging.getLogger(__name__)
+
+SIM_ROBOT = Path(__file__).resolve().parents[1] / "data" / "robots" / "sim-husky.yaml"
+"""The simulated Husky's robot config shipped with the repository."""
+
+RecordFormatName = Literal["mcap", "db3", "bag"]
+
+
+def _headless() -> None:
+    # MuJoCo chooses its GL backend on first import; EGL renders without a display.
+    os.environ.setdefault("MUJOCO_GL", "egl")
+
+
+def sim_record(
+    site: int,
+    out: Path,
+    minutes: float = 2.0,
+    size: str = "20x20",
+    format: RecordFormatName = "mcap",
+    robot: Path = SIM_ROBOT,
+    seed: int = 0,
+    gps_noise_m: float = 0.02,
+    jpeg_quality: int = 90,
+    no_images: bool = False,
+    picture: bool = True,
+) -> None:
+    """Drive the simulated Husky through procedural forest site SITE and record it.
+
+    The expert driver follows random routes on safe ground; the recording has the robot
+    config's topics (three JPEG cameras, NavSatFix, Imu, Odometry, cmd_vel Twist, CameraInfo,
+    /tf_static). Next to it go ``OUT.sim.json`` (summary and config) and, with ``--picture``,
+    ``OUT.site.png`` and ``OUT.site.geojson``.
+
+    Examples:
+        topomap sim record --site 7 --minutes 2 --out data/sample/sample.mcap
+        topomap sim record --site 3 --minutes 10 --size 40x40 --format bag --out runs/s3.bag
+        topomap ingest runs/s3.bag --db runs/s3.sqlite --robot data/robots/sim-husky.yaml
+            --site sim-3-40x40 --map s3    (one line)
+
+    Args:
+        site: Seed of the site; the same seed and size give the same site.
+        out: Recording to create: a bag folder (mcap, db3) or a .bag file.
+        minutes: Length of the drive in simulated minutes.
+        size: Site size in metres, east x north, e.g. 20x20 (the paper's test zones).
+        format: mcap (ROS 2 mcap folder), db3 (ROS 2 sqlite3 folder) or bag (ROS 1).
+        robot: Robot config with the topics, cameras and limits.
+        seed: Seed of the driver's choices and the sensor noise.
+        gps_noise_m: Horizontal GPS error, 1 sigma (RTK: a few cm; plain GPS about 1 m).
+        jpeg_quality: JPEG quality of the camera images, 1..100.
+        no_images: Write no camera topics (a pose-only recording).
+        picture: Also write a top-down picture and a GeoJSON outline of the site.
+    """
+    _headless()
+    from tqdm import tqdm
+
+    from robot.sim.picture import save_site_geojson
+    from robot.sim.record import RecordConfig, record_site
+    from robot.sim.site import SiteConfig, parse_size
+    from topomap.errors import ConfigError
+    from topomap.ingest.recording import RecordingFormat
+    from topomap.robot_config import load_robot_config
+
+    formats = {
+        "mcap": RecordingFormat.ROS2_MCAP,
+        "db3": RecordingFormat.ROS2_SQLITE3,
+        "bag": RecordingFormat.ROS1,
+    }
+    if format not in formats:
+        raise ConfigError(f"--format {format!r}; choose one of {sorted(formats)}")
+    if minutes <= 0:
+        raise ConfigError(f"--minutes {minutes!r} must be positive")
+    size_x, size_y = parse_size(size)
+    site_config = SiteConfig(size_x_m=size_x, size_y_m=size_y)
+    config = RecordConfig(
+        duration_s=60.0 * minutes,
+        format=formats[format],
+        seed=seed,
+        gps_noise_m=gps_noise_m,
+        jpeg_quality=jpeg_quality,
+        has_images=not no_images,
+    )
+    robot_config = load_robot_config(robot)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    ticks = round(config.duration_s * robot_config.control_hz)
+    with tqdm(total=ticks, unit="tick", desc="sim record") as bar:
+
+        def advance(done: int) -> None:
+            bar.update(done - bar.n)
+
+        summary = record_site(
+            site,
+            robot_config,
+            out,
+            config,
+            site_config,
+            on_progress=advance,
+            picture=out.parent / f"{out.name}.site.png" if picture else None,
+        )
+    if picture:
+        from robot.sim.site import generate_site
+
+        save_site_geojson(generate_site(site, site_config), out.parent / f"{out.name}.site.geojson")
+    print(
+        f"recorded {summary.duration_s:.0f} s on site {summary.site}: {summary.distance_m:.1f} m "
+        f"driven, {summary.goals_reached} goals, {summary.collisions} collisions, "
+        f"{summary.images} images in {summary.wall_s:.1f} s -> {out}"
+    )
+    print(
+        f"ingest with: topomap ingest {out} --db runs/{summary.site}.sqlite --robot {robot} "
+        f"--site {summary.site} --map {out.stem}"
+    )
+
+
+def sim_label(
+    db: Path,
+    map: str,
+    site: str | None = None,
+    view_range_m: float = 8.0,
+    json_output: bool = False,
+) -> None:
+    """Label a map's edges with the simulator's ground truth, as annotator 'oracle'.
+
+    For every non-driven edge whose ends see each other, the oracle checks each image of
+    either end (Definition 1: a safe path to the other end that stays in the image) and
+    combines them (Definition 2). Labels go into the store under annotator 'oracle', apart
+    from human labels.
+
+    Examples:
+        topomap sim label --db runs/sim-7-20x20.sqlite --map sample
+        topomap sim label --db runs/demo.sqlite --map sample --site sim-7-20x20
+
+    Args:
+        db: The store.
+        map: The map to label.
+        site: Simulated site the map was recorded in, e.g. sim-7-20x20 (default: the map's
+            site, when it has such a name).
+        view_range_m: Ground farther than this from the camera does not count as in view.
+        json_output: Print the counts as one JSON object.
+    """
+    from robot.sim.oracle import OracleConfig, label_edges
+    from robot.sim.site import generate_site, parse_site_name
+    from robot.sim.truth import compute_truth
+    from topomap.errors import StoreError
+    from topomap.model import Traversability
+    from topomap.store import ORACLE_ANNOTATOR, LabelRecord, Store
+
+    with Store.open(db, create=False) as store:
+        info = store.get_map(map)
+        seed, site_config = parse_site_name(site or info.site)
+        sim_site = generate_site(seed, site_config)
+        built = store.load_built(info.id)
+        if built is None:
+            raise StoreError(f"{db}: map {map!r} has no nodes to label")
+        if not info.cameras:
+            raise StoreError(f"{db}: map {map!r} has no cameras (a pose-only map has no images)")
+        labels = label_edges(
+            sim_site,
+            compute_truth(sim_site),
+            built,
+            info.cameras,
+            info.origin,
+            OracleConfig(view_range_m=view_range_m),
+        )
+        store.add_labels(
+            info.id,
+            [
+                LabelRecord(
+                    lab.edge_index, lab.state, ORACLE_ANNOTATOR, f"oracle over {lab.images} images"
+                )
+                for lab in labels
+            ],
+        )
+    counts = {
+        state.value: sum(lab.state is state for lab in labels)
+        for state in (Traversability.TRAVERSABLE, Traversability.UNTRAVERSABLE)
+    }
+    if json_output:
+        print(json.dumps({"map": map, "site": sim_site.name, "labels": counts}))
+    else:
+        print(
+            f"oracle labelled {len(labels)} edges of map {map!r} on site {sim_site.name}: "
+            f"{counts['traversable']} traversable, {counts['untraversable']} untraversable"
+        )

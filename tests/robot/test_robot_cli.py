@@ -1,0 +1,55 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from robot.cli import SIM_ROBOT, sim_label, sim_record
+from topomap.errors import ConfigError, StoreError
+from topomap.ingest.pipeline import ingest_recording
+from topomap.robot_config import load_robot_config
+from topomap.store import ORACLE_ANNOTATOR, Store
+
+
+def test_sim_record_then_ingest_then_oracle_labels(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "drive.bag"
+    sim_record(site=11, out=out, minutes=0.4, size="14x14", format="bag")
+    printed = capsys.readouterr().out
+    assert "on site sim-11-14x14" in printed
+    assert out.is_file()
+    assert (tmp_path / "drive.bag.site.png").is_file()
+    assert (
+        json.loads((tmp_path / "drive.bag.site.geojson").read_text())["type"] == "FeatureCollection"
+    )
+    db = tmp_path / "map.sqlite"
+    with Store.open(db) as store:
+        ingest_recording(
+            store, out, load_robot_config(SIM_ROBOT), site="sim-11-14x14", map_name="m"
+        )
+    sim_label(db=db, map="m", json_output=True)
+    result = json.loads(capsys.readouterr().out)
+    assert result["site"] == "sim-11-14x14"
+    with Store.open(db, create=False) as store:
+        info = store.get_map("m")
+        labels = store.labels(info.id)
+        topo = store.load_map(info.id)
+    assert labels, "a 24 s drive has neighbour edges that see each other"
+    assert {lab.annotator for lab in labels} == {ORACLE_ANNOTATOR}
+    assert len(labels) == sum(result["labels"].values())
+    assert all(0 <= lab.edge_index < topo.num_edges for lab in labels)
+
+
+def test_sim_record_rejects_bad_arguments(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"--size '20'"):
+        sim_record(site=1, out=tmp_path / "x", size="20")
+    with pytest.raises(ConfigError, match=r"--minutes -1"):
+        sim_record(site=1, out=tmp_path / "x", minutes=-1)
+
+
+def test_sim_label_needs_a_simulated_site(tmp_path: Path) -> None:
+    db = tmp_path / "map.sqlite"
+    with pytest.raises(StoreError):
+        sim_label(db=db, map="none")
