@@ -22,6 +22,7 @@ def test_site_picture_marks_hazards_north_up(tmp_path: Path) -> None:
     assert tuple(rgb[rgb.shape[0] - 1 - rows[0], cols[0]]) == (38, 89, 191)
     path = save_site_picture(site, truth, tmp_path / "site.png", np.array([[6.0, 5.0], [8.0, 7.0]]))
     image = cv2.imread(str(path))
+    assert image is not None
     assert image.shape == (202, 242, 3)  # 2 px per 0.1 m vertex
 
 
