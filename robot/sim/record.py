@@ -237,7 +237,7 @@ def record_drive(
             "driver": asdict(expert.config),
             "footprint": asdict(truth.footprint),
             "husky": asdict(husky_config),
-            "robot": str(robot.source) if robot.source else robot.name,
+            "robot": robot.name,
         },
     )
     if picture is not None:
