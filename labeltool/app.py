@@ -158,10 +158,12 @@ class LabelApp:
             self._start(client)
             return
         gui = client.gui
-        prompt = gui.add_markdown("**Enter the access token to start labeling.**")
-        token = gui.add_text("Token", initial_value="")
-        enter = gui.add_button("Enter token")
-        verdict = gui.add_markdown("")
+        modal = gui.add_modal("Access token")
+        with modal:
+            gui.add_markdown("Enter the access token to start labeling.")
+            token = gui.add_text("Token", initial_value="")
+            enter = gui.add_button("Enter token")
+            verdict = gui.add_markdown("")
 
         @enter.on_click
         def _(_event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
@@ -169,8 +171,7 @@ class LabelApp:
                 logger.warning("client %d entered a wrong token", client.client_id)
                 verdict.content = "Wrong token."
                 return
-            for handle in (prompt, token, enter, verdict):
-                handle.remove()
+            modal.close()
             self._start(client)
 
     def _on_disconnect(self, client: viser.ClientHandle) -> None:

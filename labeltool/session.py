@@ -115,6 +115,11 @@ class ClientSession:
     started_s: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
+    @property
+    def lease_holder(self) -> str:
+        """Who holds this session's leases: per tab, so two tabs never share an edge."""
+        return f"{self.annotator}/client-{self.client_id}"
+
 
 def read_predictions(store: Store, map_id: int, model: str) -> dict[int, float]:
     """Edge index -> probability traversable of ``model`` on the map (empty if none stored)."""
@@ -170,11 +175,11 @@ class Labeler:
     def _next_locked(self, session: ClientSession) -> int | None:
         map_id = session.context.info.id
         if session.current_edge is not None:
-            self.leases.release(map_id, session.current_edge, session.annotator)
+            self.leases.release(map_id, session.current_edge, session.lease_holder)
         ranked = self.candidates(session)
         session.remaining = len(ranked)
         edge = self.leases.acquire(
-            map_id, [int(e) for e in ranked], session.annotator, self.lease_s
+            map_id, [int(e) for e in ranked], session.lease_holder, self.lease_s
         )
         session.current_edge = edge
         logger.debug("client %d (%s): edge %s", session.client_id, session.annotator, edge)
@@ -184,11 +189,11 @@ class Labeler:
         """Make ``edge`` current (from a map click) if no one else holds it."""
         with session.lock:
             map_id = session.context.info.id
-            got = self.leases.acquire(map_id, [edge], session.annotator, self.lease_s)
+            got = self.leases.acquire(map_id, [edge], session.lease_holder, self.lease_s)
             if got is None:
                 return False
             if session.current_edge is not None and session.current_edge != edge:
-                self.leases.release(map_id, session.current_edge, session.annotator)
+                self.leases.release(map_id, session.current_edge, session.lease_holder)
             session.current_edge = edge
             return True
 
@@ -233,8 +238,8 @@ class Labeler:
             self.store.retract_label(label_id)
             map_id = session.context.info.id
             if session.current_edge is not None and session.current_edge != edge:
-                self.leases.release(map_id, session.current_edge, session.annotator)
-            self.leases.acquire(map_id, [edge], session.annotator, self.lease_s)
+                self.leases.release(map_id, session.current_edge, session.lease_holder)
+            self.leases.acquire(map_id, [edge], session.lease_holder, self.lease_s)
             session.current_edge = edge
             logger.info("retracted label %d on edge %d", label_id, edge)
             return edge
@@ -244,7 +249,7 @@ class Labeler:
         with session.lock:
             if session.current_edge is not None:
                 self.leases.release(
-                    session.context.info.id, session.current_edge, session.annotator
+                    session.context.info.id, session.current_edge, session.lease_holder
                 )
                 session.current_edge = None
 

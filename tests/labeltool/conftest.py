@@ -1,0 +1,89 @@
+from __future__ import annotations
+
+import shutil
+import socket
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+from site_factory import write_site
+
+from labeltool.app import AppConfig, LabelApp
+from topomap.store.store import Store
+
+CHROMIUM_FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class LabelTool:
+    app: LabelApp
+    store: Store
+    map_id: int
+    db: Path
+
+    @property
+    def url(self) -> str:
+        return self.app.url
+
+
+@pytest.fixture
+def site_db(tmp_path: Path) -> tuple[Path, int]:
+    db = tmp_path / "site.sqlite"
+    return db, write_site(db)
+
+
+def _start(db: Path, map_id: int, **config: object) -> Iterator[LabelTool]:
+    store = Store.open(db, create=False)
+    app = LabelApp(store, AppConfig(port=free_port(), **config))  # type: ignore[arg-type]
+    try:
+        yield LabelTool(app, store, map_id, db)
+    finally:
+        app.stop()
+        store.close()
+
+
+@pytest.fixture
+def labeltool(site_db: tuple[Path, int]) -> Iterator[LabelTool]:
+    yield from _start(*site_db, annotator="alice")
+
+
+@pytest.fixture
+def labeltool_with_token(site_db: tuple[Path, int]) -> Iterator[LabelTool]:
+    yield from _start(*site_db, annotator="alice", token="s3cret-token")
+
+
+@pytest.fixture(scope="session")
+def browser() -> Iterator[object]:
+    executable = shutil.which("chromium")
+    if executable is None:
+        pytest.skip("Debian's chromium is not installed (apt-get install -y chromium)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=executable, args=CHROMIUM_FLAGS)
+        yield browser
+        browser.close()
+
+
+@pytest.fixture
+def page(browser: object) -> Iterator[object]:
+    context = browser.new_context(viewport={"width": 1920, "height": 1080})  # type: ignore[attr-defined]
+    page = context.new_page()
+    yield page
+    context.close()
