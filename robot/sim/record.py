@@ -158,8 +158,10 @@ def record_drive(
 ) -> RecordSummary:
     """Drive the expert through ``site`` for ``config.duration_s`` and record it at ``out``.
 
-    ``out`` is a ``.bag`` file (ROS 1) or a bag folder (ROS 2). A ``<out>.sim.json`` with the
-    summary and the resolved config is written next to it.
+    ``out`` is a ``.bag`` file (ROS 1) or a bag folder (ROS 2). Next to it go
+    ``<out>.sim.json`` (the summary and the resolved config) and ``<out>.truth.npz``: the true
+    ``stamps_ns`` (N,), ``positions_m`` (N, 3, site frame) and ``yaw_rad`` (N,) of base_link at
+    every tick written.
 
     Args:
         site: Where to drive.
@@ -187,7 +189,9 @@ def record_drive(
     cameras = [spec.model() for spec in robot.cameras]
     distance = 0.0
     collisions = unsafe = images = 0
-    route: list[tuple[float, float]] = []
+    stamps: list[int] = []
+    poses: list[tuple[float, float, float, float]] = []
+    """x, y, z (site frame) and yaw of base_link at each written tick."""
     with (
         SimHusky(
             world, truth, robot, rng, husky_config, start_time_ns=config.start_ns,
@@ -197,6 +201,8 @@ def record_drive(
     ):  # fmt: skip
         writer.write_tf_static(config.start_ns, _static_transforms(robot))
         images += _write_tick(writer, robot, husky.observe(config.has_images), config.jpeg_quality)
+        stamps.append(husky.stamp_ns)
+        poses.append((*husky.xy_yaw[:2], float(husky.T_world_robot[2, 3]), husky.xy_yaw[2]))
         report = None
         for tick in range(ticks):
             x, y, yaw = husky.xy_yaw
@@ -210,7 +216,8 @@ def record_drive(
                             spec.info_topic, husky.stamp_ns, model, frame_id=f"{spec.name}_optical"
                         )
             report = husky.command(v, omega)
-            route.append((husky.xy_yaw[0], husky.xy_yaw[1]))
+            stamps.append(husky.stamp_ns)
+            poses.append((*husky.xy_yaw[:2], float(husky.T_world_robot[2, 3]), husky.xy_yaw[2]))
             distance += math.hypot(husky.xy_yaw[0] - x, husky.xy_yaw[1] - y)
             collisions += report.is_collision
             unsafe += not report.is_safe
@@ -240,8 +247,15 @@ def record_drive(
             "robot": robot.name,
         },
     )
+    trajectory = np.array(poses)  # (N, 4)
     if picture is not None:
-        save_site_picture(site, truth, picture, np.array(route))
+        save_site_picture(site, truth, picture, trajectory[:, :2])
+    np.savez_compressed(
+        out.parent / f"{out.name}.truth.npz",
+        stamps_ns=np.array(stamps, dtype=np.int64),
+        positions_m=trajectory[:, :3],
+        yaw_rad=trajectory[:, 3],
+    )
     sidecar = out.parent / f"{out.name}.sim.json"
     sidecar.write_text(json.dumps(asdict(summary), indent=2) + "\n", encoding="utf-8")
     logger.info(

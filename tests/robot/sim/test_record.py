@@ -6,9 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from robot.sim.oracle import map_to_site
 from robot.sim.record import RecordConfig, record_site
 from robot.sim.site import SiteConfig, generate_site, parse_site_name
 from topomap.errors import ConfigError
+from topomap.graph import select_nodes
 from topomap.ingest.pipeline import IngestOptions, ingest_recording
 from topomap.ingest.recording import Recording, RecordingFormat
 from topomap.robot_config import RobotConfig
@@ -67,6 +69,18 @@ def test_record_then_ingest_gives_a_node_per_metre_driven(
         info = store.get_map("drive")
         topo = store.load_map(info.id)
     visited = int(topo.visited_mask.sum())
+    truth = np.load(tmp_path / "drive.truth.npz")
+    assert truth["positions_m"].shape == (summary.ticks + 1, 3)
+    # The same node rule on the true trajectory. GPS noise of 2 cm can move a node by a tick,
+    # and where the robot turns about near the 1 m threshold that shifts the nodes after it.
+    expected = len(select_nodes(truth["positions_m"], sim_robot.map.node_spacing_m))
+    assert abs(visited - expected) <= max(2, 0.15 * expected)
+    # Each node sits where the robot truly was at its time (GPS -> WGS84 -> map ENU -> site).
+    ticks = np.searchsorted(truth["stamps_ns"], topo.stamps_ns[topo.visited_mask])
+    site = generate_site(8, SMALL)
+    placed = map_to_site(topo.positions[topo.visited_mask], info.origin, site)
+    error_m = np.linalg.norm(placed[:, :2] - truth["positions_m"][ticks, :2], axis=1)
+    assert error_m.max() < 0.12
     # A node every d = 1 m of straight-line travel: never more nodes than metres driven, and
     # on a route of gentle curves not many fewer.
     assert visited <= summary.distance_m + 1
