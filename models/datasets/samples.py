@@ -1,0 +1,142 @@
+"""The torch view of an exported Trav_θ dataset, with the reference release's augmentation."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import numpy.typing as npt
+import torch
+from torch.utils.data import Dataset
+
+from models.datasets.trav import TravIndex, camera_models
+from models.trav.config import GoalEncoding, TrainConfig
+from models.trav.network import encode_goal
+from topomap.geometry.camera import project_camera
+
+logger = logging.getLogger(__name__)
+
+_GRAY = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+
+
+def jitter_colour(
+    image: npt.NDArray[np.float32], rng: np.random.Generator, config: TrainConfig
+) -> npt.NDArray[np.float32]:
+    """Random brightness, contrast and saturation (torchvision ``ColorJitter`` semantics).
+
+    Args:
+        image: (3, H, W) RGB in [0, 1].
+        rng: source of the random factors.
+        config: ranges (``brightness``, ``contrast``, ``saturation``).
+
+    Returns:
+        (3, H, W) RGB in [0, 1].
+    """
+    out = image * rng.uniform(1 - config.brightness, 1 + config.brightness)
+    out = np.clip(out, 0.0, 1.0)
+    gray = np.tensordot(_GRAY, out, axes=1)  # (H, W)
+    c = rng.uniform(1 - config.contrast, 1 + config.contrast)
+    out = np.clip(c * out + (1 - c) * gray.mean(), 0.0, 1.0)
+    gray = np.tensordot(_GRAY, out, axes=1)
+    s = rng.uniform(1 - config.saturation, 1 + config.saturation)
+    jittered: npt.NDArray[np.float32] = np.clip(s * out + (1 - s) * gray[None], 0.0, 1.0)
+    return jittered.astype(np.float32)
+
+
+class TravSamples(Dataset[dict[str, torch.Tensor]]):
+    """Samples of a :class:`TravIndex` as tensors.
+
+    Each item: ``image_index`` (), position of the sample's image in :attr:`image_shas`;
+    ``goal`` (W,) the encoded goal; ``label`` () 1 traversable / 0 untraversable; and, when
+    ``with_images``, ``image`` (3, 224, 224) RGB in [0, 1]. With ``augment``, the goal moves by
+    Gaussian noise (re-projected through the camera; kept if it would leave the image) and the
+    image gets colour jitter. Randomness derives from (seed, epoch, item), so runs repeat.
+    """
+
+    def __init__(
+        self,
+        index: TravIndex,
+        encoding: GoalEncoding,
+        *,
+        with_images: bool,
+        augment: bool,
+        config: TrainConfig,
+    ) -> None:
+        self.index = index
+        self.encoding = encoding
+        self.with_images = with_images
+        self.augment = augment
+        self.config = config
+        self.epoch = 0
+        self.image_shas: list[str] = sorted(set(index.columns["image_sha256"].tolist()))
+        position = {sha: i for i, sha in enumerate(self.image_shas)}
+        self._image_of = np.array(
+            [position[s] for s in index.columns["image_sha256"]], dtype=np.int64
+        )
+        cols = index.columns
+        self._goal = np.stack([cols["goal_x_m"], cols["goal_y_m"], cols["goal_z_m"]], 1)
+        self._pixel = np.stack([cols["u_px"], cols["v_px"]], 1).astype(np.float64)
+        self._wh = np.stack([cols["camera_width_px"], cols["camera_height_px"]], 1)
+        self._labels = cols["label"].astype(np.int64)
+        self._cameras = camera_models(index)
+        self._images: dict[int, npt.NDArray[np.uint8]] = {}
+
+    def __len__(self) -> int:
+        return len(self._labels)
+
+    def set_epoch(self, epoch: int) -> None:
+        """Draw new augmentation for the next pass."""
+        self.epoch = epoch
+
+    @property
+    def labels(self) -> npt.NDArray[np.int64]:
+        """(S,) labels."""
+        return self._labels
+
+    @property
+    def image_of(self) -> npt.NDArray[np.int64]:
+        """(S,) index into :attr:`image_shas` of each sample."""
+        return self._image_of
+
+    def image(self, image_index: int) -> npt.NDArray[np.uint8]:
+        """(224, 224, 3) RGB uint8, decoded once and kept."""
+        if image_index not in self._images:
+            self._images[image_index] = self.index.load_image(self.image_shas[image_index])
+        return self._images[image_index]
+
+    def _noisy_goal(
+        self, item: int, rng: np.random.Generator
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        goal, pixel = self._goal[item], self._pixel[item]
+        if not self.augment or self.config.goal_noise_m == 0:
+            return goal, pixel
+        moved = goal + rng.normal(0.0, self.config.goal_noise_m, 3)
+        camera = self._cameras[
+            (str(self.index.columns["map"][item]), str(self.index.columns["camera"][item]))
+        ]
+        pixels, visible = project_camera(camera, moved[None])
+        if not visible[0]:
+            return goal, pixel
+        return moved, pixels[0]
+
+    def __getitem__(self, item: int) -> dict[str, torch.Tensor]:
+        rng = np.random.default_rng([self.config.seed, self.epoch, item])
+        goal, pixel = self._noisy_goal(item, rng)
+        encoded = encode_goal(
+            torch.from_numpy(goal[None]),
+            torch.from_numpy(pixel[None]),
+            torch.from_numpy(self._wh[item][None].astype(np.float64)),
+            self.encoding,
+        )[0]
+        out = {
+            "image_index": torch.tensor(self._image_of[item]),
+            "goal": encoded,
+            "label": torch.tensor(self._labels[item]),
+        }
+        if self.with_images:
+            image = self.image(int(self._image_of[item])).transpose(2, 0, 1).astype(np.float32)
+            image /= 255.0
+            if self.augment:
+                image = jitter_colour(image, rng, self.config)
+            out["image"] = torch.from_numpy(np.ascontiguousarray(image))
+        return out

@@ -1,0 +1,156 @@
+"""Configuration of Trav_θ, the image-level traversability network, and of its training."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from enum import Enum
+
+from topomap.errors import ConfigError
+
+
+class GoalEncoding(Enum):
+    """How the target node enters the network."""
+
+    CAMERA_XYZ = "camera-xyz"
+    """The paper: the 3-D goal (x, y, z) in the camera's optical frame, metres (3 inputs)."""
+    PATCH_DEPTH = "patch-depth"
+    """The reference release: a 16 x 16 one-hot of the patch the goal projects to, holding its
+    depth in metres (256 inputs)."""
+
+    @property
+    def width(self) -> int:
+        """Number of network inputs the encoding takes."""
+        return 3 if self is GoalEncoding.CAMERA_XYZ else 256
+
+
+class BackboneKind(Enum):
+    """Which PatchEncoder produces the patch tokens."""
+
+    DINOV2_S14 = "dinov2-s14"
+    """DINOv2 ViT-S/14 from local weights (frozen, 384-d tokens)."""
+    SMALL = "small"
+    """The small CNN of ``models/backbones/tiny.py``, trained with the head."""
+
+
+class Precision(Enum):
+    """Arithmetic of the backbone's forward pass on CPU."""
+
+    FP32 = "fp32"
+    BF16 = "bf16"
+    """bfloat16 autocast: about 3x faster on this CPU; tokens agree to ~1e-2 relative."""
+
+
+@dataclass(frozen=True, slots=True)
+class TravConfig:
+    """Architecture of Trav_θ: 1x1 convs per patch, flatten, concatenate the goal, MLP."""
+
+    backbone: BackboneKind = BackboneKind.DINOV2_S14
+    """The patch encoder."""
+    embed_dim: int = 384
+    """C, the width of the backbone's patch tokens (384 for ViT-S/14)."""
+    reduce_dims: tuple[int, ...] = (100, 100, 10)
+    """Output widths of the three 1x1 convs; the last times 256 patches is the flattened width."""
+    goal_encoding: GoalEncoding = GoalEncoding.PATCH_DEPTH
+    """How the goal is fed (``camera-xyz`` is the paper's, ``patch-depth`` the release's)."""
+    hidden_dim: int = 512
+    """Width of the MLP's hidden layers."""
+    hidden_layers: int = 2
+    """Hidden-to-hidden layers of the MLP (besides its input and output layers)."""
+    freeze_backbone: bool = True
+    """Keep the backbone fixed (its tokens can then be cached); False trains it too."""
+    small_embed_dim: int = 64
+    """Token width of the small backbone (used when ``backbone`` is ``small``)."""
+
+    def __post_init__(self) -> None:
+        if len(self.reduce_dims) != 3 or min(self.reduce_dims) < 1:
+            raise ConfigError(f"reduce_dims={self.reduce_dims} must be three positive widths")
+        if self.hidden_dim < 1 or self.hidden_layers < 0:
+            raise ConfigError(
+                f"hidden_dim={self.hidden_dim} must be >= 1 and hidden_layers="
+                f"{self.hidden_layers} >= 0"
+            )
+        if self.embed_dim < 1:
+            raise ConfigError(f"embed_dim={self.embed_dim} must be >= 1")
+
+    @property
+    def flat_dim(self) -> int:
+        """Width of the flattened per-patch features (2560 with the paper's 10 per patch)."""
+        return self.reduce_dims[-1] * 256
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        out = asdict(self)
+        out["backbone"] = self.backbone.value
+        out["goal_encoding"] = self.goal_encoding.value
+        out["reduce_dims"] = list(self.reduce_dims)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> TravConfig:
+        """Inverse of :meth:`to_dict`.
+
+        Raises:
+            ConfigError: unknown fields or values.
+        """
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"unknown TravConfig fields {unknown}; known: {sorted(known)}")
+        values = dict(data)
+        try:
+            if "backbone" in values:
+                values["backbone"] = BackboneKind(values["backbone"])
+            if "goal_encoding" in values:
+                values["goal_encoding"] = GoalEncoding(values["goal_encoding"])
+        except ValueError as err:
+            raise ConfigError(f"TravConfig: {err}") from err
+        if "reduce_dims" in values:
+            dims = values["reduce_dims"]
+            if not isinstance(dims, list | tuple):
+                raise ConfigError(f"reduce_dims={dims!r} must be a list")
+            values["reduce_dims"] = tuple(int(d) for d in dims)
+        return cls(**values)  # type: ignore[arg-type]  # fields checked above
+
+
+@dataclass(frozen=True, slots=True)
+class TrainConfig:
+    """How Trav_θ is trained (defaults follow the reference release, CPU-sized epochs)."""
+
+    epochs: int = 20
+    """Passes over the training split."""
+    batch_size: int = 64
+    """Samples per optimiser step (per process under torchrun)."""
+    learning_rate: float = 1e-3
+    """AdamW learning rate."""
+    weight_decay: float = 1e-4
+    """AdamW weight decay."""
+    goal_noise_m: float = 0.1
+    """Std of the Gaussian noise added to the goal position (metres, each axis) in training."""
+    brightness: float = 0.4
+    """Colour jitter: brightness factor drawn from [1 - b, 1 + b] (images only, not caches)."""
+    contrast: float = 0.2
+    """Colour jitter: contrast factor range half-width."""
+    saturation: float = 0.2
+    """Colour jitter: saturation factor range half-width."""
+    balance_classes: bool = True
+    """Weight the loss by inverse class frequency of the training split."""
+    precision: Precision = Precision.BF16
+    """Backbone arithmetic when computing frozen tokens for the cache."""
+    seed: int = 0
+    """Seed of every random choice in training."""
+    extra: dict[str, str] = field(default_factory=dict)
+    """Free-form notes recorded with the run (e.g. the command line)."""
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError(f"epochs={self.epochs} and batch_size={self.batch_size} must be >= 1")
+        if not self.learning_rate > 0:
+            raise ConfigError(f"learning_rate={self.learning_rate} must be > 0")
+        if min(self.goal_noise_m, self.brightness, self.contrast, self.saturation) < 0:
+            raise ConfigError("goal_noise_m, brightness, contrast and saturation must be >= 0")
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        out = asdict(self)
+        out["precision"] = self.precision.value
+        return out
