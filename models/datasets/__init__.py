@@ -1,0 +1,1 @@
+"""Datasets exported from the store."""
