@@ -151,23 +151,26 @@ def rank_edges(
         candidates = np.flatnonzero(open_mask & ~np.isnan(probabilities))
         margin = np.abs(probabilities[candidates] - 0.5)
         return candidates[np.argsort(margin, kind="stable")].astype(np.int64)
+    return _disagreements(probabilities, votes)
+
+
+def _disagreements(
+    probabilities: FloatArray | None, votes: npt.NDArray[np.int64] | None
+) -> IndexArray:
+    """Edges where annotators differ, then where the human majority differs from the model."""
     if votes is None:
         return np.zeros(0, np.int64)
     yes, no = votes[:, _TRAVERSABLE], votes[:, _UNTRAVERSABLE]
-    has_vote = (yes + no) > 0
     between_humans = (yes > 0) & (no > 0)
-    if probabilities is None:
-        with_model = np.zeros(n, bool)
-        confidence = np.zeros(n)
-    else:
-        predicted = ~np.isnan(probabilities)
-        model_says_yes = np.nan_to_num(probabilities, nan=0.5) >= 0.5
-        humans_say_yes = yes > no
-        with_model = has_vote & predicted & (model_says_yes != humans_say_yes)
-        confidence = np.abs(np.nan_to_num(probabilities, nan=0.5) - 0.5)
     first = np.flatnonzero(between_humans)
-    model_only = np.flatnonzero(with_model & ~between_humans)
-    second = model_only[np.argsort(-confidence[model_only], kind="stable")]
+    if probabilities is None:
+        return first.astype(np.int64)
+    voted = np.flatnonzero(((yes + no) > 0) & ~between_humans)
+    p = probabilities[voted]
+    predicted = ~np.isnan(p)
+    differs = predicted & ((p >= 0.5) != (yes[voted] > no[voted]))
+    model_only = voted[differs]
+    second = model_only[np.argsort(-np.abs(p[differs] - 0.5), kind="stable")]
     return np.concatenate([first, second]).astype(np.int64)
 
 
