@@ -1,0 +1,560 @@
+"""The 5 Hz exploration loop: sense, grow the map, predict, plan, drive; store everything at once.
+
+Decisions come from the pure step functions of :mod:`topomap.planning.explore`; this module
+keeps time, talks to the :class:`~robot.backends.base.RobotBackend`, the models and the
+:class:`~topomap.store.Store`, and logs. Every d metres a node is added with its images
+(:class:`topomap.graph.MapBuilder`), Trav_θ (an :class:`EdgeScorer`) predicts its new edges,
+and node, images, edges, frontiers and predictions are written to the store before the next
+tick, so a crash loses at most the current step. Edge states for planning are read back from
+the store (:meth:`~topomap.store.Store.load_map`), so labels that people give while the robot
+runs count at the next replan. A goal timeout or an intervention is written as a runtime mark
+(UNTRAVERSABLE) on the edge toward the waypoint, and triggers a replan.
+
+Safety: a GPS fix or camera image older than ``SafetyConfig.stale_s`` stops the robot; commands
+are clipped to the robot's velocity limits; every stop is logged with its reason and kept in
+the run's :class:`RunResult`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import NamedTuple, Protocol
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+
+from robot.backends.base import ImageArray, Observation, RobotBackend
+from topomap.errors import ConfigError
+from topomap.geometry.camera import CameraModel
+from topomap.geometry.frames import (
+    make_transform,
+    quaternion_from_rotation,
+    rotation_from_quaternion,
+    yaw_from_quaternion,
+)
+from topomap.geometry.geodesy import GeoOrigin, LocalFrame
+from topomap.graph import BuiltMap, MapBuilder
+from topomap.model import EdgeKind, Traversability
+from topomap.planning.explore import (
+    Event,
+    ExploreConfig,
+    check_waypoint,
+    nearest_visited_node,
+    plan_next,
+)
+from topomap.robot_config import RobotConfig
+from topomap.store import Store
+from topomap.store.records import ImageRecord, RecordingWrite
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+
+
+class EdgeScores(NamedTuple):
+    """Trav_θ's output for some edges."""
+
+    edges: dict[int, float]
+    """Edge index -> probability that it is traversable."""
+    images: tuple[tuple[int, str, int, float], ...]
+    """(viewer node, camera, target node, probability) per image that sees the other end."""
+
+
+class EdgeScorer(Protocol):
+    """What the explorer needs from Trav_θ: edge probabilities from the nodes' images."""
+
+    name: str
+    """Model name, as registered in the store."""
+
+    def score_edges(
+        self,
+        built: BuiltMap,
+        edges: IndexArray,
+        images_of: Callable[[int], Mapping[str, ImageArray]],
+    ) -> EdgeScores:
+        """Probabilities for ``edges`` (k,) of ``built``; ``images_of(node)`` gives RGB images."""
+        ...
+
+
+class GoalController(Protocol):
+    """What the explorer needs from π_θ: an action toward a goal, one control tick at a time."""
+
+    name: str
+
+    def reset(self) -> None:
+        """Start afresh: called on every new waypoint."""
+        ...
+
+    def select_action(
+        self, observation: Observation, T_world_robot: FloatArray, goal_world: FloatArray
+    ) -> tuple[float, float]:
+        """(v m/s, omega rad/s) toward ``goal_world`` (3,), map frame, robot at (4, 4) pose."""
+        ...
+
+
+@dataclass(frozen=True, slots=True)
+class SafetyConfig:
+    """When the robot must stop."""
+
+    stale_s: float = 1.0
+    """A GPS fix or camera image older than this stops the robot."""
+    give_up_s: float = 10.0
+    """Stale sensors for this long end the run."""
+
+    def __post_init__(self) -> None:
+        if not (0 < self.stale_s < self.give_up_s):
+            raise ConfigError(
+                f"SafetyConfig.stale_s={self.stale_s} must be > 0 and below "
+                f"give_up_s={self.give_up_s}"
+            )
+
+
+@dataclass(frozen=True, slots=True)
+class ExplorerConfig:
+    """The exploration run."""
+
+    explore: ExploreConfig = field(default_factory=ExploreConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    max_duration_s: float = 1800.0
+    """The run ends after this much backend time whatever is left."""
+    threshold: float = 0.5
+    """Predicted probability at or above which an edge is traversable."""
+    is_realtime: bool = False
+    """Sleep to keep the control rate (robots); False runs as fast as possible (simulator)."""
+    jpeg_quality: int = 90
+    startup_m: float = 2.0
+    """When the first nodes see no frontier (all behind the cameras), drive this far ahead."""
+    startup_nodes: int = 3
+    """The start-up move happens only while the map has fewer visited nodes than this."""
+
+    def __post_init__(self) -> None:
+        if not self.max_duration_s > 0:
+            raise ConfigError(f"max_duration_s={self.max_duration_s} must be > 0")
+        if not 0.0 < self.threshold < 1.0:
+            raise ConfigError(f"threshold={self.threshold} must be in (0, 1)")
+
+
+class EndReason(Enum):
+    """Why a run ended."""
+
+    EXPLORED = "no reachable frontier left"
+    TIME_LIMIT = "time limit"
+    SENSORS = "sensors stale"
+
+
+@dataclass(frozen=True, slots=True)
+class InterventionRecord:
+    """An intervention, with the edge being driven when it happened."""
+
+    stamp_ns: int
+    cause: str
+    edge: int | None
+    is_driven_edge: bool
+    """The edge was DRIVEN (known traversable) rather than predicted."""
+
+
+@dataclass(frozen=True, slots=True)
+class StopRecord:
+    """A safety stop."""
+
+    stamp_ns: int
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    """What happened in one exploration run."""
+
+    map_id: int
+    map_name: str
+    end: EndReason
+    duration_s: float
+    nodes: int
+    replans: int
+    interventions: tuple[InterventionRecord, ...]
+    timeouts: tuple[int, ...]
+    """Edges marked untraversable after a goal timeout."""
+    stops: tuple[StopRecord, ...]
+    trajectory: FloatArray
+    """(K, 4) estimated x, y (map frame), yaw and time (s) at every tick."""
+    origin: GeoOrigin
+
+    @property
+    def distance_m(self) -> float:
+        """Estimated distance driven (horizontal)."""
+        xy = self.trajectory[:, :2]
+        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
+
+    @property
+    def turned_rad(self) -> float:
+        """Estimated total absolute heading change."""
+        yaw = self.trajectory[:, 2]
+        if len(yaw) < 2:
+            return 0.0
+        return float(np.abs((np.diff(yaw) + math.pi) % (2 * math.pi) - math.pi).sum())
+
+
+@dataclass
+class _Goal:
+    target_world: FloatArray
+    """(3,) where the controller drives, map frame."""
+    started_ns: int
+    waypoint: int | None = None
+    """The waypoint node; None for the start-up move."""
+    edge: int | None = None
+    """The edge toward the waypoint; None for the start-up move."""
+
+
+@dataclass
+class _Run:
+    """The mutable state of one run (the loop's bookkeeping, not a decision)."""
+
+    builder: MapBuilder
+    built: BuiltMap | None = None
+    frame: LocalFrame | None = None
+    origin: GeoOrigin | None = None
+    map_id: int = -1
+    stored_nodes: int = 0
+    edge_p: dict[int, float] = field(default_factory=dict)
+    image_p: list[tuple[int, str, int, float]] = field(default_factory=list)
+    last_node_xy: FloatArray | None = None
+    connect_previous: bool = True
+    goal: _Goal | None = None
+    replans: int = 0
+    start_ns: int | None = None
+    stale_since_ns: int | None = None
+    interventions: list[InterventionRecord] = field(default_factory=list)
+    timeouts: list[int] = field(default_factory=list)
+    stops: list[StopRecord] = field(default_factory=list)
+    trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)
+    has_started: bool = False
+    """The start-up move was made (it happens at most once)."""
+
+
+def pose_from_observation(
+    observation: Observation, frame: LocalFrame, antenna_m: FloatArray
+) -> FloatArray | None:
+    """``T_world_robot`` (4, 4) in ``frame`` from GPS and IMU; None before both have arrived.
+
+    The antenna sits at ``antenna_m`` (3,) in base_link, so base_link is the antenna position
+    minus the rotated offset.
+    """
+    if observation.gps is None or observation.imu_orientation_xyzw is None:
+        return None
+    gps = observation.gps
+    antenna = frame.to_enu(gps.lat_deg, gps.lon_deg, gps.alt_m).reshape(3)
+    R = rotation_from_quaternion(observation.imu_orientation_xyzw)
+    return make_transform(R, antenna - R @ antenna_m)
+
+
+def stale_reason(observation: Observation, safety: SafetyConfig) -> str | None:
+    """Why the sensors are too old to drive on, or None when they are fresh."""
+    limit_ns = safety.stale_s * 1e9
+    now = observation.stamp_ns
+    if observation.gps is None:
+        return "no GPS fix yet"
+    if now - observation.gps.stamp_ns > limit_ns:
+        return f"GPS fix {(now - observation.gps.stamp_ns) * 1e-9:.1f} s old"
+    for name, stamp in observation.image_stamps_ns.items():
+        if stamp < 0:
+            return f"no image from camera {name!r} yet"
+        if now - stamp > limit_ns:
+            return f"camera {name!r} image {(now - stamp) * 1e-9:.1f} s old"
+    return None
+
+
+class Explorer:
+    """One exploration run of a robot into a map of the store (paper Sec. III-D)."""
+
+    def __init__(
+        self,
+        backend: RobotBackend,
+        store: Store,
+        robot: RobotConfig,
+        scorer: EdgeScorer,
+        controller: GoalController,
+        *,
+        site: str,
+        map_name: str,
+        origin: GeoOrigin | None = None,
+        config: ExplorerConfig | None = None,
+        trav_path: str = "",
+    ) -> None:
+        """Prepare a run; nothing moves until :meth:`run`.
+
+        Args:
+            backend: the robot.
+            store: where the map goes, node by node.
+            robot: cameras, d, r, λ, R, limits, control rate.
+            scorer: Trav_θ, or the oracle.
+            controller: π_θ, or the oracle.
+            site: site name in the store.
+            map_name: the new map's name; must not exist yet.
+            origin: WGS84 anchor of the map frame; the first GPS fix when None.
+            config: run settings.
+            trav_path: where the scorer's weights are, recorded with the model.
+        """
+        self.backend = backend
+        self.store = store
+        self.robot = robot
+        self.scorer = scorer
+        self.controller = controller
+        self.site = site
+        self.map_name = map_name
+        self.origin = origin
+        self.config = config or ExplorerConfig()
+        self.trav_path = trav_path
+        self.cameras: tuple[CameraModel, ...] = tuple(c.model() for c in robot.cameras)
+        self._images: dict[int, dict[str, ImageRecord]] = {}
+
+    def run(self) -> RunResult:
+        """Explore until no reachable frontier is left, the time limit, or stale sensors."""
+        state = _Run(
+            builder=MapBuilder(self.robot.map, self.cameras, self.robot.frontiers),
+            origin=self.origin,
+        )
+        try:
+            end = self._loop(state)
+        finally:
+            self.backend.command(0.0, 0.0)
+        duration = state.trajectory[-1][3] if state.trajectory else 0.0
+        nodes = int(state.built.topo.visited_mask.sum()) if state.built is not None else 0
+        logger.info(
+            "run %s ended (%s) after %.0f s: %d nodes, %d interventions, %d timeouts, %d stops",
+            self.map_name, end.value, duration, nodes, len(state.interventions),
+            len(state.timeouts), len(state.stops),
+        )  # fmt: skip
+        return RunResult(
+            map_id=state.map_id,
+            map_name=self.map_name,
+            end=end,
+            duration_s=duration,
+            nodes=nodes,
+            replans=state.replans,
+            interventions=tuple(state.interventions),
+            timeouts=tuple(state.timeouts),
+            stops=tuple(state.stops),
+            trajectory=np.array(state.trajectory, dtype=np.float64).reshape(-1, 4),
+            origin=state.origin if state.origin is not None else GeoOrigin(0.0, 0.0, 0.0),
+        )
+
+    def _loop(self, state: _Run) -> EndReason:
+        cfg = self.config
+        period_s = 1.0 / self.robot.control_hz
+        while True:
+            tick_start = time.monotonic()
+            obs = self.backend.observe()
+            if state.start_ns is None:
+                state.start_ns = obs.stamp_ns
+            elapsed_s = (obs.stamp_ns - state.start_ns) * 1e-9
+            if elapsed_s > cfg.max_duration_s:
+                return EndReason.TIME_LIMIT
+            reason = stale_reason(obs, cfg.safety)
+            if reason is not None:
+                if state.stale_since_ns is None:
+                    state.stale_since_ns = obs.stamp_ns
+                if (obs.stamp_ns - state.stale_since_ns) * 1e-9 > cfg.safety.give_up_s:
+                    self._stop(state, obs.stamp_ns, f"{reason}: giving up")
+                    return EndReason.SENSORS
+                self._stop(state, obs.stamp_ns, reason)
+                continue
+            state.stale_since_ns = None
+            if state.frame is None:
+                self._open_map(state, obs)
+            assert state.frame is not None
+            T = pose_from_observation(obs, state.frame, self.robot.gps_antenna_m)
+            if T is None:
+                self._stop(state, obs.stamp_ns, "no IMU orientation yet")
+                continue
+            xy = T[:2, 3].copy()
+            yaw = float(yaw_from_quaternion(quaternion_from_rotation(T[:3, :3])))
+            state.trajectory.append((float(xy[0]), float(xy[1]), yaw, elapsed_s))
+            if obs.interventions:
+                self._intervened(state, obs)
+                # The robot was stopped and moved: sense again before mapping the new place.
+                self.backend.command(0.0, 0.0)
+                continue
+            if state.last_node_xy is None or (
+                float(np.linalg.norm(xy - state.last_node_xy)) >= self.robot.map.node_spacing_m
+            ):
+                self._add_node(state, T, elapsed_s)
+            if state.goal is not None:
+                self._check_goal(state, xy, obs.stamp_ns)
+            if state.goal is None and not self._replan(state, xy, yaw, obs.stamp_ns):
+                return EndReason.EXPLORED
+            assert state.goal is not None
+            v, omega = self.controller.select_action(obs, T, state.goal.target_world)
+            limits = self.robot.limits
+            v = min(max(v, limits.v_min_mps), limits.v_max_mps)
+            omega = min(max(omega, limits.omega_min_radps), limits.omega_max_radps)
+            self.backend.command(v, omega)
+            if cfg.is_realtime:
+                time.sleep(max(0.0, period_s - (time.monotonic() - tick_start)))
+
+    def _stop(self, state: _Run, stamp_ns: int, reason: str) -> None:
+        if not state.stops or state.stops[-1].reason != reason:
+            logger.warning("stop: %s", reason)
+        state.stops.append(StopRecord(stamp_ns, reason))
+        self.backend.command(0.0, 0.0)
+
+    def _open_map(self, state: _Run, obs: Observation) -> None:
+        if state.origin is None:
+            if obs.gps is None:
+                raise RuntimeError("_open_map needs a GPS fix; stale_reason checks for one")
+            state.origin = GeoOrigin(obs.gps.lat_deg, obs.gps.lon_deg, obs.gps.alt_m)
+        state.frame = LocalFrame(state.origin)
+        info = self.store.get_or_create_map(self.site, self.map_name, state.origin, self.robot)
+        if self.store.load_built(info.id) is not None:
+            raise ConfigError(
+                f"map {self.map_name!r} already has nodes; explore into a new map name"
+            )
+        state.map_id = info.id
+        self.store.register_model(self.scorer.name, "trav", self.trav_path, {})
+        logger.info("exploring into map %r (id %d) at %s", self.map_name, info.id, state.origin)
+
+    def _add_node(self, state: _Run, T: FloatArray, elapsed_s: float) -> None:
+        """Add a node with images; store it, its edges and frontiers; predict the new edges."""
+        shot = self.backend.observe(with_images=True)
+        missing = [name for name in self.robot.camera_names if name not in shot.images]
+        if missing:
+            self._stop(state, shot.stamp_ns, f"no image from cameras {missing} for a new node")
+            return
+        builder = state.builder
+        node = builder.add_node(
+            T[:3, 3],
+            quaternion_from_rotation(T[:3, :3]),
+            shot.stamp_ns,
+            connect_previous=state.connect_previous,
+        ).node
+        builder.update_frontiers()
+        state.connect_previous = True
+        state.last_node_xy = T[:2, 3].copy()
+        records = [
+            self._encode(node, name, shot.stamp_ns, shot.images[name])
+            for name in self.robot.camera_names
+        ]
+        self._images[node] = {r.camera: r for r in records}
+        built = builder.snapshot()
+        first = state.stored_nodes
+        self.store.add_recording(
+            state.map_id,
+            RecordingWrite(
+                sha256=hashlib.sha256(
+                    f"explore:{self.map_name}:{state.origin}:{node}".encode()
+                ).hexdigest(),
+                path=f"explore:{self.map_name}",
+                format="explore",
+                summary={"node": node, "elapsed_s": round(elapsed_s, 3)},
+                built=built,
+                first_new_node=first,
+                images=records,
+                samples=(),
+                cameras=self.cameras,
+            ),
+        )
+        state.built = built
+        state.stored_nodes = built.topo.num_nodes
+        new_edges = np.flatnonzero(built.topo.edges.max(axis=1) >= first).astype(np.int64)
+        scores = self.scorer.score_edges(built, new_edges, self._decode)
+        state.edge_p.update(scores.edges)
+        state.image_p.extend(scores.images)
+        self.store.add_predictions(state.map_id, self.scorer.name, state.edge_p, state.image_p)
+        logger.debug("node %d: %d new edges, %d predicted", node, len(new_edges), len(scores.edges))
+
+    def _intervened(self, state: _Run, obs: Observation) -> None:
+        for intervention in obs.interventions:
+            goal = state.goal
+            edge = goal.edge if goal is not None else None
+            is_driven = False
+            if edge is not None and state.built is not None:
+                is_driven = bool(state.built.topo.edge_kinds[edge] == EdgeKind.DRIVEN.code)
+                self.store.add_runtime_mark(
+                    state.map_id,
+                    edge,
+                    Traversability.UNTRAVERSABLE,
+                    f"intervention: {intervention.cause}",
+                )
+            state.interventions.append(
+                InterventionRecord(intervention.stamp_ns, intervention.cause, edge, is_driven)
+            )
+            logger.info("intervention (%s) on edge %s: replanning", intervention.cause, edge)
+        state.goal = None
+        state.connect_previous = False
+        self.controller.reset()
+
+    def _check_goal(self, state: _Run, xy: FloatArray, stamp_ns: int) -> None:
+        goal = state.goal
+        assert goal is not None
+        event = check_waypoint(
+            xy, goal.target_world[:2], (stamp_ns - goal.started_ns) * 1e-9, self.config.explore
+        )
+        if event is Event.GOAL_TIMEOUT and goal.edge is None:
+            logger.info("start-up move timed out")
+        elif event is Event.GOAL_TIMEOUT and goal.edge is not None:
+            self.store.add_runtime_mark(
+                state.map_id, goal.edge, Traversability.UNTRAVERSABLE, "goal timeout"
+            )
+            state.timeouts.append(goal.edge)
+            logger.info("goal timeout on edge %d: replanning", goal.edge)
+        if event is not None:
+            state.goal = None
+
+    def _replan(self, state: _Run, xy: FloatArray, yaw: float, stamp_ns: int) -> bool:
+        """Plan to the next frontier from the store's resolved edge states; False when done."""
+        topo = self.store.load_map(
+            state.map_id, model=self.scorer.name, threshold=self.config.threshold
+        )
+        start = nearest_visited_node(topo, xy)
+        if start is None:
+            raise RuntimeError("replanning before the first node was stored")
+        decision = plan_next(topo, self.robot.frontiers, start, xy, yaw, self.config.explore)
+        state.replans += 1
+        if decision.is_done:
+            visited = int(topo.visited_mask.sum())
+            if visited < self.config.startup_nodes and not state.has_started:
+                state.has_started = True
+                ahead = np.array([math.cos(yaw), math.sin(yaw), 0.0]) * self.config.startup_m
+                logger.info(
+                    "%d active frontiers, none seen from the first %d nodes: start-up move of "
+                    "%.1f m ahead", len(decision.active), visited, self.config.startup_m,
+                )  # fmt: skip
+                state.goal = _Goal(topo.positions[start] + ahead, stamp_ns)
+                self.controller.reset()
+                return True
+            logger.info("no reachable frontier left (%d active in the zone)", len(decision.active))
+            return False
+        assert decision.waypoint is not None and decision.edge is not None
+        state.goal = _Goal(
+            topo.positions[decision.waypoint].copy(), stamp_ns, decision.waypoint, decision.edge
+        )
+        self.controller.reset()
+        return True
+
+    def _encode(self, node: int, camera: str, stamp_ns: int, rgb: ImageArray) -> ImageRecord:
+        ok, data = cv2.imencode(
+            ".jpg",
+            cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
+            [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality],
+        )
+        if not ok:
+            raise RuntimeError(f"JPEG encoding failed for node {node} camera {camera!r}")
+        height, width = rgb.shape[:2]
+        return ImageRecord(node, camera, stamp_ns, bytes(data), "jpeg", width, height)
+
+    def _decode(self, node: int) -> dict[str, ImageArray]:
+        """Camera name -> (H, W, 3) RGB of a node of this run."""
+        out: dict[str, ImageArray] = {}
+        for name, record in self._images.get(node, {}).items():
+            bgr = cv2.imdecode(np.frombuffer(record.data, np.uint8), cv2.IMREAD_COLOR)
+            if bgr is None:
+                raise RuntimeError(f"cannot decode the {name!r} image of node {node}")
+            out[name] = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
+        return out

@@ -1,0 +1,285 @@
+"""The report of an exploration run (paper Sec. VI): coverage, distance, time, interventions.
+
+Coverage counts λ cells of the R x R zone: a cell is *reachable* when the ground truth has a
+vertex in it that the robot's centre can reach on safe ground from the start, and *visited*
+when the map has a visited node in it. Interventions are put in the paper's classes: a
+``traversability`` false positive (the edge was predicted traversable but the truth says it is
+not), ``bc`` (the edge was traversable, π_θ failed to drive it) and ``other`` (no edge was being
+driven). Without ground truth, a predicted edge counts as ``traversability`` and a driven one
+as ``bc``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+from scipy.ndimage import label
+
+from robot.explorer import RunResult
+from robot.sim.oracle import map_to_site
+from robot.sim.site import Site
+from robot.sim.truth import TruthGrid
+from topomap.config import FrontierConfig
+from topomap.frontiers import FrontierGrid, GridExtent
+from topomap.model import EdgeKind, TopoMap, Traversability
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+
+CAUSES = ("traversability", "bc", "other")
+
+
+@dataclass(frozen=True, slots=True)
+class Coverage:
+    """Reachable and visited λ cells of the zone."""
+
+    reachable_cells: int
+    visited_cells: int
+    """Reachable cells holding a visited node."""
+    reachable: IndexArray
+    """(c, 2) the reachable cells."""
+
+    @property
+    def coverage(self) -> float:
+        """Visited over reachable cells (1 when nothing is reachable)."""
+        return self.visited_cells / self.reachable_cells if self.reachable_cells else 1.0
+
+
+def truth_coverage(
+    topo: TopoMap,
+    frontiers: FrontierConfig,
+    site: Site,
+    truth: TruthGrid,
+    positions_site: FloatArray,
+) -> Coverage:
+    """Coverage of ``topo`` against the site's ground truth.
+
+    Args:
+        topo: the explored map.
+        frontiers: λ and R of the run.
+        site: the site.
+        truth: its ground truth.
+        positions_site: (N, 3) the map's node positions in the site frame.
+    """
+    visited = np.flatnonzero(topo.visited_mask)
+    if len(visited) == 0:
+        return Coverage(0, 0, np.zeros((0, 2), np.int64))
+    grid_site = FrontierGrid.around(positions_site[visited[0], :2], frontiers, GridExtent.ZONE)
+    components, _ = label(truth.traversable, structure=np.ones((3, 3), dtype=bool))
+    rc = truth.cell_of(positions_site[visited[:1], :2])[0]
+    start_label = int(components[rc[0], rc[1]])
+    if start_label == 0:  # the first node sits within GPS noise of a hazard: take the nearest
+        rows, cols = np.nonzero(components)
+        k = int(np.argmin((rows - rc[0]) ** 2 + (cols - rc[1]) ** 2))
+        start_label = int(components[rows[k], cols[k]])
+    gx, gy = site.grid_xy()
+    ok = components == start_label
+    cells = grid_site.cells_of(np.stack([gx[ok], gy[ok]], axis=1))
+    cells = np.unique(cells[grid_site.contains(cells)], axis=0)
+    occupied = grid_site.cells_of(positions_site[visited, :2])
+    keys = {(int(i), int(j)) for i, j in occupied}
+    hit = sum((int(i), int(j)) in keys for i, j in cells)
+    return Coverage(len(cells), int(hit), cells.astype(np.int64))
+
+
+def classify_interventions(
+    result: RunResult, is_truly_traversable: Callable[[int], bool] | None = None
+) -> dict[str, int]:
+    """Interventions per cause (:data:`CAUSES`); ``is_truly_traversable(edge)`` from the truth."""
+    counts = dict.fromkeys(CAUSES, 0)
+    for record in result.interventions:
+        if record.edge is None:
+            counts["other"] += 1
+        elif is_truly_traversable is not None:
+            counts["bc" if is_truly_traversable(record.edge) else "traversability"] += 1
+        else:
+            counts["bc" if record.is_driven_edge else "traversability"] += 1
+    return counts
+
+
+@dataclass(frozen=True, slots=True)
+class RunReport:
+    """The numbers of one run, as ``--json`` writes them."""
+
+    map: str
+    selection: str
+    end: str
+    coverage: float
+    reachable_cells: int
+    visited_cells: int
+    area_m2: float
+    distance_m: float
+    duration_s: float
+    turned_rad: float
+    nodes: int
+    replans: int
+    goal_timeouts: int
+    safety_stops: int
+    interventions: dict[str, int]
+    intervention_log: tuple[tuple[float, str, int | None], ...]
+    """(time s, cause text, edge) of each intervention."""
+
+    def to_dict(self) -> dict[str, object]:
+        """A JSON-ready dictionary."""
+        return {
+            "map": self.map,
+            "selection": self.selection,
+            "end": self.end,
+            "coverage": round(self.coverage, 4),
+            "reachable_cells": self.reachable_cells,
+            "visited_cells": self.visited_cells,
+            "area_m2": self.area_m2,
+            "distance_m": round(self.distance_m, 2),
+            "duration_s": round(self.duration_s, 1),
+            "turned_rad": round(self.turned_rad, 2),
+            "nodes": self.nodes,
+            "replans": self.replans,
+            "goal_timeouts": self.goal_timeouts,
+            "safety_stops": self.safety_stops,
+            "interventions": dict(self.interventions),
+            "intervention_log": [list(row) for row in self.intervention_log],
+        }
+
+    def to_text(self) -> str:
+        """A few human-readable lines."""
+        causes = ", ".join(f"{k} {v}" for k, v in self.interventions.items())
+        return "\n".join(
+            [
+                f"map {self.map} ({self.selection} selection): {self.end}",
+                f"  coverage {100 * self.coverage:.1f} % ({self.visited_cells} of "
+                f"{self.reachable_cells} reachable {self.area_m2:g} m² cells)",
+                f"  distance {self.distance_m:.1f} m, time {self.duration_s:.0f} s, turning "
+                f"{math.degrees(self.turned_rad):.0f} deg, {self.nodes} nodes, "
+                f"{self.replans} replans",
+                f"  interventions {sum(self.interventions.values())} ({causes}); goal timeouts "
+                f"{self.goal_timeouts}; safety stops {self.safety_stops}",
+            ]
+        )
+
+
+def make_report(
+    result: RunResult,
+    coverage: Coverage,
+    frontiers: FrontierConfig,
+    selection: str,
+    interventions: dict[str, int],
+    turned_rad: float | None = None,
+    distance_m: float | None = None,
+) -> RunReport:
+    """The report of ``result``; ``turned_rad``/``distance_m`` override the estimates."""
+    return RunReport(
+        map=result.map_name,
+        selection=selection,
+        end=result.end.value,
+        coverage=coverage.coverage,
+        reachable_cells=coverage.reachable_cells,
+        visited_cells=coverage.visited_cells,
+        area_m2=frontiers.cell_size_m**2,
+        distance_m=result.distance_m if distance_m is None else distance_m,
+        duration_s=result.duration_s,
+        turned_rad=result.turned_rad if turned_rad is None else turned_rad,
+        nodes=result.nodes,
+        replans=result.replans,
+        goal_timeouts=len(result.timeouts),
+        safety_stops=len(result.stops),
+        interventions=interventions,
+        intervention_log=tuple(
+            (round(r.stamp_ns * 1e-9, 1), r.cause, r.edge) for r in result.interventions
+        ),
+    )
+
+
+def save_report_json(report: RunReport, path: Path) -> None:
+    """Write the report as one JSON object."""
+    path.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
+
+
+_STATE_COLOURS = {
+    Traversability.TRAVERSABLE.code: "#2ca02c",
+    Traversability.UNTRAVERSABLE.code: "#d62728",
+    Traversability.UNKNOWN.code: "#c7c7c7",
+}
+
+
+def save_map_picture(
+    topo: TopoMap,
+    path: Path,
+    trajectory_xy: FloatArray | None = None,
+    frontiers: FrontierConfig | None = None,
+    title: str = "",
+) -> None:
+    """PNG of the map: nodes coloured by height, edges by state, driven edges in blue.
+
+    Args:
+        topo: the map (with resolved edge states).
+        path: the PNG to write.
+        trajectory_xy: (K, 2) the robot's path, map frame, drawn thin.
+        frontiers: when given, the zone's outline is drawn.
+        title: the picture's title.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Rectangle
+
+    fig, ax = plt.subplots(figsize=(7, 7), dpi=120)
+    try:
+        p = topo.positions
+        if topo.num_edges:
+            segments = p[topo.edges][:, :, :2]
+            colours = [_STATE_COLOURS[int(s)] for s in topo.edge_states]
+            driven = topo.edge_kinds == EdgeKind.DRIVEN.code
+            colours = ["#1f77b4" if d else c for c, d in zip(colours, driven, strict=True)]
+            widths = np.where(driven, 1.6, 0.6)
+            ax.add_collection(LineCollection(list(segments), colors=colours, linewidths=widths))
+        if trajectory_xy is not None and len(trajectory_xy):
+            ax.plot(trajectory_xy[:, 0], trajectory_xy[:, 1], color="k", lw=0.4, alpha=0.5)
+        visited = topo.visited_mask
+        if visited.any():
+            dots = ax.scatter(
+                p[visited, 0], p[visited, 1], c=p[visited, 2], cmap="viridis", s=14, zorder=3
+            )
+            fig.colorbar(dots, ax=ax, shrink=0.7, label="height (m)")
+        frontier = topo.frontier_mask
+        ax.scatter(
+            p[frontier, 0], p[frontier, 1], facecolors="none", edgecolors="#ff7f0e", s=18,
+            zorder=3, label="frontier nodes",
+        )  # fmt: skip
+        if frontiers is not None and visited.any():
+            first = p[np.flatnonzero(visited)[0], :2]
+            half = frontiers.zone_size_m / 2.0
+            ax.add_patch(
+                Rectangle(
+                    (first[0] - half, first[1] - half),
+                    2 * half,
+                    2 * half,
+                    fill=False,
+                    ls="--",
+                    color="0.4",
+                )
+            )
+        ax.set_aspect("equal")
+        ax.autoscale_view()
+        ax.set_xlabel("east (m)")
+        ax.set_ylabel("north (m)")
+        ax.set_title(title or "explored map: edges green traversable, red not, grey unknown")
+        fig.savefig(path, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+    logger.info("wrote map picture %s", path)
+
+
+def site_positions(topo: TopoMap, result: RunResult, site: Site) -> FloatArray:
+    """(N, 3) node positions of the run's map in the site frame."""
+    return map_to_site(topo.positions, result.origin, site)
