@@ -16,6 +16,7 @@ from __future__ import annotations
 import logging
 import struct
 from dataclasses import dataclass
+from typing import Protocol, cast
 
 import cv2
 import numpy as np
@@ -268,3 +269,57 @@ def store_raw(
 def load_stored(image: StoredImage) -> PixelArray:
     """Pixels of a stored image: (H, W, 3) RGB or (H, W) mono/depth."""
     return decode_compressed_image(CompressedFormat(image.encoding, "", ""), image.data)
+
+
+class _ImageMessage(Protocol):
+    encoding: str
+    width: int
+    height: int
+    step: int
+    is_bigendian: int
+    data: npt.NDArray[np.uint8]
+
+
+class _CompressedMessage(Protocol):
+    format: str
+    data: npt.NDArray[np.uint8]
+
+
+IMAGE_MSGTYPE = "sensor_msgs/msg/Image"
+
+
+def decode_image_message(msgtype: str, message: object) -> PixelArray:
+    """Pixels of a deserialised sensor_msgs/Image or CompressedImage (see the module doc).
+
+    Raises:
+        ImageDecodeError: The encoding is unknown or the bytes are not a readable image.
+    """
+    if msgtype == IMAGE_MSGTYPE:
+        image = cast(_ImageMessage, message)
+        return decode_raw_image(
+            image.encoding, image.width, image.height, image.step, image.data.tobytes(),
+            is_bigendian=image.is_bigendian,
+        )  # fmt: skip
+    compressed = cast(_CompressedMessage, message)
+    fmt = parse_compressed_format(compressed.format)
+    return decode_compressed_image(fmt, compressed.data.tobytes())
+
+
+def store_image_message(msgtype: str, message: object) -> StoredImage:
+    """The stored form of a deserialised Image or CompressedImage (decoded to validate it).
+
+    Raises:
+        ImageDecodeError: The encoding is unknown or the bytes are not a readable image.
+    """
+    if msgtype == IMAGE_MSGTYPE:
+        image = cast(_ImageMessage, message)
+        stored, _ = store_raw(
+            image.encoding, image.width, image.height, image.step, image.data.tobytes(),
+            is_bigendian=image.is_bigendian,
+        )  # fmt: skip
+        return stored
+    compressed = cast(_CompressedMessage, message)
+    stored, _ = store_compressed(
+        parse_compressed_format(compressed.format), compressed.data.tobytes()
+    )
+    return stored

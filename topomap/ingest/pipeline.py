@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Protocol, cast
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -32,13 +32,12 @@ from topomap.ingest import sync
 from topomap.ingest.images import (
     ImageDecodeError,
     StoredImage,
-    decode_compressed_image,
-    decode_raw_image,
-    parse_compressed_format,
-    store_compressed,
-    store_raw,
+    decode_image_message,
+    store_image_message,
 )
-from topomap.ingest.recording import Recording, content_sha256
+from topomap.ingest.prefetch import ImagePrefetch
+from topomap.ingest.recording import RawMessage, Recording, content_sha256
+from topomap.ingest.wire import parse_fast
 from topomap.model import EdgeKind
 from topomap.robot_config import Intrinsics, RobotConfig
 from topomap.store.records import ImageRecord, MapInfo, RecordingWrite, SampleRecord
@@ -91,20 +90,6 @@ class IngestResult:
     summary: dict[str, object]
 
 
-class _Image(Protocol):
-    encoding: str
-    width: int
-    height: int
-    step: int
-    is_bigendian: int
-    data: npt.NDArray[np.uint8]
-
-
-class _Compressed(Protocol):
-    format: str
-    data: npt.NDArray[np.uint8]
-
-
 @dataclass(slots=True)
 class _Camera:
     name: str
@@ -132,6 +117,27 @@ class _Streams:
     cameras: dict[str, _Camera] = field(default_factory=dict)
     offsets_ns: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
     messages: int = 0
+
+    def note_offset(self, topic: str, header_ns: int, log_ns: int) -> None:
+        """Keep (header stamp, log time) of a topic's first 1000 messages."""
+        pairs = self.offsets_ns.setdefault(topic, [])
+        if len(pairs) < 1000:
+            pairs.append((header_ns, log_ns))
+
+    def add(self, raw: RawMessage, topics: _Topics, value: object) -> None:
+        """File the parsed GPS fix, IMU reading, odometry or command of a message."""
+        topic, log_ns = raw.topic, raw.log_time_ns
+        if topic == topics.gps and isinstance(value, m.GpsFix):
+            self.gps.append(value)
+            self.gps_log_ns.append(log_ns)
+            self.note_offset(topic, value.stamp_ns, log_ns)
+        elif topic == topics.imu and isinstance(value, m.ImuOrientation):
+            self.imu.append(value)
+        elif topic == topics.odom and isinstance(value, m.Odom):
+            self.odom.append(value)
+        elif topic == topics.cmd and isinstance(value, m.Twist):
+            self.cmd_is_stamped = raw.msgtype == m.TWIST_STAMPED
+            self.cmd.append(value)
 
 
 @dataclass(frozen=True, slots=True)
@@ -202,34 +208,6 @@ def _resolve_cameras(
     return cameras
 
 
-def _decode_pixels(msgtype: str, message: object) -> npt.NDArray[np.uint8] | npt.NDArray[np.uint16]:
-    if msgtype == m.IMAGE:
-        image = cast(_Image, message)
-        return decode_raw_image(
-            image.encoding, image.width, image.height, image.step, image.data.tobytes(),
-            is_bigendian=image.is_bigendian,
-        )  # fmt: skip
-    compressed = cast(_Compressed, message)
-    return decode_compressed_image(
-        parse_compressed_format(compressed.format), compressed.data.tobytes()
-    )
-
-
-def _stored_image(msgtype: str, message: object) -> StoredImage:
-    if msgtype == m.IMAGE:
-        image = cast(_Image, message)
-        stored, _ = store_raw(
-            image.encoding, image.width, image.height, image.step, image.data.tobytes(),
-            is_bigendian=image.is_bigendian,
-        )  # fmt: skip
-        return stored
-    compressed = cast(_Compressed, message)
-    stored, _ = store_compressed(
-        parse_compressed_format(compressed.format), compressed.data.tobytes()
-    )
-    return stored
-
-
 def _image_error(
     recording: Recording, topic: str, message: object, err: ImageDecodeError
 ) -> RecordingError:
@@ -241,9 +219,10 @@ def _scan(
     recording: Recording,
     topics: _Topics,
     cameras: dict[str, _Camera],
+    prefetch: ImagePrefetch | None,
     progress: ProgressCallback | None,
 ) -> _Streams:
-    """Pass 1: pose, command and calibration messages; image header stamps."""
+    """Pass 1: pose, command and calibration messages; image header stamps; predicted images."""
     streams = _Streams(cameras=cameras)
     by_image_topic = {c.topic: c for c in cameras.values()}
     by_info_topic = {c.info_topic: c for c in cameras.values() if c.info_topic}
@@ -252,45 +231,48 @@ def _scan(
     if "/tf_static" in recording.topics and recording.topics["/tf_static"].msgtype == m.TF_MESSAGE:
         wanted.add("/tf_static")
     pending = 0
-
-    def note_offset(topic: str, header_ns: int, log_ns: int) -> None:
-        pairs = streams.offsets_ns.setdefault(topic, [])
-        if len(pairs) < 1000:
-            pairs.append((header_ns, log_ns))
-
     for raw in recording.iter_raw(wanted):
         streams.messages += 1
         pending += 1
         if progress is not None and pending >= _PROGRESS_EVERY:
             progress(pending, 0)
             pending = 0
+        if prefetch is not None:
+            prefetch.advance(raw.log_time_ns)
         camera = by_image_topic.get(raw.topic)
         if camera is not None:
             stamp = recording.header_stamp_ns(raw)
             camera.stamps_ns.append(stamp if stamp else raw.log_time_ns)
-            note_offset(raw.topic, stamp, raw.log_time_ns)
+            streams.note_offset(raw.topic, stamp, raw.log_time_ns)
+            if prefetch is not None:
+                prefetch.add_image(
+                    camera.name, len(camera.stamps_ns) - 1, camera.stamps_ns[-1], raw
+                )
             if len(camera.stamps_ns) == 1:
                 message = recording.deserialize(raw)
                 try:
-                    pixels = _decode_pixels(camera.msgtype, message)
+                    pixels = decode_image_message(camera.msgtype, message)
                 except ImageDecodeError as err:
                     raise _image_error(recording, raw.topic, message, err) from err
                 camera.height, camera.width = pixels.shape[:2]
                 camera.frame_id = cast(m._StampedMessage, message).header.frame_id
             continue
+        value = parse_fast(raw.data, raw.msgtype, recording.is_ros2, raw.log_time_ns)
+        if value is None and raw.topic == topics.gps:
+            value = m.parse_gps_fix(recording.deserialize(raw))
+        if isinstance(value, m.GpsFix) and prefetch is not None:
+            prefetch.add_fix(value, value.stamp_ns or raw.log_time_ns, raw.log_time_ns)
+        if value is not None:
+            streams.add(raw, topics, value)
+            continue
         message = recording.deserialize(raw)
-        if raw.topic == topics.gps:
-            fix = m.parse_gps_fix(message)
-            streams.gps.append(fix)
-            streams.gps_log_ns.append(raw.log_time_ns)
-            note_offset(raw.topic, fix.stamp_ns, raw.log_time_ns)
-        elif raw.topic == topics.imu:
-            streams.imu.append(m.parse_imu(message))
+        if raw.topic == topics.imu:
+            streams.add(raw, topics, m.parse_imu(message))
         elif raw.topic == topics.odom:
-            streams.odom.append(m.parse_odometry(message))
+            streams.add(raw, topics, m.parse_odometry(message))
         elif raw.topic == topics.cmd:
-            streams.cmd_is_stamped = raw.msgtype == m.TWIST_STAMPED
-            streams.cmd.append(m.parse_twist(message, raw.msgtype, raw.log_time_ns))
+            value = m.parse_twist(message, raw.msgtype, raw.log_time_ns)
+            streams.add(raw, topics, value)
         elif raw.topic == "/tf_static":
             streams.tf_static.extend(m.parse_tf_message(message))
         if raw.topic in by_info_topic and by_info_topic[raw.topic].info is None:
@@ -298,6 +280,8 @@ def _scan(
                 by_info_topic[raw.topic].info = m.parse_camera_info(message)
             except m.CameraInfoError as err:
                 raise RecordingError(recording.path, f"topic {raw.topic!r}: {err}") from err
+    if prefetch is not None:
+        prefetch.finish()
     if progress is not None and pending:
         progress(pending, 0)
     return streams
@@ -534,56 +518,54 @@ def _camera_models(
 
 def _fetch_images(
     recording: Recording, streams: _Streams, plan: _Plan, node_indices: IntArray,
-    workers: int, progress: ProgressCallback | None,
-) -> list[ImageRecord]:  # fmt: skip
-    """Pass 2: read the image topics again, decode only the node images, on ``workers`` threads."""
-    wanted: dict[str, dict[int, list[int]]] = {}
-    for name, match in plan.node_images.items():
-        per_ordinal = wanted.setdefault(streams.cameras[name].topic, {})
-        for k, ordinal in enumerate(match.tolist()):
-            per_ordinal.setdefault(ordinal, []).append(k)
-    names = {c.topic: c.name for c in streams.cameras.values()}
-    if not wanted:
-        return []
-    counters = dict.fromkeys(wanted, -1)
-    jobs: list[tuple[str, str, int, int, Future[StoredImage], object]] = []
-    with ThreadPoolExecutor(max_workers=max(1, workers)) as pool:
-        for raw in recording.iter_raw(list(wanted)):
+    prefetch: ImagePrefetch, progress: ProgressCallback | None,
+) -> tuple[list[ImageRecord], int]:  # fmt: skip
+    """The node images: predicted ones from pass 1, the rest from a second pass if needed."""
+    jobs: dict[tuple[str, int], tuple[Future[StoredImage], object]] = {}
+    needed = {
+        (name, int(ordinal))
+        for name, match in plan.node_images.items()
+        for ordinal in match.tolist()
+    }
+    missing = {key for key in needed if key not in prefetch.futures}
+    for key in needed - missing:
+        jobs[key] = prefetch.futures[key]
+    unused = len(prefetch.futures) - len(needed - missing)
+    if missing or unused:
+        logger.debug("%d node images not predicted, %d predicted but unused", len(missing), unused)
+    if missing:
+        logger.info("%s: second pass for %d of %d node images", recording.path, len(missing),
+                    len(needed))  # fmt: skip
+        topics = {streams.cameras[name].topic: name for name, _ in missing}
+        counters = dict.fromkeys(topics, -1)
+        for raw in recording.iter_raw(list(topics)):
             counters[raw.topic] += 1
-            ordinal = counters[raw.topic]
-            nodes = wanted[raw.topic].get(ordinal)
-            if nodes is None:
-                continue
-            message = recording.deserialize(raw)
-            camera = streams.cameras[names[raw.topic]]
-            stamp = camera.stamps_ns[ordinal]
-            future = pool.submit(_stored_image, raw.msgtype, message)
-            for k in nodes:
-                jobs.append((raw.topic, camera.name, int(node_indices[k]), stamp, future, message))
-        images = []
-        done = 0
-        for topic, name, node, stamp, future, message in jobs:
+            key = (topics[raw.topic], counters[raw.topic])
+            if key in missing:
+                message = recording.deserialize(raw)
+                jobs[key] = (
+                    prefetch.pool.submit(store_image_message, raw.msgtype, message),
+                    message,
+                )
+    images = []
+    for name, match in plan.node_images.items():
+        camera = streams.cameras[name]
+        for k, ordinal in enumerate(match.tolist()):
+            future, message = jobs[(name, ordinal)]
             try:
                 stored = future.result()
             except ImageDecodeError as err:
-                raise _image_error(recording, topic, message, err) from err
+                raise _image_error(recording, camera.topic, message, err) from err
             images.append(
                 ImageRecord(
-                    node, name, stamp, stored.data, stored.encoding, stored.width, stored.height
+                    int(node_indices[k]), name, camera.stamps_ns[ordinal], stored.data,
+                    stored.encoding, stored.width, stored.height,
                 )
-            )
-            done += 1
-            if progress is not None and done % 50 == 0:
-                progress(0, 50)
-        if progress is not None and done % 50:
-            progress(0, done % 50)
-    expected = sum(len(v) for per in wanted.values() for v in per.values())
-    if len(images) != expected:
-        raise RecordingError(
-            recording.path, f"found {len(images)} of {expected} node images on the second read"
-        )
+            )  # fmt: skip
+            if progress is not None:
+                progress(0, 1)
     images.sort(key=lambda r: (r.node_index, r.camera))
-    return images
+    return images, len(missing)
 
 
 def _extend_map(
@@ -639,37 +621,44 @@ def ingest_recording(
     """
     options = options or IngestOptions()
     started = time.perf_counter()
-    sha256 = content_sha256(path)
-    found = store.find_recording(sha256)
-    if found is not None:
-        logger.info("%s is already in the store (recording %d); skipped", path, found.id)
-        return IngestResult(path, sha256, True, found.id, dict(found.summary))
-    with Recording.open(path) as recording:
+    with (
+        Recording.open(path) as recording,
+        ThreadPoolExecutor(max_workers=1) as hashing,
+        ThreadPoolExecutor(max_workers=max(1, options.workers)) as decoding,
+    ):
+        # The content hash (one more read of the file) runs on the other core during pass 1.
+        hashed = hashing.submit(content_sha256, path)
         topics = _resolve_topics(recording, robot, options)
         cameras = _resolve_cameras(recording, robot, options)
-        streams = _scan(recording, topics, cameras, progress)
-        first_fix = next((f for f in streams.gps if f.has_fix), None)
-        if first_fix is None:
-            raise RecordingError(
-                path, f"GPS topic {topics.gps!r}: no message has a fix (of {len(streams.gps)})"
-            )
         # A new map is created only once everything is read, right before the recording's
         # transaction, so a bad recording leaves no empty map behind.
         map_info = _find_map(store, site, map_name, robot)
-        origin = (
-            map_info.origin
-            if map_info is not None
-            else GeoOrigin(first_fix.lat_deg, first_fix.lon_deg, first_fix.alt_m)
-        )
+        prefetch = ImagePrefetch(
+            recording, list(cameras), spacing_m=robot.map.node_spacing_m,
+            tolerance_s=robot.map.image_tolerance_s, max_gps_std_m=options.max_gps_std_m,
+            origin=map_info.origin if map_info is not None else None, pool=decoding,
+        )  # fmt: skip
+        streams = _scan(recording, topics, cameras, prefetch if cameras else None, progress)
+        sha256 = hashed.result()
+        found = store.find_recording(sha256)
+        if found is not None:
+            logger.info("%s is already in the store (recording %d); skipped", path, found.id)
+            return IngestResult(path, sha256, True, found.id, dict(found.summary))
+        if not any(f.has_fix for f in streams.gps):
+            raise RecordingError(
+                path, f"GPS topic {topics.gps!r}: no message has a fix (of {len(streams.gps)})"
+            )
+        origin = map_info.origin if map_info is not None else _first_usable_fix(streams, options)
         plan = _plan(path, streams, topics, robot, LocalFrame(origin), options)
         map_cameras = map_info.cameras if map_info is not None else ()
         models, camera_notes = _camera_models(path, robot, streams, map_name, map_cameras)
         existing = store.load_built(map_info.id) if map_info is not None else None
         built, first_new, node_indices, old_edges = _extend_map(existing, plan, robot, models)
-        images = _fetch_images(recording, streams, plan, node_indices, options.workers, progress)
+        images, reread = _fetch_images(recording, streams, plan, node_indices, prefetch, progress)
         summary = _summary(
             recording, topics, streams, plan, built, first_new, old_edges, images, camera_notes
         )
+        summary["images_read_twice"] = reread
         summary["seconds"] = round(time.perf_counter() - started, 3)
         write = RecordingWrite(
             sha256=sha256,
@@ -691,6 +680,22 @@ def ingest_recording(
         time.perf_counter() - started,
     )  # fmt: skip
     return IngestResult(path, sha256, False, info.id, summary)
+
+
+def _first_usable_fix(streams: _Streams, options: IngestOptions) -> GeoOrigin:
+    """Where a new map's ENU frame starts: the first fix (in log order) the plan can use."""
+    fixes = streams.gps
+    check = sync.filter_fixes(
+        np.array([f.status for f in fixes], dtype=np.int64),
+        np.array([f.lat_deg for f in fixes]),
+        np.array([f.lon_deg for f in fixes]),
+        np.array([f.alt_m for f in fixes]),
+        np.stack([f.variance_m2 for f in fixes]),
+        options.max_gps_std_m,
+    )
+    usable = np.flatnonzero(check.is_valid)
+    fix = fixes[int(usable[0])] if len(usable) else next(f for f in fixes if f.has_fix)
+    return GeoOrigin(fix.lat_deg, fix.lon_deg, fix.alt_m)
 
 
 def _find_map(store: Store, site: str, map_name: str, robot: RobotConfig) -> MapInfo | None:

@@ -7,6 +7,9 @@ arrays; nothing reads files. Stamps are int64 nanoseconds on the header clock.
 from __future__ import annotations
 
 import logging
+import math
+from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
 
@@ -80,6 +83,49 @@ def filter_fixes(
         is_valid=~(no_fix | not_finite | too_uncertain),
         skipped={reason: n for reason, n in skipped.items() if n},
     )
+
+
+def is_fix_usable(
+    fix_status: int,
+    lat_deg: float,
+    lon_deg: float,
+    alt_m: float,
+    variance_m2: FloatArray,
+    max_horizontal_std_m: float,
+) -> bool:
+    """:func:`filter_fixes` for one fix (variance (3,)), without array overhead."""
+    if fix_status < 0 or not (
+        math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)
+    ):
+        return False
+    var_e, var_n = (0.0 if math.isnan(v) else float(v) for v in variance_m2[:2])
+    return math.sqrt(max(var_e, var_n, 0.0)) <= max_horizontal_std_m
+
+
+class TangentPlane:
+    """Fast approximate east/north (m) near an origin, from WGS84 radii of curvature there.
+
+    For prediction only (:class:`OnlineNodeSelector`): within a few km its distances between
+    nearby points agree with the exact ENU of :class:`~topomap.geometry.geodesy.LocalFrame` to
+    about 1e-4 relative.
+    """
+
+    _A_M = 6378137.0
+    _E2 = 6.69437999014e-3
+
+    def __init__(self, lat_deg: float, lon_deg: float) -> None:
+        phi = math.radians(lat_deg)
+        w = math.sqrt(1.0 - self._E2 * math.sin(phi) ** 2)
+        self.lat0, self.lon0 = lat_deg, lon_deg
+        self.m_per_deg_north = math.radians(1.0) * self._A_M * (1.0 - self._E2) / w**3
+        self.m_per_deg_east = math.radians(1.0) * self._A_M / w * math.cos(phi)
+
+    def to_east_north(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """(east_m, north_m) of a WGS84 point."""
+        return (
+            (lon_deg - self.lon0) * self.m_per_deg_east,
+            (lat_deg - self.lat0) * self.m_per_deg_north,
+        )
 
 
 def interpolate_positions(
@@ -249,3 +295,76 @@ def speeds_from_track(
     v_out = np.nan_to_num(np.concatenate([v, v[-1:]]))
     omega_out = np.nan_to_num(np.concatenate([omega, omega[-1:]]))
     return v_out, omega_out
+
+
+class OnlineNodeSelector:
+    """A causal twin of :func:`topomap.graph.select_nodes` for one pass over a recording.
+
+    Fed GPS positions and image stamps in log-time order, it decides a fix once the log has
+    moved ``lookahead_ns`` past it (so its images within tolerance have arrived), with the
+    batch rule: the first eligible fix (every camera has an image within tolerance) at least
+    ``spacing_m`` (horizontally) from the last node. The images it picks are the nearest within
+    tolerance, ties to the earlier stamp, as :func:`match_nearest` picks them. It only predicts:
+    the ingest keeps and decodes the picked images during the pass, and still checks them
+    against the batch plan made from all the data.
+    """
+
+    def __init__(
+        self, cameras: Sequence[str], spacing_m: float, tolerance_ns: int, lookahead_ns: int
+    ) -> None:
+        self.cameras = tuple(cameras)
+        self.spacing_sq = spacing_m * spacing_m
+        self.tolerance_ns = tolerance_ns
+        self.lookahead_ns = lookahead_ns
+        self._fixes: deque[tuple[int, int, float, float]] = deque()
+        """Undecided fixes: (log_ns, stamp_ns, east_m, north_m)."""
+        self._images: dict[str, deque[tuple[int, int, int]]] = {c: deque() for c in cameras}
+        """Recent images per camera: (stamp_ns, ordinal, log_ns)."""
+        self._last_xy: tuple[float, float] | None = None
+
+    def add_image(self, camera: str, ordinal: int, stamp_ns: int, log_ns: int) -> None:
+        """An image of ``camera`` (its ``ordinal``-th message) arrived."""
+        self._images[camera].append((stamp_ns, ordinal, log_ns))
+
+    def add_fix(self, stamp_ns: int, east_m: float, north_m: float, log_ns: int) -> None:
+        """A valid GPS fix arrived (position in the map frame)."""
+        self._fixes.append((log_ns, stamp_ns, east_m, north_m))
+
+    def advance(self, log_ns: int) -> list[tuple[str, int]]:
+        """Decide the fixes the log has moved past; (camera, ordinal) of the images picked."""
+        picked: list[tuple[str, int]] = []
+        while self._fixes and self._fixes[0][0] <= log_ns - self.lookahead_ns:
+            picked += self._decide(self._fixes.popleft())
+        horizon = log_ns - 2 * self.lookahead_ns - self.tolerance_ns
+        for images in self._images.values():
+            while images and images[0][2] < horizon:
+                images.popleft()
+        return picked
+
+    def finish(self) -> list[tuple[str, int]]:
+        """Decide every remaining fix (the recording ended)."""
+        picked: list[tuple[str, int]] = []
+        while self._fixes:
+            picked += self._decide(self._fixes.popleft())
+        return picked
+
+    def _decide(self, fix: tuple[int, int, float, float]) -> list[tuple[str, int]]:
+        _, stamp_ns, east, north = fix
+        if self._last_xy is not None:
+            de, dn = east - self._last_xy[0], north - self._last_xy[1]
+            if de * de + dn * dn < self.spacing_sq:
+                return []
+        picks = []
+        for camera in self.cameras:
+            best: tuple[int, int, int] | None = None
+            for image_stamp, ordinal, _ in self._images[camera]:
+                distance = abs(image_stamp - stamp_ns)
+                if distance <= self.tolerance_ns and (
+                    best is None or (distance, image_stamp) < (best[0], best[1])
+                ):
+                    best = (distance, image_stamp, ordinal)
+            if best is None:
+                return []
+            picks.append((camera, best[2]))
+        self._last_xy = (east, north)
+        return picks

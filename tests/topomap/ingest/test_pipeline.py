@@ -106,6 +106,8 @@ def test_three_formats_give_identical_maps(tmp_path: Path, robot: RobotConfig) -
             (s.stamp_ns, s.cmd_v_mps, s.image_stamps_ns) for s in ref_samples
         ]
         assert summary["edges"] == ref_summary["edges"]
+        # Every node image was predicted during the first pass: the file was read once.
+        assert summary["images_read_twice"] == 0
 
 
 def test_node_images_keep_jpeg_bytes_and_colour_order(

@@ -11,7 +11,8 @@ from conftest import real_bags
 
 from topomap.errors import RecordingError
 from topomap.ingest import messages as m
-from topomap.ingest.pipeline import IngestOptions, _decode_pixels, ingest_recording
+from topomap.ingest.images import decode_image_message
+from topomap.ingest.pipeline import IngestOptions, ingest_recording
 from topomap.ingest.recording import Recording, RecordingFormat
 from topomap.ingest.sync import clock_offset_ns
 from topomap.robot_config import load_robot_config
@@ -27,7 +28,7 @@ def decode_all(path: Path) -> dict[str, np.ndarray]:
     with Recording.open(path) as recording:
         topics = [t.name for t in recording.topics.values() if t.msgtype in m.IMAGE_TYPES]
         for raw in recording.iter_raw(topics):
-            out.setdefault(raw.topic, _decode_pixels(raw.msgtype, recording.deserialize(raw)))
+            out.setdefault(raw.topic, decode_image_message(raw.msgtype, recording.deserialize(raw)))
     return out
 
 
@@ -92,7 +93,7 @@ def test_terra_db3_bgr8_images_with_step_zero_decode() -> None:
         for raw in recording.iter_raw(["/camera"]):
             message = recording.deserialize(raw)
             assert message.step == 0  # type: ignore[attr-defined]
-            pixels = _decode_pixels(raw.msgtype, message)
+            pixels = decode_image_message(raw.msgtype, message)
             shapes.add(pixels.shape)
             assert recording.header_stamp_ns(raw) == m.stamp_ns(message)
             count += 1
