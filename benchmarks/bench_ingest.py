@@ -216,9 +216,8 @@ def main() -> None:
             min(cpu["scan"]),
             min(cpu["decode"]),
         )
-        print(
-            f"{label:<34}{w:>8.2f}{w / w_a:>7.2f}{w / w_b:>7.2f}{c:>8.2f}{c / c_a:>7.2f}{c / c_b:>7.2f}"
-        )
+        ratios = f"{w / w_a:>7.2f}{w / w_b:>7.2f}{c:>8.2f}{c / c_a:>7.2f}{c / c_b:>7.2f}"
+        print(f"{label:<34}{w:>8.2f}{ratios}")
     ratio = min(wall["ingest"]) / min(wall["decode"])
     verdict = "meets" if ratio <= 1.5 else "misses"
     print(
