@@ -130,6 +130,7 @@ def sim_label(
     map: str,
     site: str | None = None,
     view_range_m: float = 8.0,
+    occlusion: bool = True,
     json_output: bool = False,
 ) -> None:
     """Label a map's edges with the simulator's ground truth, as annotator 'oracle'.
@@ -149,11 +150,16 @@ def sim_label(
         site: Simulated site the map was recorded in, e.g. sim-7-20x20 (default: the map's
             site, when it has such a name).
         view_range_m: Ground farther than this from the camera does not count as in view.
+        occlusion: Ground hidden behind trunks, logs, rocks or hills (in a MuJoCo depth
+            rendering from the node's pose) does not count as in view.
         json_output: Print the counts as one JSON object.
     """
+    _headless()
     from robot.sim.oracle import OracleConfig, label_edges
+    from robot.sim.render import CameraRig
     from robot.sim.site import generate_site, parse_site_name
     from robot.sim.truth import compute_truth
+    from robot.sim.world import build_world
     from topomap.errors import StoreError
     from topomap.model import Traversability
     from topomap.store import ORACLE_ANNOTATOR, LabelRecord, Store
@@ -167,14 +173,17 @@ def sim_label(
             raise StoreError(f"{db}: map {map!r} has no nodes to label")
         if not info.cameras:
             raise StoreError(f"{db}: map {map!r} has no cameras (a pose-only map has no images)")
-        labels = label_edges(
-            sim_site,
-            compute_truth(sim_site),
-            built,
-            info.cameras,
-            info.origin,
-            OracleConfig(view_range_m=view_range_m),
-        )
+        config = OracleConfig(view_range_m=view_range_m)
+        truth = compute_truth(sim_site)
+        if occlusion:
+            first = info.cameras[0]
+            rig = CameraRig(build_world(sim_site, info.robot), first.width, first.height)
+            with rig:
+                labels = label_edges(
+                    sim_site, truth, built, info.cameras, info.origin, config, rig.depth_at
+                )
+        else:
+            labels = label_edges(sim_site, truth, built, info.cameras, info.origin, config)
         store.add_labels(
             info.id,
             [

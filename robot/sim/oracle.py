@@ -3,22 +3,24 @@
 Image level: from the node's pose, is there a path to the target on safe ground whose every
 point is visible in that one image? The robot's own footprint, under the cameras, counts as
 seen. Edge level combines the image-level results of both ends with
-:func:`topomap.model.combine_image_level`. Occlusion by trees is not modelled: a point counts as
-in view when it projects inside the image.
+:func:`topomap.model.combine_image_level`. A ground point is in view when it projects inside
+the image and, given a depth rendering, nothing solid (trunk, log, rock, hill) hides it.
 """
 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
+from scipy.ndimage import maximum_filter
 
 from robot.sim.site import Site
 from robot.sim.truth import TruthGrid, has_safe_path
 from topomap.geometry.camera import CameraModel, project
-from topomap.geometry.frames import transform_from_pose
+from topomap.geometry.frames import invert_transform, transform_from_pose, transform_points
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import BuiltMap
 from topomap.model import EdgeKind, Traversability, combine_image_level
@@ -39,6 +41,8 @@ class OracleConfig:
     """Ground this close to the viewing node counts as seen (it is under the robot)."""
     snap_m: float = 0.3
     """Start and goal are reached from safe ground this close (absorbs GPS noise)."""
+    depth_tolerance_m: float = 0.1
+    """A ground point is hidden when the image shows something this much (plus 5 %) closer."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,8 +60,19 @@ def view_mask(
     T_world_robot: FloatArray,
     camera: CameraModel,
     config: OracleConfig | None = None,
+    depth_m: npt.NDArray[np.float32] | None = None,
 ) -> BoolArray:
-    """(ny, nx) grid vertices whose ground point is visible in ``camera`` at ``T_world_robot``."""
+    """(ny, nx) grid vertices whose ground point is visible in ``camera`` at ``T_world_robot``.
+
+    Args:
+        site: The site.
+        T_world_robot: (4, 4) pose of the robot, site frame.
+        camera: The camera.
+        config: View range.
+        depth_m: (H, W) rendered depth of the solid scene from this camera
+            (:meth:`robot.sim.render.CameraRig.render_depth`); a ground point farther than what
+            the image shows at its pixel is hidden. None ignores occlusion.
+    """
     config = config or OracleConfig()
     ny, nx = site.heights_m.shape
     cell = site.cell_m
@@ -74,9 +89,22 @@ def view_mask(
     points = np.stack(
         [cols.ravel() * cell, rows.ravel() * cell, site.heights_m[rows, cols].ravel()], axis=1
     )
-    _, visible = project(points, T_world_robot, camera)
+    pixels, visible = project(points, T_world_robot, camera)
     near = np.hypot(points[:, 0] - x0, points[:, 1] - y0) <= reach
-    mask[r0:r1, c0:c1] = (visible & near).reshape(rows.shape)
+    seen = visible & near
+    if depth_m is not None and seen.any():
+        if depth_m.shape != (camera.height, camera.width):
+            raise ValueError(f"depth image {depth_m.shape} does not fit camera {camera.name!r}")
+        # The farthest depth around the pixel: at grazing angles the ground's depth changes
+        # fast from row to row, while an occluder covers several pixels.
+        farthest = maximum_filter(depth_m, size=3)
+        T_camera_world = invert_transform(T_world_robot @ camera.T_base_camera)
+        z = transform_points(T_camera_world, points[seen])[:, 2]
+        u = np.clip(np.rint(pixels[seen, 0]).astype(np.int64), 0, camera.width - 1)
+        v = np.clip(np.rint(pixels[seen, 1]).astype(np.int64), 0, camera.height - 1)
+        shown = farthest[v, u]
+        seen[np.nonzero(seen)[0]] = z <= shown + config.depth_tolerance_m + 0.05 * z
+    mask[r0:r1, c0:c1] = seen.reshape(rows.shape)
     return mask
 
 
@@ -87,6 +115,7 @@ def image_traversable(
     camera: CameraModel,
     goal: FloatArray,
     config: OracleConfig | None = None,
+    depth_m: npt.NDArray[np.float32] | None = None,
 ) -> bool:
     """Definition 1: a safe path from the robot to ``goal`` (3,) that stays in the image.
 
@@ -97,12 +126,13 @@ def image_traversable(
         camera: The camera that took the image.
         goal: (3,) target position, site frame.
         config: View range and tolerances.
+        depth_m: (H, W) rendered depth for occlusion (see :func:`view_mask`); None ignores it.
     """
     config = config or OracleConfig()
     _, goal_visible = project(goal[None, :], T_world_robot, camera)
     if not goal_visible[0]:
         return False
-    allowed = view_mask(site, T_world_robot, camera, config)
+    allowed = view_mask(site, T_world_robot, camera, config, depth_m)
     gx, gy = site.grid_xy()
     start = T_world_robot[:2, 3]
     allowed |= np.hypot(gx - start[0], gy - start[1]) <= config.start_radius_m
@@ -123,6 +153,7 @@ def label_edges(
     cameras: tuple[CameraModel, ...],
     map_origin: GeoOrigin,
     config: OracleConfig | None = None,
+    depth_at: Callable[[FloatArray], Mapping[str, npt.NDArray[np.float32]]] | None = None,
 ) -> list[OracleLabel]:
     """Oracle labels for every non-driven edge whose ends see each other in some image.
 
@@ -133,6 +164,9 @@ def label_edges(
         cameras: Camera models in the map's camera-index order.
         map_origin: WGS84 origin of the map's ENU frame.
         config: View range and tolerances.
+        depth_at: Camera name -> (H, W) depth of the solid scene for a robot at
+            ``T_world_robot`` (4, 4, site frame), e.g. :meth:`CameraRig.depth_at
+            <robot.sim.render.CameraRig.depth_at>`; None ignores occlusion.
     """
     topo = built.topo
     positions = map_to_site(topo.positions, map_origin, site)
@@ -143,6 +177,7 @@ def label_edges(
     }  # fmt: skip
     results: dict[int, list[Traversability]] = {}
     poses: dict[int, FloatArray] = {}
+    depths: dict[int, Mapping[str, npt.NDArray[np.float32]]] = {}
     for viewer, cam, target in zip(vis.viewer, vis.camera, vis.target, strict=True):
         a, b = sorted((int(viewer), int(target)))
         edge = index_of.get((a, b))
@@ -151,9 +186,11 @@ def label_edges(
         v = int(viewer)
         if v not in poses:
             poses[v] = transform_from_pose(positions[v], topo.orientations[v])
-        ok = image_traversable(
-            site, truth, poses[v], cameras[int(cam)], positions[int(target)], config
-        )
+            if depth_at is not None:
+                depths[v] = depth_at(poses[v])
+        camera = cameras[int(cam)]
+        depth = depths[v].get(camera.name) if depth_at is not None else None
+        ok = image_traversable(site, truth, poses[v], camera, positions[int(target)], config, depth)
         results.setdefault(edge, []).append(
             Traversability.TRAVERSABLE if ok else Traversability.UNTRAVERSABLE
         )

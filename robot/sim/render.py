@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
-from robot.sim.world import ROBOT_GROUP, World
+from robot.sim.world import ROBOT_GROUP, SEE_THROUGH_GROUP, World
 
 if TYPE_CHECKING:
     import mujoco
@@ -47,6 +47,36 @@ class CameraRig:
             self._renderer.update_scene(self._world.data, camera=cam_id, scene_option=self._option)
             images[name] = np.array(self._renderer.render(), dtype=np.uint8, copy=True)
         return images
+
+    def render_depth(self) -> dict[str, npt.NDArray[np.float32]]:
+        """Camera name -> (H, W) depth along the optical axis (m) of the solid scene.
+
+        Brush, tree crowns and water surfaces are left out, so the depth is that of the ground,
+        trunks, logs and rocks: what hides the ground from a camera.
+        """
+        import mujoco
+
+        if self._renderer is None:
+            raise RuntimeError("CameraRig is closed")
+        option = mujoco.MjvOption()
+        option.geomgroup[ROBOT_GROUP] = 0
+        option.geomgroup[SEE_THROUGH_GROUP] = 0
+        depths: dict[str, npt.NDArray[np.float32]] = {}
+        self._renderer.enable_depth_rendering()
+        try:
+            for name, cam_id in self._camera_ids.items():
+                self._renderer.update_scene(self._world.data, camera=cam_id, scene_option=option)
+                depths[name] = np.array(self._renderer.render(), dtype=np.float32, copy=True)
+        finally:
+            self._renderer.disable_depth_rendering()
+        return depths
+
+    def depth_at(
+        self, T_world_robot: npt.NDArray[np.float64]
+    ) -> dict[str, npt.NDArray[np.float32]]:
+        """Place the robot at ``T_world_robot`` (4, 4, site frame) and :meth:`render_depth`."""
+        self._world.set_pose(T_world_robot)
+        return self.render_depth()
 
     def render_geom_ids(self) -> dict[str, npt.NDArray[np.int32]]:
         """Camera name -> (H, W) id of the geom seen in each pixel, -1 where none (the sky)."""

@@ -40,6 +40,9 @@ CHASSIS_HALF_M = (0.495, 0.335, 0.16)
 CHASSIS_LIFT_M = 0.22
 """Height of the chassis box centre above base_link (base_link sits on the ground)."""
 
+SEE_THROUGH_GROUP = 1
+"""Geom group of brush, tree crowns and water surfaces: seen by the cameras, but they do not
+hide the ground from the oracle (brush is driven through; crowns are overhead)."""
 ROBOT_GROUP = 2
 """Geom group of the robot's own body, hidden from its cameras."""
 OBSTACLE_BIT = 2
@@ -158,7 +161,7 @@ def _site_xml(site: Site, landmarks: Sequence[Landmark]) -> list[str]:
         parts.append(
             f'<geom type="ellipsoid" size="{_f(crown, crown, 0.8 * crown)}" '
             f'pos="{_f(t.x_m, t.y_m, z0 + t.height_m)}" material="leaves" '
-            'contype="0" conaffinity="0"/>'
+            f'contype="0" conaffinity="0" group="{SEE_THROUGH_GROUP}"/>'
         )
     for k, g in enumerate(site.logs):
         ends = site.height_at(np.array([[g.x0_m, g.y0_m], [g.x1_m, g.y1_m]])) + g.radius_m * 0.8
@@ -179,12 +182,14 @@ def _site_xml(site: Site, landmarks: Sequence[Landmark]) -> list[str]:
         z = float(site.height_at(np.array([b.x_m, b.y_m]))[0])
         parts.append(
             f'<geom type="ellipsoid" size="{_f(b.radius_m, b.radius_m, b.height_m)}" '
-            f'pos="{_f(b.x_m, b.y_m, z)}" material="brush" contype="0" conaffinity="0"/>'
+            f'pos="{_f(b.x_m, b.y_m, z)}" material="brush" contype="0" conaffinity="0" '
+            f'group="{SEE_THROUGH_GROUP}"/>'
         )
     for w in site.water:
         parts.append(
             f'<geom type="cylinder" size="{_f(w.radius_m, 0.005)}" '
-            f'pos="{_f(w.x_m, w.y_m, w.level_m)}" material="water" contype="0" conaffinity="0"/>'
+            f'pos="{_f(w.x_m, w.y_m, w.level_m)}" material="water" contype="0" conaffinity="0" '
+            f'group="{SEE_THROUGH_GROUP}"/>'
         )
     for k, mark in enumerate(landmarks):
         parts.append(

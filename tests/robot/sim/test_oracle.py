@@ -7,8 +7,10 @@ import numpy as np
 
 from robot.sim.husky import pose_on_terrain
 from robot.sim.oracle import image_traversable, label_edges, map_to_site, view_mask
-from robot.sim.site import Log, Site
+from robot.sim.render import CameraRig
+from robot.sim.site import Log, Rock, Site
 from robot.sim.truth import compute_truth
+from robot.sim.world import build_world
 from topomap.config import MapConfig
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
@@ -92,3 +94,33 @@ def test_map_positions_reach_the_site_frame_through_wgs84() -> None:
     map_origin = GeoOrigin(float(lat[0]), float(lon[0]), float(alt[0]))
     back = map_to_site(np.array([[1.0, -2.0, 0.0]]), map_origin, site)
     np.testing.assert_allclose(back, [[4.0, 2.0, 1.0]], atol=1e-3)
+
+
+def _depth(site: Site, robot: RobotConfig, T: np.ndarray) -> np.ndarray:
+    with CameraRig(build_world(site, robot)) as rig:
+        return rig.depth_at(T)["front"]
+
+
+def test_depth_hides_nothing_on_open_ground(sim_robot: RobotConfig) -> None:
+    site = Site.flat(12.0, 10.0)
+    T = pose_on_terrain(site, 5.0, 5.0, 0.0)
+    camera = sim_robot.camera("front").model()
+    plain = view_mask(site, T, camera)
+    occluded = view_mask(site, T, camera, depth_m=_depth(site, sim_robot, T))
+    assert occluded.sum() >= 0.99 * plain.sum()
+    assert not (occluded & ~plain).any()
+
+
+def test_ground_behind_a_rock_is_hidden(sim_robot: RobotConfig) -> None:
+    site = dataclasses.replace(Site.flat(12.0, 10.0), rocks=(Rock(7.0, 5.0, 0.5),))
+    goal = np.array([9.0, 5.0, 0.0])
+    truth = compute_truth(site)
+    T = pose_on_terrain(site, 5.0, 5.0, 0.0)
+    camera = sim_robot.camera("front").model()
+    depth = _depth(site, sim_robot, T)
+    # Without occlusion the detour around the rock is in view; with it, the goal is hidden.
+    assert image_traversable(site, truth, T, camera, goal)
+    assert not image_traversable(site, truth, T, camera, goal, depth_m=depth)
+    mask = view_mask(site, T, camera, depth_m=depth)
+    assert not mask[50, 90]  # (9, 5): behind the rock
+    assert mask[50, 60]  # (6, 5): in front of it

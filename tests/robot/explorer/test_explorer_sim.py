@@ -1,0 +1,132 @@
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from explore_factories import SmallRun, explore_small, small_site
+
+from robot.backends.sim import SimFaults
+from robot.explorer import EndReason
+from robot.report import (
+    classify_interventions,
+    make_report,
+    save_map_picture,
+    save_report_json,
+    site_positions,
+    truth_coverage,
+)
+from topomap.model import NodeKind, Traversability
+from topomap.robot_config import RobotConfig
+from topomap.store import Store
+
+
+def test_run_explores_the_zone_until_no_frontier_is_reachable(small_run: SmallRun) -> None:
+    result = small_run.result
+    assert result.end is EndReason.EXPLORED
+    assert result.nodes > 20
+    site = small_site()
+    with Store.open(small_run.db) as store:
+        topo = store.load_map(result.map_id, model="oracle-trav")
+    positions = site_positions(topo, result, site)
+    coverage = truth_coverage(
+        topo, small_run.robot.frontiers, site, small_run.backend.truth, positions
+    )
+    assert coverage.reachable_cells > 20
+    assert coverage.coverage >= 0.9
+
+
+def test_every_node_image_edge_and_prediction_is_in_the_store(small_run: SmallRun) -> None:
+    result = small_run.result
+    with Store.open(small_run.db) as store:
+        built = store.load_built(result.map_id)
+        assert built is not None
+        topo = built.topo
+        visited = np.flatnonzero(topo.node_kinds == NodeKind.VISITED.code)
+        assert len(visited) == result.nodes
+        for node in visited[:: max(1, len(visited) // 5)]:
+            images = store.node_images(result.map_id, int(node))
+            assert [i.camera for i in images] == list(small_run.robot.camera_names)
+            assert all(i.encoding == "jpeg" and i.data[:2] == b"\xff\xd8" for i in images)
+        predictions = store.edge_predictions(result.map_id, "oracle-trav")
+        # Every edge whose ends see each other in some image has a prediction.
+        seen = {
+            tuple(sorted(pair))
+            for pair in zip(
+                built.visibility.viewer.tolist(), built.visibility.target.tolist(), strict=True
+            )
+        }
+        index = {(int(a), int(b)): k for k, (a, b) in enumerate(topo.edges)}
+        assert {index[pair] for pair in seen} <= set(predictions)
+        assert set(predictions.values()) <= {0.0, 1.0}
+
+
+def test_planning_never_walked_an_unknown_or_predicted_untraversable_edge(
+    small_run: SmallRun,
+) -> None:
+    # Runtime marks come only from timeouts and interventions of edges the planner chose.
+    result = small_run.result
+    with Store.open(small_run.db) as store:
+        predictions = store.edge_predictions(result.map_id, "oracle-trav")
+        topo = store.load_map(result.map_id, model="oracle-trav")
+    blamed = [r.edge for r in result.interventions if r.edge is not None] + list(result.timeouts)
+    for edge in blamed:
+        assert predictions.get(edge, 1.0 if topo.edge_kinds[edge] == 0 else -1.0) >= 0.5
+        assert topo.edge_states[edge] == Traversability.UNTRAVERSABLE.code
+
+
+def test_report_json_and_picture(small_run: SmallRun, tmp_path) -> None:
+    result = small_run.result
+    site = small_site()
+    with Store.open(small_run.db) as store:
+        topo = store.load_map(result.map_id, model="oracle-trav")
+    coverage = truth_coverage(
+        topo,
+        small_run.robot.frontiers,
+        site,
+        small_run.backend.truth,
+        site_positions(topo, result, site),
+    )
+    report = make_report(
+        result, coverage, small_run.robot.frontiers, "kinematic", classify_interventions(result)
+    )
+    save_report_json(report, tmp_path / "report.json")
+    data = json.loads((tmp_path / "report.json").read_text())
+    for key in ("coverage", "reachable_cells", "visited_cells", "distance_m", "duration_s"):
+        assert key in data
+    assert set(data["interventions"]) == {"traversability", "bc", "other"}
+    assert sum(data["interventions"].values()) == len(result.interventions)
+    assert data["distance_m"] == pytest.approx(result.distance_m, abs=0.01)
+    save_map_picture(
+        topo, tmp_path / "map.png", result.trajectory[:, :2], small_run.robot.frontiers
+    )
+    assert (tmp_path / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_goal_timeouts_mark_edges_untraversable_and_trigger_replans(
+    sim_robot: RobotConfig, tmp_path
+) -> None:
+    # With a timeout shorter than any drive, every waypoint times out: each timeout marks the
+    # edge toward it (a runtime mark in the store), the next plan avoids it, and the run ends
+    # when no frontier is reachable any more.
+    result, _ = explore_small(sim_robot, tmp_path / "t.sqlite", goal_timeout_s=0.5)
+    assert result.end is EndReason.EXPLORED
+    assert len(result.timeouts) >= 3
+    assert len(set(result.timeouts)) == len(result.timeouts)
+    assert result.replans >= len(result.timeouts)
+    with Store.open(tmp_path / "t.sqlite") as store:
+        topo = store.load_map(result.map_id, model="oracle-trav")
+    assert all(topo.edge_states[e] == Traversability.UNTRAVERSABLE.code for e in result.timeouts)
+
+
+def test_stale_gps_stops_the_robot_and_ends_the_run(sim_robot: RobotConfig, tmp_path) -> None:
+    result, backend = explore_small(
+        sim_robot, tmp_path / "s.sqlite", faults=SimFaults(gps_dropout_after_s=6.0)
+    )
+    assert result.end is EndReason.SENSORS
+    assert any("GPS fix" in stop.reason for stop in result.stops)
+    first_stop_s = result.stops[0].stamp_ns * 1e-9
+    assert 6.0 < first_stop_s <= 7.2  # within a tick of the fix turning 1 s old
+    assert result.stops[-1].reason.endswith("giving up")
+    # No command but a stop was sent once the fix was stale.
+    assert backend.husky.xy_yaw is not None
