@@ -122,6 +122,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     logging.basicConfig(
         level=level, format="%(levelname)s %(name)s: %(message)s", stream=sys.stderr
     )
+    logging.getLogger("alembic").setLevel(max(level, logging.WARNING))
     commands = _commands()
     if not args or args[0] in ("-h", "--help", "help"):
         print(_usage(commands))
