@@ -32,10 +32,10 @@ class _Residual(nn.Module):
 
 
 class SmallEncoder(nn.Module):
-    """Stem, 14 px patchify and two residual 3 x 3 blocks.
+    """A 7 px stem, a 14 px patchify and two residual 3 x 3 blocks.
 
-    Shapes: (B, 3, 224, 224) -> stem conv 4/2 (B, 32, 112, 112) -> conv 7/7 (B, C, 16, 16)
-    -> 2 x residual (B, C, 16, 16) -> (B, 256, C).
+    Shapes: (B, 3, 224, 224) -> stem conv 7/7 (B, 32, 32, 32) -> conv 2/2 (B, C, 16, 16)
+    -> 2 x residual 3 x 3 (B, C, 16, 16) -> (B, 256, C). About 50 MFLOP per image.
     """
 
     def __init__(self, embed_dim: int = 64, *, seed: int = 0) -> None:
@@ -44,8 +44,8 @@ class SmallEncoder(nn.Module):
             raise ValueError(f"embed_dim={embed_dim} must be a multiple of 8")
         with torch.random.fork_rng(devices=[]):  # seeded init without touching the global RNG
             torch.manual_seed(seed)
-            self.stem = nn.Conv2d(3, 32, kernel_size=4, stride=2, padding=1)
-            self.patchify = nn.Conv2d(32, embed_dim, kernel_size=7, stride=7)
+            self.stem = nn.Conv2d(3, 32, kernel_size=7, stride=7)
+            self.patchify = nn.Conv2d(32, embed_dim, kernel_size=2, stride=2)
             self.blocks = nn.Sequential(_Residual(embed_dim), _Residual(embed_dim))
         self._embed_dim = embed_dim
 

@@ -1,0 +1,154 @@
+"""Metrics of Trav_θ: accuracy, F1, false-positive rate and confusion, image and edge level.
+
+"Positive" is traversable. A false positive (an untraversable edge called traversable) sends the
+robot into danger, so the false-positive rate FP / (FP + TN) is reported beside accuracy and F1.
+Edge level follows Definition 2: an edge is predicted traversable when any image of either end
+predicts its other end traversable, i.e. its probability is the maximum over its images.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import numpy.typing as npt
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, slots=True)
+class BinaryMetrics:
+    """Classification quality over n samples (or edges)."""
+
+    n: int
+    accuracy: float
+    f1: float
+    fp_rate: float
+    """FP / (FP + TN): share of untraversable ones called traversable (0 when there are none)."""
+    confusion: tuple[tuple[int, int], tuple[int, int]]
+    """[[TN, FP], [FN, TP]]: rows true untraversable/traversable, columns predicted."""
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form."""
+        return {
+            "n": self.n,
+            "accuracy": self.accuracy,
+            "f1": self.f1,
+            "fp_rate": self.fp_rate,
+            "confusion": [list(self.confusion[0]), list(self.confusion[1])],
+        }
+
+
+def binary_metrics(
+    labels: npt.NDArray[np.int64], predicted: npt.NDArray[np.int64]
+) -> BinaryMetrics:
+    """Metrics of predictions against labels (both (S,) of 0/1)."""
+    labels = np.asarray(labels).astype(bool)
+    predicted = np.asarray(predicted).astype(bool)
+    tp = int(np.sum(labels & predicted))
+    tn = int(np.sum(~labels & ~predicted))
+    fp = int(np.sum(~labels & predicted))
+    fn = int(np.sum(labels & ~predicted))
+    n = len(labels)
+    return BinaryMetrics(
+        n=n,
+        accuracy=(tp + tn) / n if n else 0.0,
+        f1=2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 0.0,
+        fp_rate=fp / (fp + tn) if fp + tn else 0.0,
+        confusion=((tn, fp), (fn, tp)),
+    )
+
+
+def edge_level(
+    edge_index: npt.NDArray[np.int64],
+    labels: npt.NDArray[np.int64],
+    probabilities: npt.NDArray[np.float64],
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Image-level samples combined per edge by Definition 2.
+
+    Args:
+        edge_index: (S,) edge of each sample.
+        labels: (S,) the edge's label, repeated on each of its samples.
+        probabilities: (S,) image-level probability of traversable.
+
+    Returns:
+        edges (E,) ascending, their labels (E,) and probabilities (E,): the maximum over images.
+    """
+    edges, inverse = np.unique(edge_index, return_inverse=True)
+    best = np.full(len(edges), -np.inf)
+    np.maximum.at(best, inverse, probabilities)
+    edge_labels = np.zeros(len(edges), dtype=np.int64)
+    edge_labels[inverse] = labels
+    return edges.astype(np.int64), edge_labels, best
+
+
+@dataclass(frozen=True, slots=True)
+class MapEvaluation:
+    """Trav_θ on one map."""
+
+    map: str
+    image: BinaryMetrics
+    edge: BinaryMetrics
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready form: edge-level metrics at the top, image-level under 'image'."""
+        return {"map": self.map} | self.edge.to_dict() | {"image": self.image.to_dict()}
+
+
+def evaluate_samples(
+    map_name: str,
+    edge_index: npt.NDArray[np.int64],
+    labels: npt.NDArray[np.int64],
+    probabilities: npt.NDArray[np.float64],
+    threshold: float = 0.5,
+) -> MapEvaluation:
+    """Image- and edge-level metrics of one map's samples at a probability threshold."""
+    image = binary_metrics(labels, (probabilities >= threshold).astype(np.int64))
+    _, edge_labels, edge_probs = edge_level(edge_index, labels, probabilities)
+    edge = binary_metrics(edge_labels, (edge_probs >= threshold).astype(np.int64))
+    return MapEvaluation(map_name, image, edge)
+
+
+def save_evaluation(evaluation: MapEvaluation, folder: Path) -> tuple[Path, Path]:
+    """Write ``<map>.json`` and ``<map>.png`` (both confusion matrices, as the paper's Fig. 5)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    folder.mkdir(parents=True, exist_ok=True)
+    json_path = folder / f"{evaluation.map}.json"
+    json_path.write_text(json.dumps(evaluation.to_dict(), indent=2))
+    fig, axes = plt.subplots(1, 2, figsize=(8, 3.6))
+    for ax, (title, metrics) in zip(
+        axes, (("edges", evaluation.edge), ("images", evaluation.image)), strict=True
+    ):
+        matrix = np.array(metrics.confusion, dtype=np.float64)
+        rows = matrix.sum(axis=1, keepdims=True)
+        share = np.divide(matrix, rows, out=np.zeros_like(matrix), where=rows > 0)
+        ax.imshow(share, cmap="Blues", vmin=0.0, vmax=1.0)
+        for i in range(2):
+            for j in range(2):
+                ax.text(
+                    j,
+                    i,
+                    f"{int(matrix[i, j])}\n{share[i, j]:.0%}",
+                    ha="center",
+                    va="center",
+                    color="white" if share[i, j] > 0.5 else "black",
+                )
+        ax.set_xticks([0, 1], ["untrav.", "trav."])
+        ax.set_yticks([0, 1], ["untrav.", "trav."])
+        ax.set_xlabel("predicted")
+        ax.set_ylabel("labelled")
+        ax.set_title(
+            f"{evaluation.map} {title}: acc {metrics.accuracy:.1%}, FP {metrics.fp_rate:.1%}"
+        )
+    fig.tight_layout()
+    png_path = folder / f"{evaluation.map}.png"
+    fig.savefig(png_path, dpi=100)
+    plt.close(fig)
+    return json_path, png_path

@@ -1,0 +1,243 @@
+"""Trav_θ network: shapes, goal encodings, overfitting, checkpoints, bf16, feature caches."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch.nn import functional
+
+from models.backbones.base import PatchEncoder
+from models.backbones.dinov2 import DinoV2Encoder
+from models.backbones.tiny import SmallEncoder
+from models.checkpoint import load_trav_checkpoint, save_trav_checkpoint
+from models.features import FeatureCache, cached_tokens, encode_images, tokens_namespace
+from models.trav.config import BackboneKind, GoalEncoding, Precision, TravConfig
+from models.trav.network import TravHead, TravModel, encode_goal
+from models.trav.predict import TravPredictor
+from topomap.errors import CheckpointError, ConfigError
+
+
+def small_config(encoding: GoalEncoding = GoalEncoding.PATCH_DEPTH) -> TravConfig:
+    return TravConfig(
+        backbone=BackboneKind.SMALL,
+        embed_dim=64,
+        goal_encoding=encoding,
+        hidden_dim=32,
+        hidden_layers=1,
+        freeze_backbone=False,
+    )
+
+
+def batch(n: int, width: int, seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return torch.rand((n, 3, 224, 224), generator=g), torch.rand((n, width), generator=g) * 3
+
+
+@pytest.mark.parametrize("encoding", list(GoalEncoding))
+def test_shapes_follow_the_paper(encoding: GoalEncoding) -> None:
+    config = small_config(encoding)
+    model = TravModel(config, SmallEncoder(64))
+    images, goal = batch(2, encoding.width)
+    tokens = model.encode(images)
+    assert tokens.shape == (2, 256, 64)
+    assert model.head.reduce_tokens(tokens).shape == (2, 2560)
+    assert model(images, goal).shape == (2, 2)
+    dino = TravHead(TravConfig())
+    assert dino.reduce_tokens(torch.zeros(3, 256, 384)).shape == (3, 2560)
+    assert dino.mlp[0].in_features == 2560 + 256  # type: ignore[union-attr]
+
+
+def test_patch_depth_goal_marks_the_patch_of_the_pixel() -> None:
+    goal = torch.tensor([[0.3, -0.2, 2.5], [0.0, 0.0, 1.0]])
+    pixel = torch.tensor([[100.0, 30.0], [223.9, 223.9]])
+    wh = torch.tensor([[224.0, 224.0], [224.0, 224.0]])
+    out = encode_goal(goal, pixel, wh, GoalEncoding.PATCH_DEPTH)
+    assert out.shape == (2, 256)
+    assert out[0, 2 * 16 + 7] == pytest.approx(2.5)  # row 30/14 -> 2, column 100/14 -> 7
+    assert out[1, 255] == pytest.approx(1.0)
+    assert int((out != 0).sum()) == 2
+    xyz = encode_goal(goal, pixel, wh, GoalEncoding.CAMERA_XYZ)
+    assert torch.equal(xyz, goal)
+
+
+def test_split_first_layer_equals_the_plain_head() -> None:
+    head = TravHead(TravConfig(hidden_dim=64)).eval()
+    g = torch.Generator().manual_seed(1)
+    reduced = torch.randn((5, 2560), generator=g)
+    goal = torch.randn((5, 256), generator=g)
+    with torch.no_grad():
+        plain = head.classify(reduced, goal)
+        split = head.classify_projected(head.project_images(reduced), goal)
+    torch.testing.assert_close(split, plain, atol=1e-5, rtol=1e-5)
+
+
+def test_tiny_model_overfits_one_batch() -> None:
+    torch.manual_seed(0)
+    model = TravModel(small_config(), SmallEncoder(64))
+    images, goal = batch(4, 256)
+    labels = torch.tensor([0, 1, 1, 0])
+    optimiser = torch.optim.Adam(model.parameters(), lr=3e-3)
+    losses = []
+    for _ in range(25):
+        loss = functional.cross_entropy(model(images, goal), labels)
+        optimiser.zero_grad()
+        loss.backward()  # type: ignore[no-untyped-call]
+        optimiser.step()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.1 < losses[0]
+    assert torch.equal(model(images, goal).argmax(1), labels)
+
+
+def test_checkpoint_round_trip_gives_identical_outputs(tmp_path: Path) -> None:
+    model = TravModel(small_config(), SmallEncoder(64, seed=4)).eval()
+    with torch.no_grad():
+        for p in model.parameters():
+            p.add_(0.01)
+    save_trav_checkpoint(tmp_path / "ck", model, backbone_weights=None, meta={}, stats={"a": 1})
+    loaded = load_trav_checkpoint(tmp_path / "ck")
+    images, goal = batch(3, 256)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.model(images, goal), model(images, goal), atol=0, rtol=0)
+    assert loaded.stats == {"a": 1}
+
+
+def test_frozen_dinov2_checkpoint_keeps_only_the_head_and_checks_the_digest(
+    tmp_path: Path,
+) -> None:
+    encoder = DinoV2Encoder()
+    with torch.no_grad():
+        for i, p in enumerate(encoder.parameters()):
+            p.copy_(torch.randn(p.shape, generator=torch.Generator().manual_seed(i)) * 0.02)
+    weights = tmp_path / "dinov2_vits14_pretrain.pth"
+    torch.save(encoder.state_dict(), weights)
+    model = TravModel(TravConfig(hidden_dim=32), encoder).eval()
+    save_trav_checkpoint(tmp_path / "ck", model, backbone_weights=weights, meta={}, stats={})
+    loaded = load_trav_checkpoint(tmp_path / "ck")
+    images, goal = batch(1, 256)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.model(images, goal), model(images, goal))
+    other = {k: v + 0.01 for k, v in encoder.state_dict().items()}
+    torch.save(other, tmp_path / "other.pth")
+    with pytest.raises(CheckpointError, match=r"other.pth: DINOv2 weights digest .* differs"):
+        load_trav_checkpoint(tmp_path / "ck", backbone_weights=tmp_path / "other.pth")
+
+
+def test_checkpoint_errors_name_version_and_keys(tmp_path: Path) -> None:
+    model = TravModel(small_config(), SmallEncoder(64))
+    folder = tmp_path / "ck"
+    save_trav_checkpoint(folder, model, backbone_weights=None, meta={}, stats={})
+    config = json.loads((folder / "config.json").read_text())
+    from safetensors.torch import load_file, save_file
+
+    state = load_file(str(folder / "weights.safetensors"))
+    state["head.extra"] = torch.zeros(1)
+    del state["head.mlp.0.bias"]
+    save_file(state, str(folder / "weights.safetensors"))
+    with pytest.raises(
+        CheckpointError,
+        match=r"missing keys \['head.mlp.0.bias'\]; unexpected keys \['head.extra'\]",
+    ):
+        load_trav_checkpoint(folder)
+    config["format_version"] = 99
+    (folder / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match=r"format_version=99, expected 1"):
+        load_trav_checkpoint(folder)
+    with pytest.raises(CheckpointError, match=r"no config.json"):
+        load_trav_checkpoint(tmp_path / "nothing")
+
+
+def test_dinov2_without_weights_is_a_config_error() -> None:
+    from models.trav.network import build_backbone
+
+    with pytest.raises(ConfigError, match=r"needs --weights FILE"):
+        build_backbone(TravConfig(), None)
+
+
+def test_bf16_autocast_keeps_tokens_and_decisions() -> None:
+    """bf16 tokens differ from fp32 by ~1 % and the trained head decides the same."""
+    encoder = DinoV2Encoder().eval()
+    with torch.no_grad():
+        for i, p in enumerate(encoder.parameters()):
+            p.copy_(torch.randn(p.shape, generator=torch.Generator().manual_seed(i)) * 0.05)
+    images, _ = batch(2, 3, seed=5)
+    fp32 = encode_images(encoder, images, Precision.FP32)
+    bf16 = encode_images(encoder, images, Precision.BF16)
+    relative = float((bf16 - fp32).norm() / fp32.norm())
+    cosine = functional.cosine_similarity(bf16.flatten(0, 1), fp32.flatten(0, 1), dim=1)
+    assert relative < 0.05 and float(cosine.min()) > 0.99
+    head = TravHead(TravConfig(hidden_dim=32)).eval()
+    goals = torch.rand((2, 256), generator=torch.Generator().manual_seed(2)) * 3
+    with torch.no_grad():
+        p32 = torch.softmax(head(fp32, goals), 1)[:, 1]
+        p16 = torch.softmax(head(bf16, goals), 1)[:, 1]
+    assert float((p32 - p16).abs().max()) < 0.02
+
+
+class CountingEncoder:
+    """A real PatchEncoder that counts the images it encodes (for cache tests)."""
+
+    def __init__(self) -> None:
+        self.inner = SmallEncoder(64).eval()
+        self.encoded = 0
+
+    @property
+    def name(self) -> str:
+        return "counting"
+
+    @property
+    def embed_dim(self) -> int:
+        return 64
+
+    @property
+    def version(self) -> str:
+        return self.inner.version
+
+    def encode(self, images: torch.Tensor) -> torch.Tensor:
+        self.encoded += len(images)
+        return self.inner.encode(images)
+
+
+def test_token_cache_computes_each_image_once(tmp_path: Path) -> None:
+    encoder = CountingEncoder()
+    assert isinstance(encoder, PatchEncoder)
+    rng = np.random.default_rng(0)
+    images = {f"{i:064x}": rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for i in range(5)}
+    cache = FeatureCache(tmp_path, tokens_namespace(encoder))
+    first = cached_tokens(
+        encoder, cache, list(images), images.__getitem__, precision=Precision.FP32, batch_size=2
+    )
+    again = cached_tokens(
+        encoder, cache, list(images)[::-1], images.__getitem__, precision=Precision.FP32
+    )
+    assert encoder.encoded == 5
+    assert first.dtype == torch.float16 and first.shape == (5, 256, 64)
+    assert torch.equal(again, first.flip(0))
+    stored = np.load(cache.path(next(iter(images))))
+    assert stored.dtype == np.float16
+    direct = encode_images(
+        encoder,
+        torch.from_numpy(images[next(iter(images))]).permute(2, 0, 1)[None].float() / 255,
+        Precision.FP32,
+    )
+    torch.testing.assert_close(first[0].float(), direct[0], atol=2e-3, rtol=2e-3)
+
+
+def test_reduced_cache_scores_like_the_full_model(tmp_path: Path) -> None:
+    model = TravModel(small_config(), SmallEncoder(64)).eval()
+    predictor = TravPredictor(model, cache_root=tmp_path, precision=Precision.FP32)
+    rng = np.random.default_rng(1)
+    images = {f"{i:064x}": rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for i in range(3)}
+    shas = list(images)
+    reduced = predictor.reduced_features(shas, images.__getitem__)
+    assert reduced.shape == (3, 2560)
+    assert len(list((tmp_path / f"reduced-{predictor.digest}").rglob("*.npy"))) == 3
+    pairs = torch.tensor([0, 0, 1, 2, 2, 2])
+    goal = torch.rand((6, 256), generator=torch.Generator().manual_seed(0)) * 3
+    fast = predictor.score_pairs(reduced, pairs, goal)
+    stacked = torch.from_numpy(np.stack([images[shas[i]] for i in pairs.tolist()]))
+    slow = predictor.predict(stacked.permute(0, 3, 1, 2).float() / 255, goal)
+    torch.testing.assert_close(fast, slow, atol=5e-3, rtol=0)
