@@ -317,13 +317,22 @@ def _carve_water(
     original = heights
     heights = heights.copy()
     water: list[Water] = []
+    cell = config.cell_m
     for x, y, radius in discs:
-        r = np.hypot(X - x, Y - y)
-        inside = r < radius + 0.5
-        rim = float(original[inside].min()) if inside.any() else 0.0
+        reach = radius + 0.5
+        rows = slice(
+            max(0, math.floor((y - reach) / cell)), min(ny, math.ceil((y + reach) / cell) + 1)
+        )
+        cols = slice(
+            max(0, math.floor((x - reach) / cell)), min(nx, math.ceil((x + reach) / cell) + 1)
+        )
+        r = np.hypot(X[rows, cols] - x, Y[rows, cols] - y)
+        inside = r < reach
+        rim = float(original[rows, cols][inside].min()) if inside.any() else 0.0
         level = rim - 0.05
-        bowl = level - 0.4 * np.clip(1.0 - (r / (radius + 0.5)) ** 2, 0.0, None)
-        heights = np.where(inside, np.minimum(heights, bowl), heights)
+        bowl = level - 0.4 * np.clip(1.0 - (r / reach) ** 2, 0.0, None)
+        block = heights[rows, cols]
+        heights[rows, cols] = np.where(inside, np.minimum(block, bowl), block)
         water.append(Water(x, y, radius, level))
     return heights, water
 

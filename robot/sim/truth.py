@@ -128,18 +128,37 @@ def compute_truth(site: Site, footprint: FootprintConfig | None = None) -> Truth
     ``footprint.clearance_m`` of it.
     """
     footprint = footprint or FootprintConfig()
-    gx, gy = site.grid_xy()
-    hazard = np.zeros(gx.shape, dtype=np.int8)
+    ny, nx = site.heights_m.shape
+    cell = site.cell_m
+    hazard = np.zeros((ny, nx), dtype=np.int8)
     hazard[slope_deg(site, footprint) > footprint.max_slope_deg] = Hazard.SLOPE
+
+    def window(
+        x0: float, y0: float, x1: float, y1: float
+    ) -> tuple[tuple[slice, slice], FloatArray, FloatArray]:
+        """The grid block over a bounding box, with its vertices' x and y."""
+        c0, c1 = max(0, math.floor(x0 / cell)), min(nx, math.ceil(x1 / cell) + 1)
+        r0, r1 = max(0, math.floor(y0 / cell)), min(ny, math.ceil(y1 / cell) + 1)
+        gx, gy = np.meshgrid(np.arange(c0, c1) * cell, np.arange(r0, r1) * cell)
+        return (slice(r0, r1), slice(c0, c1)), gx, gy
+
+    def mark_disc(x: float, y: float, radius: float, code: Hazard) -> None:
+        block, gx, gy = window(x - radius, y - radius, x + radius, y + radius)
+        hazard[block][np.hypot(gx - x, gy - y) <= radius] = code
+
     for w in site.water:
-        hazard[np.hypot(gx - w.x_m, gy - w.y_m) <= w.radius_m] = Hazard.WATER
+        mark_disc(w.x_m, w.y_m, w.radius_m, Hazard.WATER)
     for t in site.trees:
-        hazard[np.hypot(gx - t.x_m, gy - t.y_m) <= t.radius_m] = Hazard.OBSTACLE
+        mark_disc(t.x_m, t.y_m, t.radius_m, Hazard.OBSTACLE)
     for r in site.rocks:
-        hazard[np.hypot(gx - r.x_m, gy - r.y_m) <= r.radius_m] = Hazard.OBSTACLE
+        mark_disc(r.x_m, r.y_m, r.radius_m, Hazard.OBSTACLE)
     for g in site.logs:
+        block, gx, gy = window(
+            min(g.x0_m, g.x1_m) - g.radius_m, min(g.y0_m, g.y1_m) - g.radius_m,
+            max(g.x0_m, g.x1_m) + g.radius_m, max(g.y0_m, g.y1_m) + g.radius_m,
+        )  # fmt: skip
         near = _segment_distance(gx, gy, g.x0_m, g.y0_m, g.x1_m, g.y1_m) <= g.radius_m
-        hazard[near] = Hazard.OBSTACLE
+        hazard[block][near] = Hazard.OBSTACLE
     free = hazard == Hazard.NONE
     clearance = (
         distance_transform_edt(free) * site.cell_m
