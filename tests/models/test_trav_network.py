@@ -48,7 +48,7 @@ def test_shapes_follow_the_paper(encoding: GoalEncoding) -> None:
     assert model(images, goal).shape == (2, 2)
     dino = TravHead(TravConfig())
     assert dino.reduce_tokens(torch.zeros(3, 256, 384)).shape == (3, 2560)
-    assert dino.mlp[0].in_features == 2560 + 256  # type: ignore[union-attr]
+    assert dino.mlp[0].in_features == 2560 + 256
 
 
 def test_patch_depth_goal_marks_the_patch_of_the_pixel() -> None:
