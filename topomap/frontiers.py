@@ -202,11 +202,20 @@ def interpolate_height(distances_m: FloatArray, heights_m: FloatArray) -> float:
     """
     if len(distances_m) == 0:
         raise ValueError("interpolate_height needs at least one neighbour")
-    nearest = int(np.argmin(distances_m))
-    if distances_m[nearest] < 1e-3:
-        return float(heights_m[nearest])
-    weights = 1.0 / np.square(distances_m)
-    return float(np.dot(weights, heights_m) / weights.sum())
+    return float(
+        _interpolate_heights(np.reshape(distances_m, (1, -1)), np.reshape(heights_m, (1, -1)))[0]
+    )
+
+
+def _interpolate_heights(distances_m: FloatArray, heights_m: FloatArray) -> FloatArray:
+    """Row-wise :func:`interpolate_height` of (m, k) distances and heights, (m,)."""
+    nearest = np.argmin(distances_m, axis=1)
+    rows = np.arange(len(distances_m))
+    is_at_node = distances_m[rows, nearest] < 1e-3
+    weights = 1.0 / np.square(np.where(is_at_node[:, None], 1.0, distances_m))
+    blended = (weights * heights_m).sum(axis=1) / weights.sum(axis=1)
+    heights: FloatArray = np.where(is_at_node, heights_m[rows, nearest], blended)
+    return heights
 
 
 def frontier_heights(
@@ -223,21 +232,30 @@ def frontier_heights(
         visited_tree: ``cKDTree`` over ``visited_positions_m[:, :2]``.
         k: how many nearest visited nodes (ties broken by lower index) to interpolate from.
     """
-    m = len(centres_xy_m)
+    m, n = len(centres_xy_m), len(visited_positions_m)
     if m == 0:
         return np.zeros(0)
-    k = min(k, len(visited_positions_m))
-    distances, _ = visited_tree.query(centres_xy_m, k=k)
-    kth = np.asarray(distances, dtype=np.float64).reshape(m, -1)[:, -1]
-    radii = kth * (1.0 + _TIE_TOLERANCE) + _TIE_TOLERANCE
-    candidate_lists = visited_tree.query_ball_point(centres_xy_m, radii)
-    heights = np.empty(m)
+    k = min(k, n)
+    extra = min(n, k + 4)
+    _, found = visited_tree.query(centres_xy_m, k=extra)
+    candidates = np.asarray(found, dtype=np.int64).reshape(m, extra)
+    delta = visited_positions_m[candidates, :2] - centres_xy_m[:, None, :]
+    distances = np.hypot(delta[..., 0], delta[..., 1])  # (m, extra), as nearest_of computes them
+    order = np.lexsort((candidates, distances), axis=1)[:, :k]
+    chosen = np.take_along_axis(candidates, order, axis=1)
+    chosen_distances = np.take_along_axis(distances, order, axis=1)
+    heights = _interpolate_heights(chosen_distances, visited_positions_m[chosen, 2])
+    # Where every candidate ties with the k-th nearest, more ties may lie beyond: rank them all.
+    kth = chosen_distances[:, -1]
+    is_crowded = (distances.max(axis=1) <= kth * (1.0 + _TIE_TOLERANCE) + _TIE_TOLERANCE) & (
+        extra < n
+    )
     visited_xy = visited_positions_m[:, :2]
-    for row, candidates in enumerate(candidate_lists):
-        chosen, chosen_distances = nearest_of(
-            visited_xy, np.asarray(candidates, dtype=np.int64), centres_xy_m[row], k
-        )
-        heights[row] = interpolate_height(chosen_distances, visited_positions_m[chosen, 2])
+    for row in np.flatnonzero(is_crowded).tolist():
+        radius = float(kth[row]) * (1.0 + _TIE_TOLERANCE) + _TIE_TOLERANCE
+        ball = np.asarray(visited_tree.query_ball_point(centres_xy_m[row], radius), np.int64)
+        near, near_distances = nearest_of(visited_xy, ball, centres_xy_m[row], k)
+        heights[row] = interpolate_height(near_distances, visited_positions_m[near, 2])
     return heights
 
 

@@ -23,7 +23,9 @@ calls :meth:`MapBuilder.update_frontiers` once.
 
 from __future__ import annotations
 
+import itertools
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Generic, TypeVar
@@ -119,7 +121,13 @@ class VisibilityTable:
 
     def sorted(self) -> VisibilityTable:
         """The same rows in canonical (viewer, camera, target) order."""
-        order = np.lexsort((self.target, self.camera, self.viewer))
+        if len(self) == 0:
+            return self
+        span_node = int(max(self.viewer.max(), self.target.max())) + 1
+        span_camera = int(self.camera.max()) + 1
+        # One int64 key, (viewer, camera, target) in mixed radix: one argsort beats lexsort.
+        key = (self.viewer * span_camera + self.camera) * span_node + self.target
+        order = np.argsort(key, kind="stable")
         return VisibilityTable(
             viewer=self.viewer[order],
             camera=self.camera[order],
@@ -241,23 +249,30 @@ def build_map(
     Raises:
         MapInputError: when the arrays disagree in length or hold non-finite values.
     """
-    positions, rotations, stamps, segment_ids = _check_poses(
+    positions, orientations, stamps, segment_ids = _check_poses(
         positions_m, orientations_xyzw, stamps_ns, segments
     )
     n = len(positions)
+    if n == 0:
+        return BuiltMap(topo=TopoMap.empty(), visibility=VisibilityTable.empty())
     xy = positions[:, :2]
     tree = cKDTree(xy)
     pairs = tree.query_pairs(config.neighbour_radius_m, output_type="ndarray").astype(np.int64)
     consecutive = np.flatnonzero(segment_ids[1:] == segment_ids[:-1]).astype(np.int64)
     driven = np.stack([consecutive, consecutive + 1], axis=1)
-    keys = np.union1d(pairs[:, 1] * n + pairs[:, 0], driven[:, 1] * n + driven[:, 0])
-    edges = np.stack([keys % n, keys // n], axis=1)  # sorted by (b, a)
-    kinds = np.where(np.isin(keys, driven[:, 1] * n + driven[:, 0]), _DRIVEN, _NEIGHBOUR)
+    keys = np.concatenate([pairs[:, 1] * n + pairs[:, 0], driven[:, 1] * n + driven[:, 0]])
+    keys.sort()  # (b, a) order; np.union1d would hash, which is slower here
+    keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
+    edges = np.stack([keys % n, keys // n], axis=1)
+    is_driven = (edges[:, 1] - edges[:, 0] == 1) & (
+        segment_ids[edges[:, 0]] == segment_ids[edges[:, 1]]
+    )
+    kinds = np.where(is_driven, _DRIVEN, _NEIGHBOUR)
 
-    all_positions, all_rotations = positions, rotations
+    all_positions = positions
     node_kinds = np.full(n, _VISITED, dtype=np.int8)
     frontier_edges = np.zeros((0, 2), dtype=np.int64)
-    if frontiers is not None and n:
+    if frontiers is not None:
         grid = FrontierGrid.around(xy[0], frontiers, extent)
         cells = find_frontiers(xy, grid)
         centres = grid.centres_of(cells)
@@ -265,27 +280,27 @@ def build_map(
         frontier_positions = np.column_stack([centres, heights])
         partners = tree.query_ball_point(centres, config.neighbour_radius_m, return_sorted=True)
         counts = np.fromiter((len(p) for p in partners), dtype=np.int64, count=len(partners))
-        visited_ends = np.fromiter(
-            (v for p in partners for v in p), dtype=np.int64, count=int(counts.sum())
-        )
+        visited_ends = np.fromiter(itertools.chain.from_iterable(partners), np.int64, counts.sum())
         frontier_ends = np.repeat(np.arange(n, n + len(cells), dtype=np.int64), counts)
         frontier_edges = np.stack([visited_ends, frontier_ends], axis=1)
         all_positions = np.concatenate([positions, frontier_positions])
-        all_rotations = np.concatenate([rotations, np.broadcast_to(np.eye(3), (len(cells), 3, 3))])
         node_kinds = np.concatenate([node_kinds, np.full(len(cells), _FRONTIER_NODE, np.int8)])
     edges = np.concatenate([edges, frontier_edges])
     kinds = np.concatenate([kinds, np.full(len(frontier_edges), _FRONTIER)]).astype(np.int8)
 
-    visibility, sees = _edge_visibility(edges, node_kinds, all_positions, all_rotations, cameras)
     num_frontier = len(all_positions) - n
+    all_orientations = np.concatenate([orientations, np.tile(_IDENTITY_XYZW, (num_frontier, 1))])
+    # Only visited nodes view: a is always visited (a < b and frontier nodes come last).
+    is_b_viewer = node_kinds[edges[:, 1]] == _VISITED
+    viewers = np.concatenate([edges[:, 0], edges[is_b_viewer, 1]])
+    targets = np.concatenate([edges[:, 1], edges[is_b_viewer, 0]])
+    visibility, seen = _sightings(viewers, targets, all_positions, all_orientations, cameras)
+    sees = np.zeros((len(edges), 2), dtype=np.int64)
+    sees[:, 0] = seen[: len(edges)]
+    sees[is_b_viewer, 1] = seen[len(edges) :]
     topo = TopoMap(
         positions=all_positions,
-        orientations=np.concatenate(
-            [
-                np.asarray(orientations_xyzw, dtype=np.float64),
-                np.tile(_IDENTITY_XYZW, (num_frontier, 1)),
-            ]
-        ),
+        orientations=all_orientations,
         node_kinds=node_kinds,
         stamps_ns=np.concatenate([stamps, np.full(num_frontier, -1, np.int64)]),
         edges=edges,
@@ -300,47 +315,39 @@ def build_map(
     return BuiltMap(topo=topo, visibility=visibility)
 
 
-def _edge_visibility(
-    edges: IndexArray,
-    node_kinds: CodeArray,
+def _sightings(
+    viewers: IndexArray,
+    targets: IndexArray,
     positions: FloatArray,
-    rotations: FloatArray,
+    orientations: FloatArray,
     cameras: Sequence[CameraModel],
-) -> tuple[VisibilityTable, npt.NDArray[np.int64]]:
-    """Visibility rows of ``edges`` (E, 2) and (E, 2) flags (a sees b, b sees a) as 0/1."""
-    sees = np.zeros((len(edges), 2), dtype=np.int64)
+) -> tuple[VisibilityTable, BoolArray]:
+    """Which targets (M,) each viewer (M,) sees: canonical rows, and (M,) seen by any camera.
+
+    ``positions`` (N, 3) and ``orientations`` (N, 4) are indexed by the node indices. Work is
+    done in chunks to bound memory.
+    """
+    seen = np.zeros(len(viewers), dtype=bool)
     parts: list[tuple[IndexArray, IndexArray, IndexArray, FloatArray]] = []
-    for direction in (0, 1):
-        viewer_col, target_col = (0, 1) if direction == 0 else (1, 0)
-        for start in range(0, len(edges), _CHUNK):
-            chunk = edges[start : start + _CHUNK]
-            rows = np.flatnonzero(node_kinds[chunk[:, viewer_col]] == _VISITED)
-            viewers = chunk[rows, viewer_col]
-            targets = chunk[rows, target_col]
-            seen = np.zeros(len(rows), dtype=bool)
-            for c, (pixels, visible) in enumerate(
-                project_pairs(positions[viewers], rotations[viewers], positions[targets], cameras)
-            ):
-                seen |= visible
-                count = int(visible.sum())
-                parts.append(
-                    (
-                        viewers[visible],
-                        np.full(count, c, np.int64),
-                        targets[visible],
-                        pixels[visible],
-                    )
-                )
-            sees[start + rows, direction] = seen
+    for start in range(0, len(viewers) if cameras else 0, _CHUNK):
+        v = viewers[start : start + _CHUNK]
+        t = targets[start : start + _CHUNK]
+        rotations = rotation_from_quaternion(orientations[v]).reshape(-1, 3, 3)
+        for c, (pixels, visible) in enumerate(
+            project_pairs(positions[v], rotations, positions[t], cameras)
+        ):
+            seen[start : start + len(v)] |= visible
+            count = int(visible.sum())
+            parts.append((v[visible], np.full(count, c, np.int64), t[visible], pixels[visible]))
     if not parts:
-        return VisibilityTable.empty(), sees
+        return VisibilityTable.empty(), seen
     table = VisibilityTable(
         viewer=np.concatenate([p[0] for p in parts]),
         camera=np.concatenate([p[1] for p in parts]),
         target=np.concatenate([p[2] for p in parts]),
         pixel=np.concatenate([p[3] for p in parts]).reshape(-1, 2),
     )
-    return table.sorted(), sees
+    return table.sorted(), seen
 
 
 def project_pairs(
@@ -365,15 +372,16 @@ def project_pairs(
     """
     d = target_positions_m - viewer_positions_m  # (M, 3) in the world frame
     R = R_world_viewer
-    # p_robot = R^T d, written out so each pair's arithmetic is the same in every batch size.
+    # p_robot = R^T d and p_camera = R_base_camera^T (p_robot - t_base_camera), written out:
+    # element-wise arithmetic is the same for every batch size, and avoids slow tiny matmuls.
     p_robot = [R[:, 0, k] * d[:, 0] + R[:, 1, k] * d[:, 1] + R[:, 2, k] * d[:, 2] for k in range(3)]
     out: list[tuple[FloatArray, BoolArray]] = []
+    p_camera = np.empty((len(d), 3))
     for camera in cameras:
-        R_bc = camera.T_base_camera[:3, :3]
-        q = [p_robot[j] - camera.T_base_camera[j, 3] for j in range(3)]
-        p_camera = np.stack(
-            [q[0] * R_bc[0, k] + q[1] * R_bc[1, k] + q[2] * R_bc[2, k] for k in range(3)], axis=1
-        )
+        R_bc, t_bc = camera.T_base_camera[:3, :3], camera.T_base_camera[:3, 3]
+        q = [p_robot[j] - t_bc[j] for j in range(3)]
+        for k in range(3):
+            p_camera[:, k] = q[0] * R_bc[0, k] + q[1] * R_bc[1, k] + q[2] * R_bc[2, k]
         out.append(project_camera(camera, p_camera))
     return out
 
@@ -397,7 +405,7 @@ def _check_poses(
     stamps_ns: npt.NDArray[np.int64],
     segments: npt.NDArray[np.int64] | None,
 ) -> tuple[FloatArray, FloatArray, npt.NDArray[np.int64], npt.NDArray[np.int64]]:
-    """Validated positions (N, 3), rotations (N, 3, 3), stamps (N,) and segment ids (N,)."""
+    """Validated positions (N, 3), orientations (N, 4), stamps (N,) and segment ids (N,)."""
     positions = _check_positions(positions_m, "positions_m")
     n = len(positions)
     orientations = np.asarray(orientations_xyzw, dtype=np.float64)
@@ -419,8 +427,7 @@ def _check_poses(
             f"orientations_xyzw[{bad[0]}]={orientations[bad[0]].tolist()} is not a unit "
             f"quaternion (norm {norms[bad[0]]:.6g}; {len(bad)} of {n} rows)"
         )
-    rotations = rotation_from_quaternion(orientations) if n else np.zeros((0, 3, 3))
-    return positions, rotations, stamps.astype(np.int64), segment_ids.astype(np.int64)
+    return positions, orientations, stamps.astype(np.int64), segment_ids.astype(np.int64)
 
 
 class _Rows(Generic[_Scalar]):
@@ -455,9 +462,10 @@ class _Rows(Generic[_Scalar]):
 class MapBuilder:
     """Builds a map one node at a time, for the explorer and for adding recordings to a map.
 
-    Neighbours come from incremental k-d trees (no rebuild per node), visibility is computed
-    once per new pair, and the frontier grid keeps per-cell occupancy counts. Adding every node
-    of :func:`build_map`'s input in order, then calling :meth:`update_frontiers` once, gives
+    Neighbours come from incremental k-d trees (no rebuild per node) and the frontier grid keeps
+    per-cell occupancy counts. Visibility is computed once per new pair, in one vectorised pass
+    over the pairs added since the last :meth:`snapshot`. Adding every node of
+    :func:`build_map`'s input in order, then calling :meth:`update_frontiers` once, gives
     exactly :func:`build_map`'s map.
 
     Frontier node identity is its cell: a cell gets at most one frontier node ever. When the
@@ -488,17 +496,16 @@ class MapBuilder:
         self.extent = extent
         self._positions = _Rows((3,), np.float64)
         self._orientations = _Rows((4,), np.float64)
-        self._rotations = _Rows((3, 3), np.float64)
         self._kinds = _Rows((), np.int8)
         self._stamps = _Rows((), np.int64)
         self._edges = _Rows((2,), np.int64)
         self._edge_kinds = _Rows((), np.int8)
         self._edge_states = _Rows((), np.int8)
-        self._edge_visibility = _Rows((), np.int8)
-        self._vis_viewer = _Rows((), np.int64)
-        self._vis_camera = _Rows((), np.int64)
-        self._vis_target = _Rows((), np.int64)
-        self._vis_pixel = _Rows((2,), np.float64)
+        self._sees = _Rows((2,), np.int64)
+        """(E, 2) 0/1 flags: a sees b, b sees a."""
+        self._tables: list[VisibilityTable] = []
+        self._pending: list[tuple[IndexArray, IndexArray, IndexArray, int]] = []
+        """(viewers, targets, edges, column of ``_sees``) still to project."""
         self._visited_tree = IncrementalKDTree(buffer_size)
         self._visited_ids = _Rows((), np.int64)
         self._frontier_tree = IncrementalKDTree(buffer_size)
@@ -534,22 +541,18 @@ class MapBuilder:
             )
         builder._positions.extend(topo.positions)
         builder._orientations.extend(topo.orientations)
-        rotations = np.broadcast_to(np.eye(3), (topo.num_nodes, 3, 3)).copy()
-        visited = np.flatnonzero(topo.visited_mask).astype(np.int64)
-        if len(visited):
-            rotations[visited] = rotation_from_quaternion(topo.orientations[visited])
-        builder._rotations.extend(rotations)
         builder._kinds.extend(topo.node_kinds)
         builder._stamps.extend(topo.stamps_ns)
         order = np.lexsort((topo.edges[:, 0], topo.edges[:, 1]))
         builder._edges.extend(topo.edges[order])
         builder._edge_kinds.extend(topo.edge_kinds[order])
         builder._edge_states.extend(topo.edge_states[order])
-        builder._edge_visibility.extend(topo.edge_visibility[order])
-        builder._vis_viewer.extend(table.viewer)
-        builder._vis_camera.extend(table.camera)
-        builder._vis_target.extend(table.target)
-        builder._vis_pixel.extend(table.pixel)
+        codes = topo.edge_visibility[order]
+        a_sees = np.isin(codes, [Visibility.BIDIRECTIONAL.code, Visibility.A_TO_B.code])
+        b_sees = np.isin(codes, [Visibility.BIDIRECTIONAL.code, Visibility.B_TO_A.code])
+        builder._sees.extend(np.stack([a_sees, b_sees], axis=1))
+        builder._tables.append(table.sorted())
+        visited = np.flatnonzero(topo.visited_mask).astype(np.int64)
         builder._visited_tree.insert_many(topo.positions[visited, :2])
         builder._visited_ids.extend(visited)
         frontier_nodes = np.flatnonzero(topo.frontier_mask).astype(np.int64)
@@ -601,49 +604,43 @@ class MapBuilder:
         Raises:
             MapInputError: when the pose is not finite or the quaternion not a unit one.
         """
-        positions, rotations, _, _ = _check_poses(
-            np.reshape(position_m, (1, 3)),
-            np.reshape(orientation_xyzw, (1, 4)),
-            np.array([stamp_ns], dtype=np.int64),
-            None,
-        )
-        position = positions[0]
+        position, orientation = _check_pose(position_m, orientation_xyzw)
         xy = position[:2]
         radius = self.config.neighbour_radius_m
         node = self.num_nodes
         visited = self._visited_ids.view()[self._visited_tree.query_radius(xy, radius)]
         previous = self._last_visited if connect_previous else None
-        if previous is not None and not np.any(visited == previous):
-            visited = np.sort(np.append(visited, previous))
+        if previous is not None and (len(visited) == 0 or visited[-1] != previous):
+            # The previous node is the newest visited one, so it sorts last.
+            visited = np.append(visited, previous)
         frontier = self._frontier_ids.view()[self._frontier_tree.query_radius(xy, radius)]
-        partners = np.concatenate([visited, frontier]).astype(np.int64)
-        kinds = np.concatenate(
-            [np.where(visited == previous, _DRIVEN, _NEIGHBOUR), np.full(len(frontier), _FRONTIER)]
-        ).astype(np.int8)
-        order = np.argsort(partners, kind="stable")
-        partners, kinds = partners[order], kinds[order]
-
+        kinds = np.full(len(visited) + len(frontier), _NEIGHBOUR, dtype=np.int8)
+        if previous is not None:
+            kinds[len(visited) - 1] = _DRIVEN
+        partners = visited
+        if len(frontier):
+            kinds[len(visited) :] = _FRONTIER
+            partners = np.concatenate([visited, frontier])
+            order = np.argsort(partners, kind="stable")
+            partners, kinds = partners[order], kinds[order]
         self._positions.extend(position)
-        self._orientations.extend(np.reshape(orientation_xyzw, (1, 4)))
-        self._rotations.extend(rotations)
-        self._kinds.extend([_VISITED])
-        self._stamps.extend([stamp_ns])
-        is_visited_partner = self._kinds.view()[partners] == _VISITED
-        visited_partners = partners[is_visited_partner]
-        viewers = np.concatenate([np.full(len(partners), node, np.int64), visited_partners])
-        targets = np.concatenate([partners, np.full(len(visited_partners), node, np.int64)])
-        seen = self._see(viewers, targets)
-        node_sees = seen[: len(partners)]
-        partner_sees = np.zeros(len(partners), dtype=bool)
-        partner_sees[is_visited_partner] = seen[len(partners) :]
-        first = self._append_edges(
-            partners,
-            np.full(len(partners), node, np.int64),
-            kinds,
-            _VISIBILITY_OF_FLAGS[2 * partner_sees.astype(np.int64) + node_sees],
+        self._orientations.extend(orientation)
+        self._kinds.extend(_VISITED)
+        self._stamps.extend(stamp_ns)
+        first = self._append_edges(partners, node, kinds)
+        edges = np.arange(first, self.num_edges, dtype=np.int64)
+        # The new node looks at every partner; visited partners look back at it.
+        self._pending.append((np.full(len(partners), node, np.int64), partners, edges, 1))
+        if len(frontier):
+            is_visited = kinds != _FRONTIER
+            visited_partners, visited_edges = partners[is_visited], edges[is_visited]
+        else:
+            visited_partners, visited_edges = partners, edges
+        self._pending.append(
+            (visited_partners, np.full(len(visited_partners), node, np.int64), visited_edges, 0)
         )
         self._visited_tree.insert(xy)
-        self._visited_ids.extend([node])
+        self._visited_ids.extend(node)
         self._last_visited = node
         if self.frontiers is not None:
             if self._occupancy is None:
@@ -651,7 +648,7 @@ class MapBuilder:
                     FrontierGrid.around(xy, self.frontiers, self.extent)
                 )
             self._occupancy.add(xy)
-        return NodeUpdate(node=node, edges=np.arange(first, self.num_edges, dtype=np.int64))
+        return NodeUpdate(node=node, edges=edges)
 
     def update_frontiers(self) -> FrontierUpdate:
         """Add a frontier node for each frontier cell that has none yet, with its edges.
@@ -683,19 +680,14 @@ class MapBuilder:
             node = self.num_nodes
             self._positions.extend([centre[0], centre[1], interpolate_height(distances, heights)])
             self._orientations.extend(_IDENTITY_XYZW)
-            self._rotations.extend(np.eye(3))
-            self._kinds.extend([_FRONTIER_NODE])
-            self._stamps.extend([-1])
+            self._kinds.extend(_FRONTIER_NODE)
+            self._stamps.extend(-1)
             partners = self._visited_ids.view()[self._visited_tree.query_radius(centre, radius)]
-            seen = self._see(partners, np.full(len(partners), node, np.int64))
-            self._append_edges(
-                partners,
-                np.full(len(partners), node, np.int64),
-                np.full(len(partners), _FRONTIER, np.int8),
-                _VISIBILITY_OF_FLAGS[2 * seen.astype(np.int64)],
-            )
+            first = self._append_edges(partners, node, np.full(len(partners), _FRONTIER, np.int8))
+            edges = np.arange(first, self.num_edges, dtype=np.int64)
+            self._pending.append((partners, np.full(len(partners), node, np.int64), edges, 0))
             self._frontier_tree.insert(centre)
-            self._frontier_ids.extend([node])
+            self._frontier_ids.extend(node)
             self._frontier_of_cell[key] = node
         active = np.sort(
             np.array([self._frontier_of_cell[(int(i), int(j))] for i, j in cells], dtype=np.int64)
@@ -708,6 +700,8 @@ class MapBuilder:
 
     def snapshot(self) -> BuiltMap:
         """The map so far, in canonical order (a copy: later additions do not change it)."""
+        self._project_pending()
+        sees = self._sees.view()
         topo = TopoMap(
             positions=self._positions.view().copy(),
             orientations=self._orientations.view().copy(),
@@ -716,41 +710,60 @@ class MapBuilder:
             edges=self._edges.view().copy(),
             edge_kinds=self._edge_kinds.view().copy(),
             edge_states=self._edge_states.view().copy(),
-            edge_visibility=self._edge_visibility.view().copy(),
+            edge_visibility=_VISIBILITY_OF_FLAGS[2 * sees[:, 0] + sees[:, 1]],
         )
-        table = VisibilityTable(
-            viewer=self._vis_viewer.view().copy(),
-            camera=self._vis_camera.view().copy(),
-            target=self._vis_target.view().copy(),
-            pixel=self._vis_pixel.view().copy(),
+        if len(self._tables) > 1:
+            tables = [t for t in self._tables if len(t)]
+            merged = (
+                VisibilityTable(
+                    viewer=np.concatenate([t.viewer for t in tables]),
+                    camera=np.concatenate([t.camera for t in tables]),
+                    target=np.concatenate([t.target for t in tables]),
+                    pixel=np.concatenate([t.pixel for t in tables]).reshape(-1, 2),
+                ).sorted()
+                if tables
+                else VisibilityTable.empty()
+            )
+            self._tables = [merged]
+        return BuiltMap(
+            topo=topo, visibility=self._tables[0] if self._tables else VisibilityTable.empty()
         )
-        return BuiltMap(topo=topo, visibility=table.sorted())
 
-    def _see(self, viewers: IndexArray, targets: IndexArray) -> BoolArray:
-        """(m,) whether each target is in a camera of its viewer; records the sightings."""
-        seen = np.zeros(len(viewers), dtype=bool)
-        if len(viewers) == 0:
-            return seen
-        positions = self._positions.view()
-        projected = project_pairs(
-            positions[viewers], self._rotations.view()[viewers], positions[targets], self.cameras
+    def _project_pending(self) -> None:
+        """Project the pairs added since the last call and record what they see."""
+        if not self._pending:
+            return
+        viewers = np.concatenate([p[0] for p in self._pending])
+        targets = np.concatenate([p[1] for p in self._pending])
+        edges = np.concatenate([p[2] for p in self._pending])
+        columns = np.concatenate([np.full(len(p[0]), p[3], np.int64) for p in self._pending])
+        self._pending = []
+        table, seen = _sightings(
+            viewers, targets, self._positions.view(), self._orientations.view(), self.cameras
         )
-        for c, (pixels, visible) in enumerate(projected):
-            seen |= visible
-            count = int(visible.sum())
-            if count:
-                self._vis_viewer.extend(viewers[visible])
-                self._vis_camera.extend(np.full(count, c, np.int64))
-                self._vis_target.extend(targets[visible])
-                self._vis_pixel.extend(pixels[visible])
-        return seen
+        self._sees.view()[edges[seen], columns[seen]] = 1
+        self._tables.append(table)
 
-    def _append_edges(
-        self, a: IndexArray, b: IndexArray, kinds: CodeArray, visibility: CodeArray
-    ) -> int:
-        """Append edges (a[k], b[k]) with a < b; returns the index of the first."""
-        first = self._edges.extend(np.stack([a, b], axis=1))
+    def _append_edges(self, a: IndexArray, b: int, kinds: CodeArray) -> int:
+        """Append edges (a[k], b) with a[k] < b, unseen so far; returns the index of the first."""
+        first = self._edges.extend(np.stack([a, np.full(len(a), b, np.int64)], axis=1))
         self._edge_kinds.extend(kinds)
         self._edge_states.extend(np.where(kinds == _DRIVEN, _TRAVERSABLE, _UNKNOWN))
-        self._edge_visibility.extend(visibility)
+        self._sees.extend(np.zeros((len(a), 2), np.int64))
         return first
+
+
+def _check_pose(
+    position_m: FloatArray, orientation_xyzw: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """One validated pose: position (3,) and orientation (4,)."""
+    position = np.asarray(position_m, dtype=np.float64).reshape(-1)
+    orientation = np.asarray(orientation_xyzw, dtype=np.float64).reshape(-1)
+    if position.shape != (3,) or not all(math.isfinite(v) for v in position.tolist()):
+        raise MapInputError(f"position_m={position.tolist()} must be 3 finite numbers")
+    norm = math.sqrt(sum(v * v for v in orientation.tolist())) if orientation.shape == (4,) else 0.0
+    if not abs(norm - 1.0) < 1e-3:
+        raise MapInputError(
+            f"orientation_xyzw={orientation.tolist()} must be a unit quaternion (norm {norm:.6g})"
+        )
+    return position, orientation

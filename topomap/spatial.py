@@ -103,6 +103,8 @@ class IncrementalKDTree:
 
     def query_radius(self, point: FloatArray, radius_m: float) -> IndexArray:
         """Indices (m,), ascending, of the points at distance <= ``radius_m`` of ``point`` (2,)."""
+        if self._size == 0:
+            return np.zeros(0, dtype=np.int64)
         centre = np.asarray(point, dtype=np.float64).reshape(2)
         found: list[IndexArray] = []
         for start, _, tree in self._trees:

@@ -7,6 +7,7 @@ from scipy.spatial import cKDTree
 
 from topomap.config import FrontierConfig, MapConfig
 from topomap.frontiers import (
+    HEIGHT_NEIGHBOURS,
     FrontierGrid,
     GridExtent,
     OccupancyGrid,
@@ -18,6 +19,7 @@ from topomap.frontiers import (
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.graph import BuiltMap, MapBuilder, build_map
 from topomap.model import EdgeKind, NodeKind, Visibility
+from topomap.spatial import IncrementalKDTree
 
 ZONE = FrontierConfig()  # λ = 2 m, R = 10 cells: the 20 m zone
 
@@ -237,3 +239,18 @@ def test_incremental_frontier_nodes_match_scratch_cells(seed: int, n: int) -> No
 def test_active_frontier_nodes_of_a_map_without_visited_nodes_is_empty() -> None:
     built = build_map(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0, np.int64), MapConfig(), [])
     assert active_frontier_nodes(built.topo, ZONE).size == 0
+
+
+def test_height_ties_are_broken_by_lower_index_in_batch_and_incremental() -> None:
+    # 12 nodes exactly 5 m from the frontier centre (3-4-5 triangles), more than the batch
+    # path's 8 tree candidates: nodes 0..3 win on index, heights 0..3 -> mean 1.5.
+    ring = [(5, 0), (0, 5), (-5, 0), (0, -5), (3, 4), (4, 3), (-3, 4), (-4, 3), (3, -4),
+            (4, -3), (-3, -4), (-4, -3)]  # fmt: skip
+    visited = np.column_stack([np.array(ring, dtype=np.float64), np.arange(12.0)])
+    heights = frontier_heights(np.zeros((1, 2)), visited, cKDTree(visited[:, :2]))
+    np.testing.assert_allclose(heights, [1.5])
+    tree = IncrementalKDTree(buffer_size=3)
+    tree.insert_many(visited[:, :2])
+    nearest, distances = tree.query_nearest(np.zeros(2), HEIGHT_NEIGHBOURS)
+    np.testing.assert_array_equal(nearest, [0, 1, 2, 3])
+    assert interpolate_height(distances, visited[nearest, 2]) == heights[0]

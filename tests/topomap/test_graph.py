@@ -385,8 +385,10 @@ def test_bad_poses_name_the_field_and_value() -> None:
         build_map(np.zeros((4, 3)), good_q, stamps[:3], CONFIG, [])
     with pytest.raises(MapInputError, match=r"eligible has shape \(2,\)"):
         select_nodes(np.zeros((4, 3)), 1.0, np.ones(2, dtype=bool))
-    with pytest.raises(TopomapError, match=r"positions_m\[0\]"):
+    with pytest.raises(TopomapError, match=r"position_m=\[inf, 0.0, 0.0\] must be 3 finite"):
         MapBuilder(CONFIG, []).add_node(np.array([np.inf, 0.0, 0.0]), good_q[0], 0)
+    with pytest.raises(MapInputError, match=r"orientation_xyzw=\[0.0, 0.0, 0.0, 0.0\]"):
+        MapBuilder(CONFIG, []).add_node(np.zeros(3), np.zeros(4), 0)
 
 
 def test_continuing_with_too_few_cameras_is_refused() -> None:
