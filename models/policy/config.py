@@ -1,0 +1,200 @@
+"""Configuration of the goal-conditioned behaviour-cloning policy π_θ and of its training.
+
+Paper symbols (Sec. III-C) map to fields once, here:
+
+* h → :attr:`BCConfig.history_len` (observations o_{t-h+1:t}, past actions a_{t-h+1:t-1});
+* l → :attr:`BCConfig.goal_horizon_steps` (hindsight goals τ(t+k) with k in 1..l);
+* ℓ → :attr:`BCConfig.action_horizon` (the predicted chunk a_{t:t+ℓ}; only a_t is executed).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import Self
+
+from topomap.errors import ConfigError
+from topomap.robot_config import RobotConfig
+
+BACKBONES = ("small", "dinov2-s14")
+"""Backbone names the policy accepts (see ``models/backbones``)."""
+PRECISIONS = ("fp32", "bf16")
+"""Arithmetic of the image encoder on CPU."""
+DELTA_POSE_DIM = 12
+"""A velocity enters as the 3 x 4 delta pose it causes over one control period, flattened."""
+GOAL_DIM = 3
+"""The goal τ(t+k) in the robot frame at t: x forward, y left, z up, metres."""
+ACTION_DIM = 2
+"""(v m/s, omega rad/s)."""
+
+
+@dataclass(frozen=True, slots=True)
+class BCConfig:
+    """Architecture of π_θ and the robot quantities it is bound to."""
+
+    history_len: int = 5
+    """h: frames of history the policy sees (the current one included)."""
+    goal_horizon_steps: int = 25
+    """l: hindsight goals are drawn 1..l control steps ahead (5 s at 5 Hz)."""
+    action_horizon: int = 5
+    """ℓ: actions per predicted chunk; the controller executes the first (MPC style)."""
+    cameras: tuple[str, ...] = ("left", "front", "right")
+    """Cameras whose images the shared encoder sees, in this order."""
+    control_hz: float = 5.0
+    """Rate of observations and actions."""
+    v_min_mps: float = 0.0
+    v_max_mps: float = 1.0
+    omega_min_radps: float = -1.0
+    omega_max_radps: float = 1.0
+    backbone: str = "small"
+    """'small' (CNN trained with the policy) or 'dinov2-s14' (frozen, weights from a file)."""
+    embed_dim: int = 64
+    """C, width of the backbone's patch tokens (64 for 'small' as built here, 384 for ViT-S/14)."""
+    freeze_backbone: bool = False
+    """Keep the backbone fixed (always true for DINOv2; the paper trains only the reduction)."""
+    image_size_px: int = 224
+    """Side of the square images fed to the backbone."""
+    reduce_dims: tuple[int, ...] = (100, 100, 10)
+    """1x1 conv widths per patch, as Trav_θ's dimension reduction (last x patches = flat width)."""
+    code_dim: int = 128
+    """Width of one image's code after the reduction (a linear layer on the flattened patches)."""
+    hidden_dim: int = 512
+    """Width of the fusion MLP's hidden layers."""
+    hidden_layers: int = 2
+    """Hidden layers of the fusion MLP."""
+    precision: str = "fp32"
+    """'bf16' runs the image encoder under CPU bfloat16 autocast at inference."""
+    seed: int = 0
+    """Seed of the weight initialisation."""
+
+    def __post_init__(self) -> None:
+        if self.history_len < 1:
+            raise ConfigError(f"BCConfig.history_len={self.history_len} must be >= 1")
+        if self.goal_horizon_steps < 1:
+            raise ConfigError(f"BCConfig.goal_horizon_steps={self.goal_horizon_steps} must be >= 1")
+        if self.action_horizon < 1:
+            raise ConfigError(f"BCConfig.action_horizon={self.action_horizon} must be >= 1")
+        if not self.cameras or len(set(self.cameras)) != len(self.cameras):
+            raise ConfigError(f"BCConfig.cameras={self.cameras!r} must be non-empty and unique")
+        if not (math.isfinite(self.control_hz) and self.control_hz > 0):
+            raise ConfigError(f"BCConfig.control_hz={self.control_hz!r} must be positive")
+        if not (self.v_min_mps < self.v_max_mps and self.omega_min_radps < self.omega_max_radps):
+            raise ConfigError(
+                f"action space v in [{self.v_min_mps}, {self.v_max_mps}] m/s, omega in "
+                f"[{self.omega_min_radps}, {self.omega_max_radps}] rad/s must be non-empty"
+            )
+        if self.backbone not in BACKBONES:
+            raise ConfigError(f"BCConfig.backbone={self.backbone!r}; choose one of {BACKBONES}")
+        if self.precision not in PRECISIONS:
+            raise ConfigError(f"BCConfig.precision={self.precision!r}; choose one of {PRECISIONS}")
+        if self.backbone == "dinov2-s14" and self.embed_dim != 384:
+            raise ConfigError(f"backbone 'dinov2-s14' gives 384-wide tokens, not {self.embed_dim}")
+        if self.image_size_px < 28 or self.image_size_px % 28:
+            raise ConfigError(
+                f"BCConfig.image_size_px={self.image_size_px} must be a positive multiple of 28"
+            )
+        if not self.reduce_dims or min(self.reduce_dims) < 1:
+            raise ConfigError(f"BCConfig.reduce_dims={self.reduce_dims!r} must be positive")
+        if min(self.code_dim, self.hidden_dim) < 1 or self.hidden_layers < 0:
+            raise ConfigError(
+                f"code_dim={self.code_dim}, hidden_dim={self.hidden_dim} must be >= 1 and "
+                f"hidden_layers={self.hidden_layers} >= 0"
+            )
+
+    @property
+    def period_s(self) -> float:
+        """One control period."""
+        return 1.0 / self.control_hz
+
+    @property
+    def num_cameras(self) -> int:
+        """Images per observation."""
+        return len(self.cameras)
+
+    @property
+    def is_backbone_frozen(self) -> bool:
+        """True when the backbone is not trained (DINOv2 always is frozen)."""
+        return self.freeze_backbone or self.backbone == "dinov2-s14"
+
+    def with_robot(self, robot: RobotConfig) -> Self:
+        """This config bound to ``robot``'s action space, control rate and camera names.
+
+        Raises:
+            ConfigError: a camera of this config is not on the robot.
+        """
+        names = [c.name for c in robot.cameras]
+        missing = [c for c in self.cameras if c not in names]
+        if missing:
+            raise ConfigError(f"robot {robot.name!r} has no camera(s) {missing}; cameras: {names}")
+        limits = robot.limits
+        return type(self).from_dict(
+            {
+                **self.to_dict(),
+                "control_hz": robot.control_hz,
+                "v_min_mps": limits.v_min_mps,
+                "v_max_mps": limits.v_max_mps,
+                "omega_min_radps": limits.omega_min_radps,
+                "omega_max_radps": limits.omega_max_radps,
+            }
+        )
+
+    def to_dict(self) -> dict[str, object]:
+        """A JSON-ready dictionary."""
+        out = asdict(self)
+        out["cameras"] = list(self.cameras)
+        out["reduce_dims"] = list(self.reduce_dims)
+        return out
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> Self:
+        """The config of :meth:`to_dict` output.
+
+        Raises:
+            ConfigError: unknown fields, or values that do not validate.
+        """
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"unknown BCConfig field(s) {unknown}; known: {sorted(known)}")
+        values = dict(data)
+        for key in ("cameras", "reduce_dims"):
+            if key in values and isinstance(values[key], list):
+                values[key] = tuple(values[key])  # type: ignore[arg-type]  # JSON lists
+        try:
+            return cls(**values)  # type: ignore[arg-type]  # validated in __post_init__
+        except TypeError as err:
+            raise ConfigError(f"BCConfig: {err}") from err
+
+
+@dataclass(frozen=True, slots=True)
+class TrainConfig:
+    """How π_θ is trained."""
+
+    epochs: int = 20
+    batch_size: int = 32
+    learning_rate: float = 3e-4
+    weight_decay: float = 1e-4
+    val_fraction: float = 0.1
+    """Share of episodes held out for validation (whole episodes, never single frames)."""
+    seed: int = 0
+    include_flagged: bool = False
+    """Train on episodes marked with an intervention or a collision too."""
+    num_workers: int = 0
+    """DataLoader worker processes."""
+
+    def __post_init__(self) -> None:
+        if self.epochs < 1 or self.batch_size < 1:
+            raise ConfigError(
+                f"TrainConfig epochs={self.epochs} and batch_size={self.batch_size} must be >= 1"
+            )
+        if not (self.learning_rate > 0 and self.weight_decay >= 0):
+            raise ConfigError(
+                f"TrainConfig learning_rate={self.learning_rate} must be > 0 and "
+                f"weight_decay={self.weight_decay} >= 0"
+            )
+        if not 0.0 <= self.val_fraction < 1.0:
+            raise ConfigError(f"TrainConfig.val_fraction={self.val_fraction} must be in [0, 1)")
+
+    def to_dict(self) -> dict[str, object]:
+        """A JSON-ready dictionary."""
+        return asdict(self)
