@@ -59,9 +59,10 @@ CodeArray = npt.NDArray[np.int8]
 _Scalar = TypeVar("_Scalar", bound=np.generic)
 
 _CHUNK = 1 << 19
-"""Directed pairs projected at once by :func:`build_map` (bounds its memory)."""
+"""Directed pairs projected at once (bounds the memory of visibility computation)."""
 
 _IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
+_IDENTITY_XYZW.flags.writeable = False
 _DRIVEN = EdgeKind.DRIVEN.code
 _NEIGHBOUR = EdgeKind.NEIGHBOUR.code
 _FRONTIER = EdgeKind.FRONTIER.code
@@ -73,6 +74,7 @@ _VISIBILITY_OF_FLAGS = np.array(
     [Visibility.from_flags(bool(f & 2), bool(f & 1)).code for f in range(4)], dtype=np.int8
 )
 """Visibility code indexed by 2 * a_sees_b + b_sees_a."""
+_VISIBILITY_OF_FLAGS.flags.writeable = False
 
 
 class MapInputError(TopomapError):

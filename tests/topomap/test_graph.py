@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from topomap.config import FrontierConfig, MapConfig
 from topomap.errors import ConfigError, TopomapError
+from topomap.frontiers import GridExtent
 from topomap.geometry.camera import CameraModel, project
 from topomap.geometry.frames import quaternion_from_yaw, transform_from_pose
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
@@ -177,6 +178,33 @@ def test_stationary_receiver_in_real_recording_gives_few_nodes() -> None:
     assert 1 <= len(nodes) <= 10
 
 
+def plain_select(positions: np.ndarray, spacing_m: float, eligible: np.ndarray) -> list[int]:
+    chosen: list[int] = []
+    for i in range(len(positions)):
+        if not eligible[i]:
+            continue
+        if not chosen or np.hypot(*(positions[i, :2] - positions[chosen[-1], :2])) >= spacing_m:
+            chosen.append(i)
+    return chosen
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    seed=st.integers(min_value=0, max_value=2**16),
+    n=st.integers(min_value=0, max_value=400),
+    step_m=st.floats(min_value=0.001, max_value=2.0),
+    missing=st.floats(min_value=0.0, max_value=1.0),
+)
+def test_select_nodes_matches_a_plain_loop(
+    seed: int, n: int, step_m: float, missing: float
+) -> None:
+    rng = np.random.default_rng(seed)
+    positions = np.cumsum(rng.normal(0.0, step_m, size=(n, 3)), axis=0)
+    eligible = rng.random(n) >= missing
+    expected = plain_select(positions, 1.0, eligible)
+    np.testing.assert_array_equal(select_nodes(positions, 1.0, eligible), expected)
+
+
 def test_ineligible_samples_are_never_nodes() -> None:
     samples = polyline([(0.0, 0.0), (5.0, 0.0)])
     eligible = np.ones(len(samples), dtype=bool)
@@ -294,23 +322,27 @@ def assert_same_map(one: BuiltMap, other: BuiltMap) -> None:
     np.testing.assert_allclose(one.visibility.pixel, other.visibility.pixel, rtol=0, atol=1e-9)
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=20, deadline=None)
 @given(
     n=st.integers(min_value=0, max_value=150),
     seed=st.integers(min_value=0, max_value=2**16),
     split=st.integers(min_value=0, max_value=150),
     buffer_size=st.integers(min_value=1, max_value=32),
+    extent=st.sampled_from(list(GridExtent)),
 )
-def test_builder_matches_batch(n: int, seed: int, split: int, buffer_size: int) -> None:
+def test_builder_matches_batch(
+    n: int, seed: int, split: int, buffer_size: int, extent: GridExtent
+) -> None:
     positions, orientations = random_walk(n, seed, step_m=0.9)
     stamps = np.arange(n, dtype=np.int64) * 1_000
     segments = (np.arange(n) >= split).astype(np.int64)
     cameras = husky_cameras()
     frontiers = FrontierConfig(zone_cells=8)
     batch = build_map(
-        positions, orientations, stamps, CONFIG, cameras, segments=segments, frontiers=frontiers
-    )
-    builder = MapBuilder(CONFIG, cameras, frontiers, buffer_size=buffer_size)
+        positions, orientations, stamps, CONFIG, cameras, segments=segments,
+        frontiers=frontiers, extent=extent,
+    )  # fmt: skip
+    builder = MapBuilder(CONFIG, cameras, frontiers, extent, buffer_size=buffer_size)
     for i in range(n):
         update = builder.add_node(positions[i], orientations[i], int(stamps[i]),
                                   connect_previous=i != split)  # fmt: skip
