@@ -151,6 +151,14 @@ def _quaternion(q: _Quaternion) -> FloatArray:
     return np.array([q.x, q.y, q.z, q.w], dtype=np.float64)
 
 
+def unit_quaternion(x: float, y: float, z: float, w: float) -> tuple[FloatArray, float]:
+    """The quaternion (4,) scaled to unit length, and its length (identity when 0)."""
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if norm == 0.0:
+        return np.array([0.0, 0.0, 0.0, 1.0]), norm
+    return np.array([x / norm, y / norm, z / norm, w / norm]), norm
+
+
 def _vector(v: _Vector3) -> FloatArray:
     return np.array([v.x, v.y, v.z], dtype=np.float64)
 
@@ -211,12 +219,12 @@ class ImuOrientation:
 def parse_imu(message: object) -> ImuOrientation:
     """An :class:`ImuOrientation` from a sensor_msgs/Imu."""
     msg = cast(_Imu, message)
-    q = _quaternion(msg.orientation)
-    norm = float(np.linalg.norm(q))
+    o = msg.orientation
+    q, norm = unit_quaternion(float(o.x), float(o.y), float(o.z), float(o.w))
     has_orientation = bool(msg.orientation_covariance[0] != -1.0) and abs(norm - 1.0) < 0.1
     return ImuOrientation(
         stamp_ns=stamp_ns(msg),
-        orientation_xyzw=q / norm if norm > 0 else np.array([0.0, 0.0, 0.0, 1.0]),
+        orientation_xyzw=q,
         angular_velocity_radps=_vector(msg.angular_velocity),
         has_orientation=has_orientation,
         frame_id=msg.header.frame_id,
@@ -243,12 +251,12 @@ class Odom:
 def parse_odometry(message: object) -> Odom:
     """An :class:`Odom` from a nav_msgs/Odometry."""
     msg = cast(_Odometry, message)
-    q = _quaternion(msg.pose.pose.orientation)
-    norm = float(np.linalg.norm(q))
+    o = msg.pose.pose.orientation
+    q, _ = unit_quaternion(float(o.x), float(o.y), float(o.z), float(o.w))
     return Odom(
         stamp_ns=stamp_ns(msg),
         position_m=_vector(msg.pose.pose.position),
-        orientation_xyzw=q / norm if norm > 0 else np.array([0.0, 0.0, 0.0, 1.0]),
+        orientation_xyzw=q,
         v_mps=float(msg.twist.twist.linear.x),
         omega_radps=float(msg.twist.twist.angular.z),
         frame_id=msg.header.frame_id,

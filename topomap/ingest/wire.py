@@ -12,7 +12,6 @@ and TwistStamped.
 from __future__ import annotations
 
 import logging
-import math
 import struct
 from collections.abc import Callable
 
@@ -107,16 +106,9 @@ def _gps_fix(r: _Reader) -> m.GpsFix:
     return m.GpsFix(stamp_ns, lat, lon, alt, status, variance)
 
 
-def _unit_quaternion(x: float, y: float, z: float, w: float) -> tuple[FloatArray, float]:
-    norm = math.sqrt(x * x + y * y + z * z + w * w)
-    if norm == 0.0:
-        return np.array([0.0, 0.0, 0.0, 1.0]), norm
-    return np.array([x / norm, y / norm, z / norm, w / norm]), norm
-
-
 def _imu(r: _Reader) -> m.ImuOrientation:
     stamp_ns, frame_id = r.header()
-    q, norm = _unit_quaternion(*r.f64(4))
+    q, norm = m.unit_quaternion(*r.f64(4))
     orientation_covariance_0 = r.f64(1)[0]
     r.pos += 64
     angular = np.array(r.f64(3))
@@ -137,7 +129,7 @@ def _odometry(r: _Reader) -> m.Odom:
     r.skip_f64(36)
     twist = r.f64(6)
     r.skip_f64(36)
-    q, _ = _unit_quaternion(*pose[3:])
+    q, _ = m.unit_quaternion(*pose[3:])
     return m.Odom(
         stamp_ns=stamp_ns,
         position_m=np.array(pose[:3]),

@@ -14,6 +14,7 @@ recording's own time, so tests can give the two different clocks::
 from __future__ import annotations
 
 import logging
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
@@ -138,6 +139,11 @@ class RecordingWriter:
             self._ros1.abort()
         elif self._ros2 is not None:
             self._ros2.abort()
+        # The path did not exist before (checked in __init__), so all of it is ours.
+        if self.path.is_dir():
+            shutil.rmtree(self.path)
+        else:
+            self.path.unlink(missing_ok=True)
 
     # -- plumbing -------------------------------------------------------------------------
 
