@@ -37,6 +37,7 @@ from topomap.geometry.frames import (
     make_transform,
     quaternion_from_rotation,
     rotation_from_quaternion,
+    wrap_angle,
     yaw_from_quaternion,
 )
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
@@ -57,6 +58,10 @@ logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
+
+
+_SCAN_TOLERANCE_RAD = 0.1
+"""A start-up scan turn is complete within this of its heading."""
 
 
 class EdgeScores(NamedTuple):
@@ -130,10 +135,10 @@ class ExplorerConfig:
     is_realtime: bool = False
     """Sleep to keep the control rate (robots); False runs as fast as possible (simulator)."""
     jpeg_quality: int = 90
-    startup_m: float = 2.0
-    """When the first nodes see no frontier (all behind the cameras), drive this far ahead."""
-    startup_nodes: int = 3
-    """The start-up move happens only while the map has fewer visited nodes than this."""
+    startup_turns: int = 3
+    """Start-up scan: while no frontier is reachable from the first node (its frontiers all
+    outside the cameras' views), turn on the spot by a quarter turn and take another node
+    there, up to this many times."""
 
     def __post_init__(self) -> None:
         if not self.max_duration_s > 0:
@@ -235,8 +240,12 @@ class _Run:
     timeouts: list[int] = field(default_factory=list)
     stops: list[StopRecord] = field(default_factory=list)
     trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)
-    has_started: bool = False
-    """The start-up move was made (it happens at most once)."""
+    scan_turns: int = 0
+    """Quarter turns of the start-up scan made so far."""
+    scan_target_yaw: float | None = None
+    """Heading the start-up scan is turning to; None when not scanning."""
+    force_node: bool = False
+    """Take a node at the next tick whatever the distance (end of a scan turn)."""
 
 
 def pose_from_observation(
@@ -262,12 +271,12 @@ def stale_reason(observation: Observation, safety: SafetyConfig) -> str | None:
     if observation.gps is None:
         return "no GPS fix yet"
     if now - observation.gps.stamp_ns > limit_ns:
-        return f"GPS fix {(now - observation.gps.stamp_ns) * 1e-9:.1f} s old"
+        return f"GPS fix older than {safety.stale_s:g} s"
     for name, stamp in observation.image_stamps_ns.items():
         if stamp < 0:
             return f"no image from camera {name!r} yet"
         if now - stamp > limit_ns:
-            return f"camera {name!r} image {(now - stamp) * 1e-9:.1f} s old"
+            return f"camera {name!r} image older than {safety.stale_s:g} s"
     return None
 
 
@@ -382,15 +391,27 @@ class Explorer:
                 # The robot was stopped and moved: sense again before mapping the new place.
                 self.backend.command(0.0, 0.0)
                 continue
-            if state.last_node_xy is None or (
-                float(np.linalg.norm(xy - state.last_node_xy)) >= self.robot.map.node_spacing_m
+            if state.scan_target_yaw is not None:
+                error = float(wrap_angle(state.scan_target_yaw - yaw))
+                if abs(error) > _SCAN_TOLERANCE_RAD:
+                    turn = 0.6 * self.robot.limits.omega_max_radps
+                    self.backend.command(0.0, math.copysign(turn, error))
+                    continue
+                state.scan_target_yaw = None
+                state.force_node = True
+            if (
+                state.force_node
+                or state.last_node_xy is None
+                or float(np.linalg.norm(xy - state.last_node_xy)) >= self.robot.map.node_spacing_m
             ):
+                state.force_node = False
                 self._add_node(state, T, elapsed_s)
             if state.goal is not None:
                 self._check_goal(state, xy, obs.stamp_ns)
             if state.goal is None and not self._replan(state, xy, yaw, obs.stamp_ns):
                 return EndReason.EXPLORED
-            assert state.goal is not None
+            if state.goal is None:  # a start-up scan turn begins
+                continue
             v, omega = self.controller.select_action(obs, T, state.goal.target_world)
             limits = self.robot.limits
             v = min(max(v, limits.v_min_mps), limits.v_max_mps)
@@ -518,16 +539,17 @@ class Explorer:
         decision = plan_next(topo, self.robot.frontiers, start, xy, yaw, self.config.explore)
         state.replans += 1
         if decision.is_done:
-            visited = int(topo.visited_mask.sum())
-            if visited < self.config.startup_nodes and not state.has_started:
-                state.has_started = True
-                ahead = np.array([math.cos(yaw), math.sin(yaw), 0.0]) * self.config.startup_m
+            if (
+                state.scan_turns < self.config.startup_turns
+                and state.stored_nodes > 0
+                and (int(topo.visited_mask.sum()) == state.scan_turns + 1)
+            ):
+                state.scan_turns += 1
+                state.scan_target_yaw = yaw + math.pi / 2.0
                 logger.info(
-                    "%d active frontiers, none seen from the first %d nodes: start-up move of "
-                    "%.1f m ahead", len(decision.active), visited, self.config.startup_m,
+                    "%d active frontiers, none reachable from the start: start-up scan turn %d",
+                    len(decision.active), state.scan_turns,
                 )  # fmt: skip
-                state.goal = _Goal(topo.positions[start] + ahead, stamp_ns)
-                self.controller.reset()
                 return True
             logger.info("no reachable frontier left (%d active in the zone)", len(decision.active))
             return False

@@ -111,6 +111,8 @@ class SimBackend:
         self.turned_rad = 0.0
         """True total absolute heading change."""
         self.interventions: list[Intervention] = []
+        self.track: list[tuple[int, float, float, float]] = []
+        """True (stamp_ns, x, y, yaw) after every command, site frame."""
         self._last_gps: GpsReading | None = None
         self._last_image_ns = 0
         self._remember()
@@ -174,6 +176,7 @@ class SimBackend:
         x0, y0, yaw0 = self.husky.xy_yaw
         report = self.husky.command(v_mps, omega_radps)
         x1, y1, yaw1 = self.husky.xy_yaw
+        self.track.append((report.stamp_ns, x1, y1, yaw1))
         self.odometer_m += math.hypot(x1 - x0, y1 - y0)
         self.turned_rad += abs((yaw1 - yaw0 + math.pi) % (2 * math.pi) - math.pi)
         cause = self._incident(report)

@@ -17,11 +17,15 @@ from topomap.store import Store
 
 
 def small_site() -> Site:
-    """14 m x 14 m, flat, a log across the east side and two trees."""
+    """14 m x 14 m, flat, a log across the east side and two trees.
+
+    The zone's 2 m cells have centres at even coordinates; the obstacles lie on cell borders, so
+    every frontier node (at a cell centre) is on open ground.
+    """
     return dataclasses.replace(
         Site.flat(14.0, 14.0),
-        logs=(Log(10.0, 2.0, 10.0, 8.5, 0.2),),
-        trees=(Tree(4.0, 10.0, 0.25, 8.0), Tree(9.0, 11.5, 0.2, 8.0)),
+        logs=(Log(9.0, 2.0, 9.0, 8.5, 0.2),),
+        trees=(Tree(3.0, 11.0, 0.25, 8.0), Tree(9.0, 11.0, 0.2, 8.0)),
         name="small",
     )
 

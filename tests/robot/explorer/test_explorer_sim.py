@@ -128,5 +128,9 @@ def test_stale_gps_stops_the_robot_and_ends_the_run(sim_robot: RobotConfig, tmp_
     first_stop_s = result.stops[0].stamp_ns * 1e-9
     assert 6.0 < first_stop_s <= 7.2  # within a tick of the fix turning 1 s old
     assert result.stops[-1].reason.endswith("giving up")
-    # No command but a stop was sent once the fix was stale.
-    assert backend.husky.xy_yaw is not None
+    # From the first stop on the robot only braked (1.5 m/s² from at most 1 m/s: under a
+    # second), then stood still for the remaining 10 s.
+    track = np.array(backend.track)
+    braked = track[track[:, 0] * 1e-9 >= first_stop_s + 1.0]
+    assert len(braked) >= 40
+    assert np.ptp(braked[:, 1]) < 1e-6 and np.ptp(braked[:, 2]) < 1e-6
