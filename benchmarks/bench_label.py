@@ -32,7 +32,7 @@ from topomap.store.store import Store
 LABELS = 40
 
 
-def _latency(db: Path, map_id: int) -> list[float]:
+def _latency(db: Path, map_id: int, *, is_prefetching: bool) -> list[float]:
     with Store.open(db, create=False) as store:
         app = LabelApp(store, AppConfig(port=0, annotator="bench"))
         try:
@@ -43,19 +43,22 @@ def _latency(db: Path, map_id: int) -> list[float]:
             blank = np.zeros((10, 10, 3), np.uint8)
             image_a = app.server.gui.add_image(blank, format="jpeg", jpeg_quality=85)
             image_b = app.server.gui.add_image(blank, format="jpeg", jpeg_quality=85)
+            cache = edge_view.DecodedImages(max_nodes=64 if is_prefetching else 0)
             app.labeler.next_edge(session)
             times = []
             for k in range(LABELS):
                 t0 = time.perf_counter()
                 result = app.labeler.submit(session, Traversability.from_code(k % 3))
                 assert result is not None and result[1] is not None
-                images = edge_view.render_edge(store, context, result[1])
+                images = edge_view.render_edge(store, context, result[1], cache)
                 app.labeler.status(session)
                 with app.server.atomic():
                     image_a.image = images.panorama_a
                     image_b.image = images.panorama_b
                 app.server.flush()
                 times.append(time.perf_counter() - t0)
+                if is_prefetching:
+                    cache.warm(store, context, session.upcoming)  # the app does this after sending
         finally:
             app.stop()
     return times
@@ -113,17 +116,20 @@ def _queue_loop_baseline(topo: TopoMap, labelled: np.ndarray) -> list[int]:
 
 def main() -> None:
     print("label -> next edge sent (server side, SQLite store, 3 cameras per node)")
-    print(f"{'images':>12} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8} {'decode speed-up':>16}")
+    print(f"{'images':>12} {'cache':>9} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8}")
     with tempfile.TemporaryDirectory() as tmp:
         for size in ((640, 480), (4056, 3040)):
             db = Path(tmp) / f"bench-{size[0]}.sqlite"
             map_id = write_site(db, rows=3, row_length=8, image_size=size)
-            times_ms = np.array(_latency(db, map_id)) * 1000
+            for is_prefetching in (False, True):
+                times_ms = np.array(_latency(db, map_id, is_prefetching=is_prefetching)) * 1000
+                print(
+                    f"{size[0]}x{size[1]:<7} {'prefetch' if is_prefetching else 'none':>9} "
+                    f"{np.percentile(times_ms, 50):8.1f} {np.percentile(times_ms, 95):8.1f} "
+                    f"{times_ms.max():8.1f}"
+                )
             ratio = _decode_baseline(db, map_id)
-            print(
-                f"{size[0]}x{size[1]:<7} {np.percentile(times_ms, 50):8.1f} "
-                f"{np.percentile(times_ms, 95):8.1f} {times_ms.max():8.1f} {ratio:15.1f}x"
-            )
+            print(f"{'':12} reduced-size JPEG decode vs full decode + resize: {ratio:.1f}x faster")
     rng = np.random.default_rng(0)
     topo = _big_map(100_000, rng)
     labelled = rng.random(topo.num_edges) < 0.3

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -12,6 +13,7 @@ import viser
 from labeltool.auth import TokenGate, check_token_policy
 from labeltool.panels.edge_view import (
     LABEL_BUTTONS,
+    DecodedImages,
     EdgePanel,
     build_edge_panel,
     render_edge,
@@ -106,6 +108,8 @@ class LabelApp:
         self._ui: dict[int, _ClientUi] = {}
         self._lock = threading.Lock()
         self._stopped = threading.Event()
+        self.images = DecodedImages()
+        self._prefetch = ThreadPoolExecutor(max_workers=1, thread_name_prefix="prefetch")
         self.server = viser.ViserServer(host=config.host, port=config.port, verbose=False)
         self.server.gui.configure_theme(control_width="large", show_share_button=False)
         self.server.on_client_connect(self._on_connect)
@@ -151,6 +155,7 @@ class LabelApp:
     def stop(self) -> None:
         """Stop serving."""
         self._stopped.set()
+        self._prefetch.shutdown(wait=False, cancel_futures=True)
         self.server.stop()
 
     def _on_connect(self, client: viser.ClientHandle) -> None:
@@ -246,11 +251,17 @@ class LabelApp:
         self, client: viser.ClientHandle, session: ClientSession, ui: _ClientUi, message: str
     ) -> None:
         edge = session.current_edge
-        images = render_edge(self.store, session.context, edge) if edge is not None else None
+        images = (
+            render_edge(self.store, session.context, edge, self.images)
+            if edge is not None
+            else None
+        )
         status = self.labeler.status(session).describe()
         with client.atomic():
             ui.edge.show(images, status, message)
             ui.map_view.highlight(edge)
+        if session.upcoming and not self._stopped.is_set():
+            self._prefetch.submit(self.images.warm, self.store, session.context, session.upcoming)
 
     def _redraw_map(self, session: ClientSession, ui: _ClientUi) -> None:
         topo = session.context.topo

@@ -110,6 +110,8 @@ class ClientSession:
     """(label id, edge index) of this session's labels, newest last, for undo."""
     skipped: set[int] = field(default_factory=set)
     remaining: int = 0
+    upcoming: tuple[int, ...] = ()
+    """The edges likely to follow the current one (their images are prefetched)."""
     """Length of the queue when the current edge was chosen."""
     is_authorized: bool = False
     started_s: float = field(default_factory=time.monotonic)
@@ -178,10 +180,11 @@ class Labeler:
             self.leases.release(map_id, session.current_edge, session.lease_holder)
         ranked = self.candidates(session)
         session.remaining = len(ranked)
-        edge = self.leases.acquire(
-            map_id, [int(e) for e in ranked], session.lease_holder, self.lease_s
-        )
+        ordered = [int(e) for e in ranked]
+        edge = self.leases.acquire(map_id, ordered, session.lease_holder, self.lease_s)
         session.current_edge = edge
+        later = ordered[ordered.index(edge) + 1 :] if edge is not None else []
+        session.upcoming = tuple(later[:2])
         logger.debug("client %d (%s): edge %s", session.client_id, session.annotator, edge)
         return edge
 

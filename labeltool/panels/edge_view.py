@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import logging
+import threading
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
@@ -64,6 +66,47 @@ class EdgeImages:
     title: str
 
 
+class DecodedImages:
+    """A bounded, thread-safe cache of nodes' decoded camera images (LRU by node).
+
+    Neighbouring edges share nodes, so most labels reuse an end's images; the app also warms
+    it for the edges that come next.
+    """
+
+    def __init__(self, max_nodes: int = 64) -> None:
+        self.max_nodes = max_nodes
+        self._lock = threading.Lock()
+        self._images: OrderedDict[tuple[int, int], list[ImageArray] | None] = OrderedDict()
+
+    def get(self, store: Store, context: MapContext, node: int) -> list[ImageArray] | None:
+        """The node's images in camera order at :data:`CAMERA_WIDTH_PX`, or None if missing."""
+        key = (context.info.id, node)
+        with self._lock:
+            if key in self._images:
+                self._images.move_to_end(key)
+                return self._images[key]
+        records = store.node_images(context.info.id, node)
+        by_camera = {r.camera: r for r in records}
+        cameras = context.info.cameras
+        images = (
+            [decode_image(by_camera[c.name].data, CAMERA_WIDTH_PX) for c in cameras]
+            if cameras and all(c.name in by_camera for c in cameras)
+            else None
+        )
+        with self._lock:
+            self._images[key] = images
+            while len(self._images) > self.max_nodes:
+                self._images.popitem(last=False)
+        return images
+
+    def warm(self, store: Store, context: MapContext, edges: tuple[int, ...]) -> None:
+        """Decode the visited ends of ``edges`` ahead of time."""
+        for edge in edges:
+            for node in context.topo.edges[edge]:
+                if context.topo.node_kinds[node] == NodeKind.VISITED.code:
+                    self.get(store, context, int(node))
+
+
 def _node_panorama(
     store: Store,
     context: MapContext,
@@ -71,17 +114,16 @@ def _node_panorama(
     target: int,
     target_rgb: tuple[int, int, int],
     viewer_rgb: tuple[int, int, int],
+    cache: DecodedImages,
 ) -> tuple[ImageArray, list[bool]]:
     topo = context.topo
     cameras = list(context.info.cameras)
     width = CAMERA_WIDTH_PX * max(1, len(cameras))
     if topo.node_kinds[viewer] == NodeKind.FRONTIER.code:
         return placeholder_image(width, CAMERA_WIDTH_PX // 3, f"node {viewer}: frontier"), []
-    records = store.node_images(context.info.id, viewer)
-    by_camera = {r.camera: r for r in records}
-    if not cameras or any(c.name not in by_camera for c in cameras):
-        return placeholder_image(width, CAMERA_WIDTH_PX // 2, f"node {viewer}: no images"), []
-    images = [decode_image(by_camera[c.name].data, CAMERA_WIDTH_PX) for c in cameras]
+    images = cache.get(store, context, viewer)
+    if images is None:
+        return placeholder_image(width, CAMERA_WIDTH_PX // 3, f"node {viewer}: no images"), []
     position_viewer = topo.positions[viewer]
     orientation_viewer = topo.orientations[viewer]
     relative = relative_position(position_viewer, orientation_viewer, topo.positions[target])
@@ -97,12 +139,15 @@ def _node_panorama(
     )
 
 
-def render_edge(store: Store, context: MapContext, edge: int) -> EdgeImages:
-    """Load and compose both panoramas of ``edge``."""
+def render_edge(
+    store: Store, context: MapContext, edge: int, cache: DecodedImages | None = None
+) -> EdgeImages:
+    """Load and compose both panoramas of ``edge`` (decoding through ``cache`` if given)."""
     topo = context.topo
+    cache = cache if cache is not None else DecodedImages(max_nodes=2)
     a, b = (int(x) for x in topo.edges[edge])
-    panorama_a, a_sees_b = _node_panorama(store, context, a, b, NODE_B_RGB, NODE_A_RGB)
-    panorama_b, b_sees_a = _node_panorama(store, context, b, a, NODE_A_RGB, NODE_B_RGB)
+    panorama_a, a_sees_b = _node_panorama(store, context, a, b, NODE_B_RGB, NODE_A_RGB, cache)
+    panorama_b, b_sees_a = _node_panorama(store, context, b, a, NODE_A_RGB, NODE_B_RGB, cache)
     distance_m = float(np.linalg.norm(topo.positions[a] - topo.positions[b]))
     item = topo.edge(edge)
     title = (
@@ -191,6 +236,7 @@ __all__ = [
     "HOTKEYS",
     "LABEL_BUTTONS",
     "PANEL_WIDTH_PX",
+    "DecodedImages",
     "EdgeImages",
     "EdgePanel",
     "build_edge_panel",
