@@ -75,6 +75,10 @@ _VISIBILITY_OF_FLAGS = np.array(
 )
 """Visibility code indexed by 2 * a_sees_b + b_sees_a."""
 _VISIBILITY_OF_FLAGS.flags.writeable = False
+# Initial edge state by EdgeKind code: DRIVEN edges are traversable, others unknown.
+_STATE_OF_KIND = np.full(len(EdgeKind), _UNKNOWN, dtype=np.int8)
+_STATE_OF_KIND[_DRIVEN] = _TRAVERSABLE
+_STATE_OF_KIND.flags.writeable = False
 
 
 class MapInputError(TopomapError):
@@ -264,7 +268,9 @@ def build_map(
     driven = np.stack([consecutive, consecutive + 1], axis=1)
     keys = np.concatenate([pairs[:, 1] * n + pairs[:, 0], driven[:, 1] * n + driven[:, 0]])
     keys.sort()  # (b, a) order; np.union1d would hash, which is slower here
-    keys = keys[np.concatenate([[True], keys[1:] != keys[:-1]])]
+    is_first = np.ones(len(keys), dtype=bool)
+    is_first[1:] = keys[1:] != keys[:-1]
+    keys = keys[is_first]
     edges = np.stack([keys % n, keys // n], axis=1)
     is_driven = (edges[:, 1] - edges[:, 0] == 1) & (
         segment_ids[edges[:, 0]] == segment_ids[edges[:, 1]]
@@ -307,7 +313,7 @@ def build_map(
         stamps_ns=np.concatenate([stamps, np.full(num_frontier, -1, np.int64)]),
         edges=edges,
         edge_kinds=kinds,
-        edge_states=np.where(kinds == _DRIVEN, _TRAVERSABLE, _UNKNOWN).astype(np.int8),
+        edge_states=_STATE_OF_KIND[kinds],
         edge_visibility=_VISIBILITY_OF_FLAGS[2 * sees[:, 0] + sees[:, 1]],
     )
     logger.debug(
@@ -455,6 +461,17 @@ class _Rows(Generic[_Scalar]):
         self._data[start:stop] = new
         self._size = stop
         return start
+
+    def append(self, row: npt.ArrayLike) -> int:
+        """Append one row and return its index."""
+        index = self._size
+        if index == len(self._data):
+            grown = np.zeros((2 * index, *self._data.shape[1:]), self._data.dtype)
+            grown[:index] = self._data
+            self._data = grown
+        self._data[index] = row
+        self._size = index + 1
+        return index
 
     def view(self) -> npt.NDArray[_Scalar]:
         """(n, *row_shape) the rows so far; valid until the next :meth:`extend`."""
@@ -625,10 +642,10 @@ class MapBuilder:
             partners = np.concatenate([visited, frontier])
             order = np.argsort(partners, kind="stable")
             partners, kinds = partners[order], kinds[order]
-        self._positions.extend(position)
-        self._orientations.extend(orientation)
-        self._kinds.extend(_VISITED)
-        self._stamps.extend(stamp_ns)
+        self._positions.append(position)
+        self._orientations.append(orientation)
+        self._kinds.append(_VISITED)
+        self._stamps.append(stamp_ns)
         first = self._append_edges(partners, node, kinds)
         edges = np.arange(first, self.num_edges, dtype=np.int64)
         # The new node looks at every partner; visited partners look back at it.
@@ -642,7 +659,7 @@ class MapBuilder:
             (visited_partners, np.full(len(visited_partners), node, np.int64), visited_edges, 0)
         )
         self._visited_tree.insert(xy)
-        self._visited_ids.extend(node)
+        self._visited_ids.append(node)
         self._last_visited = node
         if self.frontiers is not None:
             if self._occupancy is None:
@@ -680,16 +697,16 @@ class MapBuilder:
             nearest, distances = self._visited_tree.query_nearest(centre, HEIGHT_NEIGHBOURS)
             heights = self._positions.view()[self._visited_ids.view()[nearest], 2]
             node = self.num_nodes
-            self._positions.extend([centre[0], centre[1], interpolate_height(distances, heights)])
-            self._orientations.extend(_IDENTITY_XYZW)
-            self._kinds.extend(_FRONTIER_NODE)
-            self._stamps.extend(-1)
+            self._positions.append([centre[0], centre[1], interpolate_height(distances, heights)])
+            self._orientations.append(_IDENTITY_XYZW)
+            self._kinds.append(_FRONTIER_NODE)
+            self._stamps.append(-1)
             partners = self._visited_ids.view()[self._visited_tree.query_radius(centre, radius)]
             first = self._append_edges(partners, node, np.full(len(partners), _FRONTIER, np.int8))
             edges = np.arange(first, self.num_edges, dtype=np.int64)
             self._pending.append((partners, np.full(len(partners), node, np.int64), edges, 0))
             self._frontier_tree.insert(centre)
-            self._frontier_ids.extend(node)
+            self._frontier_ids.append(node)
             self._frontier_of_cell[key] = node
         active = np.sort(
             np.array([self._frontier_of_cell[(int(i), int(j))] for i, j in cells], dtype=np.int64)
@@ -748,9 +765,12 @@ class MapBuilder:
 
     def _append_edges(self, a: IndexArray, b: int, kinds: CodeArray) -> int:
         """Append edges (a[k], b) with a[k] < b, unseen so far; returns the index of the first."""
-        first = self._edges.extend(np.stack([a, np.full(len(a), b, np.int64)], axis=1))
+        pairs = np.empty((len(a), 2), np.int64)
+        pairs[:, 0] = a
+        pairs[:, 1] = b
+        first = self._edges.extend(pairs)
         self._edge_kinds.extend(kinds)
-        self._edge_states.extend(np.where(kinds == _DRIVEN, _TRAVERSABLE, _UNKNOWN))
+        self._edge_states.extend(_STATE_OF_KIND[kinds])
         self._sees.extend(np.zeros((len(a), 2), np.int64))
         return first
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import math
 
 import numpy as np
 import numpy.typing as npt
@@ -70,7 +71,20 @@ class IncrementalKDTree:
 
     def insert(self, point: FloatArray) -> int:
         """Add one point (2,) and return its index."""
-        return int(self.insert_many(np.reshape(point, (1, 2)))[0])
+        x, y = (float(v) for v in np.reshape(point, 2))
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise ValueError(f"points must be finite, got {[x, y]}")
+        index = self._size
+        if index == len(self._points):
+            grown = np.zeros((2 * len(self._points), 2))
+            grown[:index] = self._points
+            self._points = grown
+        self._points[index, 0] = x
+        self._points[index, 1] = y
+        self._size = index + 1
+        if self._size - self._buffer_start >= self._buffer_size:
+            self._flush_buffer()
+        return index
 
     def insert_many(self, points: FloatArray) -> IndexArray:
         """Add points (k, 2) and return their indices (k,)."""

@@ -6,7 +6,7 @@ from typing import cast
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from topomap.config import FrontierConfig, MapConfig
@@ -330,6 +330,8 @@ def assert_same_map(one: BuiltMap, other: BuiltMap) -> None:
     buffer_size=st.integers(min_value=1, max_value=32),
     extent=st.sampled_from(list(GridExtent)),
 )
+@example(n=1, seed=0, split=0, buffer_size=1, extent=GridExtent.ZONE)
+@example(n=2, seed=0, split=1, buffer_size=1, extent=GridExtent.VISITED)
 def test_builder_matches_batch(
     n: int, seed: int, split: int, buffer_size: int, extent: GridExtent
 ) -> None:
@@ -402,6 +404,20 @@ def test_empty_input_gives_empty_map() -> None:
     assert built.topo.num_nodes == 0 and built.topo.num_edges == 0
     assert len(built.visibility) == 0
     assert_same_map(MapBuilder(CONFIG, []).snapshot(), built)
+
+
+def test_single_node_map_has_no_edges() -> None:
+    built = build_map(np.zeros((1, 3)), quaternion_from_yaw(np.zeros(1)), np.zeros(1, np.int64),
+                      CONFIG, husky_cameras(), frontiers=FrontierConfig())  # fmt: skip
+    # The node at (0, 0) lies at the lower-left corner of its cell (5, 5) = [0, 2) x [0, 2):
+    # 8 frontier cells around it. Their centres (-1, -1), (-1, 1) and (1, -1) are 1.41 m away,
+    # (-1, 3), (1, 3), (3, -1), (3, 1) 3.16 m and (3, 3) 4.24 m: 3 FRONTIER edges, no others.
+    assert built.topo.num_nodes == 1 + 8
+    assert built.topo.num_edges == 3
+    assert np.all(built.topo.edge_kinds == EdgeKind.FRONTIER.code)
+    np.testing.assert_allclose(
+        built.topo.positions[built.topo.edges[:, 1], :2], [[-1, -1], [-1, 1], [1, -1]]
+    )
 
 
 def test_bad_poses_name_the_field_and_value() -> None:
