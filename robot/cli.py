@@ -10,7 +10,9 @@ import json
 import logging
 import os
 from pathlib import Path
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 logger = logging.getLogger(__name__)
 
@@ -35,7 +37,7 @@ def sim_record(
     seed: int = 0,
     gps_noise_m: float = 0.02,
     jpeg_quality: int = 90,
-    no_images: bool = False,
+    images: bool = True,
     picture: bool = True,
 ) -> None:
     """Drive the simulated Husky through procedural forest site SITE and record it.
@@ -61,7 +63,7 @@ def sim_record(
         seed: Seed of the driver's choices and the sensor noise.
         gps_noise_m: Horizontal GPS error, 1 sigma (RTK: a few cm; plain GPS about 1 m).
         jpeg_quality: JPEG quality of the camera images, 1..100.
-        no_images: Write no camera topics (a pose-only recording).
+        images: Render and write the cameras (--no-images: a pose-only recording).
         picture: Also write a top-down picture and a GeoJSON outline of the site.
     """
     _headless()
@@ -91,7 +93,7 @@ def sim_record(
         seed=seed,
         gps_noise_m=gps_noise_m,
         jpeg_quality=jpeg_quality,
-        has_images=not no_images,
+        has_images=images,
     )
     robot_config = load_robot_config(robot)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -131,7 +133,7 @@ def sim_label(
     site: str | None = None,
     view_range_m: float = 8.0,
     occlusion: bool = True,
-    json_output: bool = False,
+    json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
     """Label a map's edges with the simulator's ground truth, as annotator 'oracle'.
 
@@ -147,11 +149,9 @@ def sim_label(
     Args:
         db: The store.
         map: The map to label.
-        site: Simulated site the map was recorded in, e.g. sim-7-20x20 (default: the map's
-            site, when it has such a name).
+        site: Simulated site of the map, e.g. sim-7-20x20 (default: the map's own site name).
         view_range_m: Ground farther than this from the camera does not count as in view.
-        occlusion: Ground hidden behind trunks, logs, rocks or hills (in a MuJoCo depth
-            rendering from the node's pose) does not count as in view.
+        occlusion: Ground hidden behind trunks, logs, rocks or hills is out of view.
         json_output: Print the counts as one JSON object.
     """
     _headless()
