@@ -1,81 +1,53 @@
-"""Ingest of one recording into a map: read streams, place nodes, fetch node images, store.
+"""Ingest of one recording into a map: scan it, place the nodes, gather node images, store.
 
-Two passes over the file. The first deserialises the pose, command and calibration topics and
-reads only the 8-byte header stamp of every image (no image is deserialised, except the first
-of each camera, decoded to check its encoding and size). The pure functions of
-:mod:`topomap.ingest.sync` then place the nodes, and the second pass reads the image topics
-again, keeping only the images matched to nodes and decoding them on a thread pool (OpenCV
-releases the GIL, so both cores decode). Nothing is written until everything is read: the store
-gets the recording in one transaction, so a failure or Ctrl-C leaves the store as it was.
+Usually one pass over the file: :mod:`topomap.ingest.scan` reads the pose, command and
+calibration topics and the image header stamps while an
+:class:`~topomap.ingest.prefetch.ImagePrefetch` predicts the node images and decodes them on a
+thread pool (OpenCV releases the GIL, so both cores decode). :mod:`topomap.ingest.plan` then
+places the nodes from all the data; node images the prediction missed are read in a second
+pass over the image topics. Nothing is written until everything is read: the store gets the
+recording in one transaction, so a failure or Ctrl-C leaves the store as it was.
 """
 
 from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable, Mapping
 from concurrent.futures import Future, ThreadPoolExecutor
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass
 from pathlib import Path
-from typing import cast
 
 import numpy as np
 import numpy.typing as npt
 
 from topomap.errors import RecordingError, TopomapError
 from topomap.geometry.camera import CameraModel
-from topomap.geometry.frames import quaternion_from_yaw, yaw_from_quaternion
-from topomap.geometry.geodesy import GeoOrigin, LocalFrame
-from topomap.graph import BuiltMap, MapBuilder, build_map, select_nodes
-from topomap.ingest import messages as m
-from topomap.ingest import sync
-from topomap.ingest.images import (
-    ImageDecodeError,
-    StoredImage,
-    decode_image_message,
-    store_image_message,
-)
+from topomap.geometry.geodesy import LocalFrame
+from topomap.graph import BuiltMap, MapBuilder, build_map
+from topomap.ingest.images import ImageDecodeError, StoredImage, store_image_message
+from topomap.ingest.plan import NodePlan, camera_models, first_usable_fix, plan_nodes
 from topomap.ingest.prefetch import ImagePrefetch
-from topomap.ingest.recording import RawMessage, Recording, content_sha256
-from topomap.ingest.wire import parse_fast
+from topomap.ingest.recording import Recording, content_sha256
+from topomap.ingest.scan import (
+    IngestOptions,
+    ProgressCallback,
+    Streams,
+    Topics,
+    image_error,
+    resolve_cameras,
+    resolve_topics,
+    scan_recording,
+)
 from topomap.model import EdgeKind
-from topomap.robot_config import Intrinsics, RobotConfig
-from topomap.store.records import ImageRecord, MapInfo, RecordingWrite, SampleRecord
+from topomap.robot_config import RobotConfig
+from topomap.store.records import ImageRecord, MapInfo, RecordingWrite
 from topomap.store.store import Store
+
+__all__ = ["IngestOptions", "IngestResult", "ProgressCallback", "ingest_many", "ingest_recording"]
 
 logger = logging.getLogger(__name__)
 
-FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
-
-ProgressCallback = Callable[[int, int], None]
-"""Called with (messages read, images decoded) since the last call."""
-
-_PROGRESS_EVERY = 500
-
-
-@dataclass(frozen=True, slots=True)
-class IngestOptions:
-    """How recordings are read: topic overrides and switches."""
-
-    gps_topic: str | None = None
-    """sensor_msgs/NavSatFix topic; None takes the robot config's."""
-    imu_topic: str | None = None
-    """sensor_msgs/Imu topic for orientation; None takes the robot config's, if present."""
-    odom_topic: str | None = None
-    """nav_msgs/Odometry topic; None takes the robot config's, if present."""
-    cmd_topic: str | None = None
-    """geometry_msgs/Twist(Stamped) command topic; None takes the robot config's, if present."""
-    camera_topics: Mapping[str, str] = field(default_factory=dict)
-    """Camera name -> image topic, overriding the robot config."""
-    with_images: bool = True
-    """False builds a pose-only map (no images read, no camera topics needed)."""
-    max_gps_std_m: float = 10.0
-    """Fixes with a larger horizontal standard deviation are skipped."""
-    workers: int = 2
-    """Threads that decode node images."""
-    cmd_max_age_s: float = 0.5
-    """A command older than this at a 5 Hz tick counts as zero."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -90,434 +62,8 @@ class IngestResult:
     summary: dict[str, object]
 
 
-@dataclass(slots=True)
-class _Camera:
-    name: str
-    topic: str
-    msgtype: str
-    info_topic: str | None
-    stamps_ns: list[int] = field(default_factory=list)
-    width: int = 0
-    height: int = 0
-    frame_id: str = ""
-    info: m.CameraInfo | None = None
-
-
-@dataclass(slots=True)
-class _Streams:
-    """Everything pass 1 read, as growing lists (turned into arrays by :func:`_plan`)."""
-
-    gps: list[m.GpsFix] = field(default_factory=list)
-    gps_log_ns: list[int] = field(default_factory=list)
-    imu: list[m.ImuOrientation] = field(default_factory=list)
-    odom: list[m.Odom] = field(default_factory=list)
-    cmd: list[m.Twist] = field(default_factory=list)
-    cmd_is_stamped: bool = False
-    tf_static: list[m.StaticTransform] = field(default_factory=list)
-    cameras: dict[str, _Camera] = field(default_factory=dict)
-    offsets_ns: dict[str, list[tuple[int, int]]] = field(default_factory=dict)
-    messages: int = 0
-
-    def note_offset(self, topic: str, header_ns: int, log_ns: int) -> None:
-        """Keep (header stamp, log time) of a topic's first 1000 messages."""
-        pairs = self.offsets_ns.setdefault(topic, [])
-        if len(pairs) < 1000:
-            pairs.append((header_ns, log_ns))
-
-    def add(self, raw: RawMessage, topics: _Topics, value: object) -> None:
-        """File the parsed GPS fix, IMU reading, odometry or command of a message."""
-        topic, log_ns = raw.topic, raw.log_time_ns
-        if topic == topics.gps and isinstance(value, m.GpsFix):
-            self.gps.append(value)
-            self.gps_log_ns.append(log_ns)
-            self.note_offset(topic, value.stamp_ns, log_ns)
-        elif topic == topics.imu and isinstance(value, m.ImuOrientation):
-            self.imu.append(value)
-        elif topic == topics.odom and isinstance(value, m.Odom):
-            self.odom.append(value)
-        elif topic == topics.cmd and isinstance(value, m.Twist):
-            self.cmd_is_stamped = raw.msgtype == m.TWIST_STAMPED
-            self.cmd.append(value)
-
-
-@dataclass(frozen=True, slots=True)
-class _Topics:
-    gps: str
-    imu: str | None
-    odom: str | None
-    cmd: str | None
-
-
-def _resolve_topics(recording: Recording, robot: RobotConfig, options: IngestOptions) -> _Topics:
-    gps = options.gps_topic or robot.topics.gps
-    if gps is None:
-        raise RecordingError(recording.path, "no GPS topic: give --gps-topic or topics.gps")
-    recording.require_topic(gps, (m.NAVSATFIX,), "GPS")
-
-    def optional(
-        override: str | None, configured: str | None, types: tuple[str, ...], role: str
-    ) -> str | None:
-        if override is not None:
-            recording.require_topic(override, types, role)
-            return override
-        if configured is not None and configured in recording.topics:
-            recording.require_topic(configured, types, role)
-            return configured
-        return None
-
-    return _Topics(
-        gps=gps,
-        imu=optional(options.imu_topic, robot.topics.imu, (m.IMU,), "IMU"),
-        odom=optional(options.odom_topic, robot.topics.odom, (m.ODOMETRY,), "odometry"),
-        cmd=optional(options.cmd_topic, robot.topics.cmd, m.TWIST_TYPES, "command"),
-    )
-
-
-def _resolve_cameras(
-    recording: Recording, robot: RobotConfig, options: IngestOptions
-) -> dict[str, _Camera]:
-    unknown = set(options.camera_topics) - set(robot.camera_names)
-    if unknown:
-        raise RecordingError(
-            recording.path,
-            f"--camera names {sorted(unknown)} are not cameras of robot {robot.name!r}; "
-            f"its cameras: {list(robot.camera_names)}",
-        )
-    if not options.with_images:
-        return {}
-    cameras = {}
-    for spec in robot.cameras:
-        topic = options.camera_topics.get(spec.name, spec.topic)
-        info = recording.topics.get(topic)
-        if info is None:
-            raise RecordingError(
-                recording.path,
-                f"robot {robot.name!r} camera {spec.name!r} needs image topic {topic!r}, which "
-                f"this recording lacks; topics present: {recording.describe_topics()} "
-                "(map it with --camera NAME=TOPIC, or use --no-images)",
-            )
-        recording.require_topic(topic, m.IMAGE_TYPES, f"camera {spec.name!r}")
-        info_topic = spec.info_topic if spec.info_topic in recording.topics else None
-        if spec.intrinsics is None and info_topic is None:
-            raise RecordingError(
-                recording.path,
-                f"camera {spec.name!r} has no intrinsics in robot config {robot.name!r} and its "
-                f"info topic {spec.info_topic!r} is not in the recording",
-            )
-        cameras[spec.name] = _Camera(spec.name, topic, info.msgtype, info_topic)
-    return cameras
-
-
-def _image_error(
-    recording: Recording, topic: str, message: object, err: ImageDecodeError
-) -> RecordingError:
-    what = getattr(message, "encoding", None) or getattr(message, "format", "?")
-    return RecordingError(recording.path, f"topic {topic!r} (encoding {what!r}): {err}")
-
-
-def _scan(
-    recording: Recording,
-    topics: _Topics,
-    cameras: dict[str, _Camera],
-    prefetch: ImagePrefetch | None,
-    progress: ProgressCallback | None,
-) -> _Streams:
-    """Pass 1: pose, command and calibration messages; image header stamps; predicted images."""
-    streams = _Streams(cameras=cameras)
-    by_image_topic = {c.topic: c for c in cameras.values()}
-    by_info_topic = {c.info_topic: c for c in cameras.values() if c.info_topic}
-    wanted = {topics.gps, *by_image_topic, *by_info_topic}
-    wanted |= {t for t in (topics.imu, topics.odom, topics.cmd) if t is not None}
-    if "/tf_static" in recording.topics and recording.topics["/tf_static"].msgtype == m.TF_MESSAGE:
-        wanted.add("/tf_static")
-    pending = 0
-    for raw in recording.iter_raw(wanted):
-        streams.messages += 1
-        pending += 1
-        if progress is not None and pending >= _PROGRESS_EVERY:
-            progress(pending, 0)
-            pending = 0
-        if prefetch is not None:
-            prefetch.advance(raw.log_time_ns)
-        camera = by_image_topic.get(raw.topic)
-        if camera is not None:
-            stamp = recording.header_stamp_ns(raw)
-            camera.stamps_ns.append(stamp if stamp else raw.log_time_ns)
-            streams.note_offset(raw.topic, stamp, raw.log_time_ns)
-            if prefetch is not None:
-                prefetch.add_image(
-                    camera.name, len(camera.stamps_ns) - 1, camera.stamps_ns[-1], raw
-                )
-            if len(camera.stamps_ns) == 1:
-                message = recording.deserialize(raw)
-                try:
-                    pixels = decode_image_message(camera.msgtype, message)
-                except ImageDecodeError as err:
-                    raise _image_error(recording, raw.topic, message, err) from err
-                camera.height, camera.width = pixels.shape[:2]
-                camera.frame_id = cast(m._StampedMessage, message).header.frame_id
-            continue
-        value = parse_fast(raw.data, raw.msgtype, recording.is_ros2, raw.log_time_ns)
-        if value is None and raw.topic == topics.gps:
-            value = m.parse_gps_fix(recording.deserialize(raw))
-        if isinstance(value, m.GpsFix) and prefetch is not None:
-            prefetch.add_fix(value, value.stamp_ns or raw.log_time_ns, raw.log_time_ns)
-        if value is not None:
-            streams.add(raw, topics, value)
-            continue
-        message = recording.deserialize(raw)
-        if raw.topic == topics.imu:
-            streams.add(raw, topics, m.parse_imu(message))
-        elif raw.topic == topics.odom:
-            streams.add(raw, topics, m.parse_odometry(message))
-        elif raw.topic == topics.cmd:
-            value = m.parse_twist(message, raw.msgtype, raw.log_time_ns)
-            streams.add(raw, topics, value)
-        elif raw.topic == "/tf_static":
-            streams.tf_static.extend(m.parse_tf_message(message))
-        if raw.topic in by_info_topic and by_info_topic[raw.topic].info is None:
-            try:
-                by_info_topic[raw.topic].info = m.parse_camera_info(message)
-            except m.CameraInfoError as err:
-                raise RecordingError(recording.path, f"topic {raw.topic!r}: {err}") from err
-    if prefetch is not None:
-        prefetch.finish()
-    if progress is not None and pending:
-        progress(pending, 0)
-    return streams
-
-
-@dataclass(frozen=True, slots=True)
-class _Plan:
-    """Where the nodes go and what each 5 Hz tick holds (pass 1's result, made pure)."""
-
-    node_positions: FloatArray  # (K, 3)
-    node_orientations: FloatArray  # (K, 4)
-    node_stamps_ns: IntArray  # (K,)
-    node_images: dict[str, IntArray]
-    """Camera -> (K,) index into that camera's stamps."""
-    samples: list[SampleRecord]
-    heading: sync.HeadingSource
-    skipped: dict[str, int]
-    offsets_s: dict[str, float]
-
-
-def _plan(
-    path: Path, streams: _Streams, topics: _Topics, robot: RobotConfig, frame: LocalFrame,
-    options: IngestOptions,
-) -> _Plan:  # fmt: skip
-    if not streams.gps:
-        raise RecordingError(path, f"GPS topic {topics.gps!r} has no messages")
-    fixes = streams.gps
-    stamps = np.array([f.stamp_ns for f in fixes], dtype=np.int64)
-    log_ns = np.array(streams.gps_log_ns, dtype=np.int64)
-    stamps = np.where(stamps == 0, log_ns, stamps)
-    check = sync.filter_fixes(
-        np.array([f.status for f in fixes], dtype=np.int64),
-        np.array([f.lat_deg for f in fixes]),
-        np.array([f.lon_deg for f in fixes]),
-        np.array([f.alt_m for f in fixes]),
-        np.stack([f.variance_m2 for f in fixes]),
-        options.max_gps_std_m,
-    )
-    skipped = {f"GPS fixes: {reason}": n for reason, n in check.skipped.items()}
-    valid = np.flatnonzero(check.is_valid)
-    if len(valid) == 0:
-        raise RecordingError(
-            path,
-            f"GPS topic {topics.gps!r}: none of {len(fixes)} fixes is usable ({check.skipped})",
-        )
-    if skipped:
-        logger.warning("%s: skipped %s", path, skipped)
-    order = valid[np.argsort(stamps[valid], kind="stable")]
-    t_ns = stamps[order]
-    antenna = frame.to_enu(
-        np.array([fixes[i].lat_deg for i in order]),
-        np.array([fixes[i].lon_deg for i in order]),
-        np.array([fixes[i].alt_m for i in order]),
-    ).reshape(-1, 3)
-    track, moving = sync.track_yaw(antenna)
-    imu = [s for s in streams.imu if s.has_orientation]
-    if imu:
-        heading = sync.HeadingSource.IMU
-        orientations = sync.interpolate_orientations(
-            np.array([s.stamp_ns for s in imu], dtype=np.int64),
-            np.stack([s.orientation_xyzw for s in imu]),
-            t_ns,
-        )
-    elif streams.odom:
-        heading = sync.HeadingSource.ODOM
-        odom_q = sync.interpolate_orientations(
-            np.array([o.stamp_ns for o in streams.odom], dtype=np.int64),
-            np.stack([o.orientation_xyzw for o in streams.odom]),
-            t_ns,
-        )
-        offset = sync.align_yaw_offset(yaw_from_quaternion(odom_q), track, moving)
-        orientations = sync.rotate_yaw(odom_q, offset)
-    else:
-        heading = sync.HeadingSource.GPS_TRACK
-        orientations = quaternion_from_yaw(track)
-    positions = sync.base_positions(antenna, orientations, robot.gps_antenna_m)
-
-    tolerance_ns = round(robot.map.image_tolerance_s * 1e9)
-    matches = {
-        name: sync.match_nearest(t_ns, np.array(c.stamps_ns, dtype=np.int64), tolerance_ns)
-        for name, c in streams.cameras.items()
-    }
-    eligible = np.ones(len(t_ns), dtype=bool)
-    for match in matches.values():
-        eligible &= match >= 0
-    if matches:
-        unconstrained = select_nodes(positions, robot.map.node_spacing_m)
-        for name, match in matches.items():
-            missing = int(np.sum(match[unconstrained] < 0))
-            if missing:
-                skipped[
-                    f"nodes without a '{name}' image within {robot.map.image_tolerance_s:g} s"
-                ] = missing
-    nodes = select_nodes(positions, robot.map.node_spacing_m, eligible)
-
-    offsets_s = {
-        topic: sync.clock_offset_ns(np.array([h for h, _ in p]), np.array([g for _, g in p])) / 1e9
-        for topic, p in streams.offsets_ns.items()
-    }
-    samples = _samples(
-        streams,
-        t_ns,
-        positions,
-        orientations,
-        track,
-        robot,
-        options,
-        offsets_s.get(topics.gps, 0.0),
-    )
-    return _Plan(
-        node_positions=positions[nodes],
-        node_orientations=orientations[nodes],
-        node_stamps_ns=t_ns[nodes],
-        node_images={name: match[nodes] for name, match in matches.items()},
-        samples=samples,
-        heading=heading,
-        skipped=skipped,
-        offsets_s=offsets_s,
-    )
-
-
-def _samples(
-    streams: _Streams, t_ns: IntArray, positions: FloatArray, orientations: FloatArray,
-    track: FloatArray, robot: RobotConfig, options: IngestOptions, gps_offset_s: float,
-) -> list[SampleRecord]:  # fmt: skip
-    ticks = sync.control_ticks(int(t_ns[0]), int(t_ns[-1]), robot.control_hz)
-    tick_positions = sync.interpolate_positions(t_ns, positions, ticks)
-    tick_orientations = sync.interpolate_orientations(t_ns, orientations, ticks)
-    max_age_ns = round(options.cmd_max_age_s * 1e9)
-    if streams.cmd:
-        # A bare Twist has no header; its log time is moved onto the GPS header clock.
-        shift_ns = 0 if streams.cmd_is_stamped else round(gps_offset_s * 1e9)
-        cmd_ns = np.array([c.stamp_ns for c in streams.cmd], dtype=np.int64) + shift_ns
-        cmd = sync.hold_last(
-            cmd_ns, np.array([[c.v_mps, c.omega_radps] for c in streams.cmd]), ticks, max_age_ns
-        )
-    else:
-        cmd = np.zeros((len(ticks), 2))
-    if streams.odom:
-        odom_ns = np.array([o.stamp_ns for o in streams.odom], dtype=np.int64)
-        meas = sync.hold_last(
-            odom_ns, np.array([[o.v_mps, o.omega_radps] for o in streams.odom]), ticks, max_age_ns
-        )
-    else:
-        v, omega = sync.speeds_from_track(t_ns, positions, yaw_from_quaternion(orientations))
-        meas = np.stack([np.interp(ticks, t_ns, v), np.interp(ticks, t_ns, omega)], axis=-1)
-    tolerance_ns = round(robot.map.image_tolerance_s * 1e9)
-    tick_images: dict[str, tuple[IntArray, IntArray]] = {}
-    for name, camera in streams.cameras.items():
-        cam_ns = np.array(camera.stamps_ns, dtype=np.int64)
-        tick_images[name] = (cam_ns, sync.match_nearest(ticks, cam_ns, tolerance_ns))
-    out = []
-    for i, tick in enumerate(ticks.tolist()):
-        image_stamps = {
-            name: int(cam_ns[match[i]])
-            for name, (cam_ns, match) in tick_images.items()
-            if match[i] >= 0
-        }
-        out.append(
-            SampleRecord(
-                stamp_ns=tick,
-                position=tick_positions[i],
-                orientation=tick_orientations[i],
-                cmd_v_mps=float(cmd[i, 0]),
-                cmd_omega_radps=float(cmd[i, 1]),
-                meas_v_mps=float(meas[i, 0]),
-                meas_omega_radps=float(meas[i, 1]),
-                image_stamps_ns=image_stamps,
-            )
-        )
-    return out
-
-
-def _camera_models(
-    path: Path, robot: RobotConfig, streams: _Streams, map_name: str,
-    map_cameras: tuple[CameraModel, ...],
-) -> tuple[list[CameraModel], dict[str, dict[str, object]]]:  # fmt: skip
-    """Camera models and where their parameters came from.
-
-    Intrinsics come from the robot config (scaled to the recorded image size) or else from
-    CameraInfo; extrinsics from /tf_static when it links the camera's frame to the base frame.
-    """
-    if not streams.cameras:
-        if map_cameras:
-            raise RecordingError(
-                path,
-                f"map {map_name!r} has cameras {[c.name for c in map_cameras]}, so its "
-                "nodes need images; ingest this recording without --no-images or into another map",
-            )
-        return [], {}
-    models: list[CameraModel] = []
-    notes: dict[str, dict[str, object]] = {}
-    for spec in robot.cameras:
-        camera = streams.cameras.get(spec.name)
-        intrinsics: Intrinsics | None = spec.intrinsics
-        source = "robot config"
-        if intrinsics is None and camera is not None and camera.info is not None:
-            intrinsics, source = camera.info.intrinsics, "camera_info"
-        if intrinsics is None:
-            raise RecordingError(
-                path,
-                f"camera {spec.name!r}: no intrinsics in the robot config and no CameraInfo "
-                f"on {spec.info_topic!r}",
-            )
-        T_base_camera = spec.T_base_camera
-        extrinsics = "robot config"
-        frame_id = camera.frame_id if camera is not None else ""
-        if camera is not None and camera.info is not None and camera.info.frame_id:
-            frame_id = camera.info.frame_id
-        if frame_id and streams.tf_static:
-            chained = m.chain_transform(streams.tf_static, robot.base_frame, frame_id)
-            if chained is not None:
-                T_base_camera, extrinsics = chained, "/tf_static"
-        model = spec.model(intrinsics)
-        model = replace(model, T_base_camera=T_base_camera)
-        if camera is not None and (camera.width, camera.height) != (model.width, model.height):
-            if abs(camera.width * model.height - camera.height * model.width) > max(
-                model.width, model.height
-            ):
-                raise RecordingError(
-                    path,
-                    f"camera {spec.name!r} on {camera.topic!r}: images are "
-                    f"{camera.width}x{camera.height} but the intrinsics ({source}) are for "
-                    f"{model.width}x{model.height}, another aspect ratio",
-                )
-            model = model.scaled(camera.width, camera.height)
-        models.append(model)
-        notes[spec.name] = {
-            "intrinsics": source, "extrinsics": extrinsics, "width": model.width,
-            "height": model.height,
-        }  # fmt: skip
-    return models, notes
-
-
 def _fetch_images(
-    recording: Recording, streams: _Streams, plan: _Plan, node_indices: IntArray,
+    recording: Recording, streams: Streams, plan: NodePlan, node_indices: IntArray,
     prefetch: ImagePrefetch, progress: ProgressCallback | None,
 ) -> tuple[list[ImageRecord], int]:  # fmt: skip
     """The node images: predicted ones from pass 1, the rest from a second pass if needed."""
@@ -555,7 +101,7 @@ def _fetch_images(
             try:
                 stored = future.result()
             except ImageDecodeError as err:
-                raise _image_error(recording, camera.topic, message, err) from err
+                raise image_error(recording, camera.topic, message, err) from err
             images.append(
                 ImageRecord(
                     int(node_indices[k]), name, camera.stamps_ns[ordinal], stored.data,
@@ -569,7 +115,7 @@ def _fetch_images(
 
 
 def _extend_map(
-    existing: BuiltMap | None, plan: _Plan, robot: RobotConfig, cameras: list[CameraModel]
+    existing: BuiltMap | None, plan: NodePlan, robot: RobotConfig, cameras: list[CameraModel]
 ) -> tuple[BuiltMap, int, IntArray, int]:
     """The whole map with the plan's nodes added; first new node, their indices, old edge count."""
     if existing is None:
@@ -628,8 +174,8 @@ def ingest_recording(
     ):
         # The content hash (one more read of the file) runs on the other core during pass 1.
         hashed = hashing.submit(content_sha256, path)
-        topics = _resolve_topics(recording, robot, options)
-        cameras = _resolve_cameras(recording, robot, options)
+        topics = resolve_topics(recording, robot, options)
+        cameras = resolve_cameras(recording, robot, options)
         # A new map is created only once everything is read, right before the recording's
         # transaction, so a bad recording leaves no empty map behind.
         map_info = _find_map(store, site, map_name, robot)
@@ -638,7 +184,9 @@ def ingest_recording(
             tolerance_s=robot.map.image_tolerance_s, max_gps_std_m=options.max_gps_std_m,
             origin=map_info.origin if map_info is not None else None, pool=decoding,
         )  # fmt: skip
-        streams = _scan(recording, topics, cameras, prefetch if cameras else None, progress)
+        streams = scan_recording(
+            recording, topics, cameras, prefetch if cameras else None, progress
+        )
         sha256 = hashed.result()
         found = store.find_recording(sha256)
         if found is not None:
@@ -648,10 +196,10 @@ def ingest_recording(
             raise RecordingError(
                 path, f"GPS topic {topics.gps!r}: no message has a fix (of {len(streams.gps)})"
             )
-        origin = map_info.origin if map_info is not None else _first_usable_fix(streams, options)
-        plan = _plan(path, streams, topics, robot, LocalFrame(origin), options)
+        origin = map_info.origin if map_info is not None else first_usable_fix(streams, options)
+        plan = plan_nodes(path, streams, topics, robot, LocalFrame(origin), options)
         map_cameras = map_info.cameras if map_info is not None else ()
-        models, camera_notes = _camera_models(path, robot, streams, map_name, map_cameras)
+        models, camera_notes = camera_models(path, robot, streams, map_name, map_cameras)
         existing = store.load_built(map_info.id) if map_info is not None else None
         built, first_new, node_indices, old_edges = _extend_map(existing, plan, robot, models)
         images, reread = _fetch_images(recording, streams, plan, node_indices, prefetch, progress)
@@ -682,22 +230,6 @@ def ingest_recording(
     return IngestResult(path, sha256, False, info.id, summary)
 
 
-def _first_usable_fix(streams: _Streams, options: IngestOptions) -> GeoOrigin:
-    """Where a new map's ENU frame starts: the first fix (in log order) the plan can use."""
-    fixes = streams.gps
-    check = sync.filter_fixes(
-        np.array([f.status for f in fixes], dtype=np.int64),
-        np.array([f.lat_deg for f in fixes]),
-        np.array([f.lon_deg for f in fixes]),
-        np.array([f.alt_m for f in fixes]),
-        np.stack([f.variance_m2 for f in fixes]),
-        options.max_gps_std_m,
-    )
-    usable = np.flatnonzero(check.is_valid)
-    fix = fixes[int(usable[0])] if len(usable) else next(f for f in fixes if f.has_fix)
-    return GeoOrigin(fix.lat_deg, fix.lon_deg, fix.alt_m)
-
-
 def _find_map(store: Store, site: str, map_name: str, robot: RobotConfig) -> MapInfo | None:
     """The existing map ``map_name`` (checked to be of ``site`` and ``robot``), or None."""
     for info in store.list_maps():
@@ -707,7 +239,7 @@ def _find_map(store: Store, site: str, map_name: str, robot: RobotConfig) -> Map
 
 
 def _summary(
-    recording: Recording, topics: _Topics, streams: _Streams, plan: _Plan, built: BuiltMap,
+    recording: Recording, topics: Topics, streams: Streams, plan: NodePlan, built: BuiltMap,
     first_new: int, old_edges: int, images: list[ImageRecord],
     camera_notes: dict[str, dict[str, object]],
 ) -> dict[str, object]:  # fmt: skip
