@@ -118,13 +118,19 @@ def find_frontiers(visited_xy_m: FloatArray, grid: FrontierGrid) -> IndexArray:
     if len(visited_xy_m) == 0:
         return np.zeros((0, 2), dtype=np.int64)
     cells = grid.cells_of(visited_xy_m)
-    occupied = np.unique(cells[grid.contains(cells)], axis=0)
-    if len(occupied) == 0:
+    cells = cells[grid.contains(cells)]
+    if len(cells) == 0:
         return np.zeros((0, 2), dtype=np.int64)
-    around = (occupied[:, None, :] + grid.offsets[None, :, :]).reshape(-1, 2)
-    around = np.unique(around[grid.contains(around)], axis=0)
-    frontier: IndexArray = around[~is_cell_in(around, occupied)]
-    return frontier
+    # Cells as int64 keys in (i, j) order, on a lattice one cell wider than the occupied box.
+    low = cells.min(axis=0) - 1
+    span = int(cells[:, 1].max() - low[1] + 2)
+    occupied = np.unique((cells[:, 0] - low[0]) * span + (cells[:, 1] - low[1]))
+    steps = grid.offsets[:, 0] * span + grid.offsets[:, 1]
+    around = np.unique((occupied[:, None] + steps[None, :]).reshape(-1))
+    around = around[~np.isin(around, occupied, assume_unique=True)]
+    frontier = np.stack([around // span + low[0], around % span + low[1]], axis=1)
+    inside: IndexArray = frontier[grid.contains(frontier)]
+    return inside
 
 
 def is_cell_in(cells: IndexArray, of: IndexArray) -> BoolArray:
