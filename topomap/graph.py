@@ -61,6 +61,9 @@ _Scalar = TypeVar("_Scalar", bound=np.generic)
 _CHUNK = 1 << 19
 """Directed pairs projected at once (bounds the memory of visibility computation)."""
 
+_BULK_FRONTIERS = 64
+"""From this many new frontier nodes on, update_frontiers uses one temporary cKDTree."""
+
 _IDENTITY_XYZW = np.array([0.0, 0.0, 0.0, 1.0])
 _IDENTITY_XYZW.flags.writeable = False
 _DRIVEN = EdgeKind.DRIVEN.code
@@ -689,25 +692,38 @@ class MapBuilder:
         cells = self._occupancy.frontier_cells()
         radius = self.config.neighbour_radius_m
         first_node, first_edge = self.num_nodes, self.num_edges
-        for cell in cells.tolist():
-            key = (int(cell[0]), int(cell[1]))
-            if key in self._frontier_of_cell:
-                continue
-            centre = grid.centres_of(np.array(cell))
-            nearest, distances = self._visited_tree.query_nearest(centre, HEIGHT_NEIGHBOURS)
-            heights = self._positions.view()[self._visited_ids.view()[nearest], 2]
-            node = self.num_nodes
-            self._positions.append([centre[0], centre[1], interpolate_height(distances, heights)])
-            self._orientations.append(_IDENTITY_XYZW)
-            self._kinds.append(_FRONTIER_NODE)
-            self._stamps.append(-1)
-            partners = self._visited_ids.view()[self._visited_tree.query_radius(centre, radius)]
-            first = self._append_edges(partners, node, np.full(len(partners), _FRONTIER, np.int8))
-            edges = np.arange(first, self.num_edges, dtype=np.int64)
-            self._pending.append((partners, np.full(len(partners), node, np.int64), edges, 0))
-            self._frontier_tree.insert(centre)
-            self._frontier_ids.append(node)
-            self._frontier_of_cell[key] = node
+        new_cells = [c for c in map(tuple, cells.tolist()) if c not in self._frontier_of_cell]
+        centres = grid.centres_of(np.array(new_cells, dtype=np.int64).reshape(-1, 2))
+        visited_ids = self._visited_ids.view()
+        if len(new_cells) >= _BULK_FRONTIERS:
+            # Many at once (a map continued with a new grid): one throw-away tree is faster.
+            visited_positions = self._positions.view()[visited_ids]
+            tree = cKDTree(visited_positions[:, :2])
+            heights = frontier_heights(centres, visited_positions, tree, HEIGHT_NEIGHBOURS)
+            found = tree.query_ball_point(centres, radius, return_sorted=True)
+            partner_lists = [visited_ids[np.asarray(p, dtype=np.int64)] for p in found]
+        else:
+            heights = np.empty(len(new_cells))
+            partner_lists = []
+            for k, centre in enumerate(centres):
+                nearest, distances = self._visited_tree.query_nearest(centre, HEIGHT_NEIGHBOURS)
+                heights[k] = interpolate_height(
+                    distances, self._positions.view()[visited_ids[nearest], 2]
+                )
+                partner_lists.append(visited_ids[self._visited_tree.query_radius(centre, radius)])
+        nodes = np.arange(first_node, first_node + len(new_cells), dtype=np.int64)
+        self._positions.extend(np.column_stack([centres, heights]))
+        self._orientations.extend(np.tile(_IDENTITY_XYZW, (len(nodes), 1)))
+        self._kinds.extend(np.full(len(nodes), _FRONTIER_NODE, np.int8))
+        self._stamps.extend(np.full(len(nodes), -1, np.int64))
+        counts = [len(p) for p in partner_lists]
+        partners = np.concatenate([none, *partner_lists])
+        ends = np.repeat(nodes, counts)
+        first = self._append_edges(partners, ends, np.full(len(partners), _FRONTIER, np.int8))
+        self._pending.append((partners, ends, np.arange(first, self.num_edges, dtype=np.int64), 0))
+        self._frontier_tree.insert_many(centres)
+        self._frontier_ids.extend(nodes)
+        self._frontier_of_cell.update(zip(new_cells, nodes.tolist(), strict=True))
         active = np.sort(
             np.array([self._frontier_of_cell[(int(i), int(j))] for i, j in cells], dtype=np.int64)
         )
@@ -763,8 +779,8 @@ class MapBuilder:
         self._sees.view()[edges[seen], columns[seen]] = 1
         self._tables.append(table)
 
-    def _append_edges(self, a: IndexArray, b: int, kinds: CodeArray) -> int:
-        """Append edges (a[k], b) with a[k] < b, unseen so far; returns the index of the first."""
+    def _append_edges(self, a: IndexArray, b: IndexArray | int, kinds: CodeArray) -> int:
+        """Append edges (a[k], b[k]) with a < b, unseen so far; returns the index of the first."""
         pairs = np.empty((len(a), 2), np.int64)
         pairs[:, 0] = a
         pairs[:, 1] = b

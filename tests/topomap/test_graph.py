@@ -367,6 +367,23 @@ def test_builder_continues_a_built_map() -> None:
     assert_same_map(builder.snapshot(), everything)
 
 
+def test_builder_matches_batch_with_many_new_frontiers_at_once() -> None:
+    # A long walk on the unbounded grid: one update creates hundreds of frontier nodes, which
+    # the builder computes with one temporary tree; the result must still match build_map.
+    positions, orientations = random_walk(400, seed=11)
+    stamps = np.arange(400, dtype=np.int64)
+    cameras = husky_cameras()
+    frontiers = FrontierConfig()
+    batch = build_map(positions, orientations, stamps, CONFIG, cameras, frontiers=frontiers,
+                      extent=GridExtent.VISITED)  # fmt: skip
+    builder = MapBuilder(CONFIG, cameras, frontiers, GridExtent.VISITED)
+    for i in range(400):
+        builder.add_node(positions[i], orientations[i], int(stamps[i]))
+    update = builder.update_frontiers()
+    assert len(update.nodes) > 100
+    assert_same_map(builder.snapshot(), batch)
+
+
 def test_builder_keeps_edge_states_of_a_loaded_map() -> None:
     positions, orientations = random_walk(30, seed=2)
     first = build_map(positions, orientations, np.arange(30, dtype=np.int64), CONFIG, [])
