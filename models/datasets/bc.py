@@ -534,6 +534,9 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     (seed, epoch, i), so an epoch is reproducible and workers need no shared state; call
     :meth:`set_epoch` for fresh goals.
 
+    With ``tokens`` (camera -> (N, P, C) patch tokens of a frozen backbone, one row per frame),
+    items carry ``tokens`` (h, M, P, C) float32 instead of ``images``.
+
     Items (h = history_len, ℓ = action_horizon, S = image side, M = cameras):
         images (h, M, 3, S, S) uint8; obs_is_pad (h,) bool; delta_poses (h, 12) float32;
         past_actions (h - 1, 2); past_action_is_pad (h - 1,); goal_robot (3,) metres;
@@ -548,6 +551,7 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         *,
         include_flagged: bool = False,
         seed: int = 0,
+        tokens: Mapping[str, npt.NDArray[np.float16]] | None = None,
     ) -> None:
         missing = [c for c in config.cameras if c not in files.images]
         if missing:
@@ -556,6 +560,7 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
             )
         self.files = files
         self.config = config
+        self.tokens = tokens
         self.seed = seed
         self.epoch = 0
         chosen = range(files.num_episodes) if episodes is None else episodes
@@ -596,15 +601,30 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         future = np.minimum(future, stop - 1)
         k = max(1, min(k, stop - 1 - t))
         goal = hindsight_goal(frames.positions[t], frames.orientations[t], frames.positions[t + k])
-        images = np.stack(
-            [np.stack([self.files.images[c][i] for c in cfg.cameras]) for i in history.tolist()]
-        )  # (h, M, S, S, 3)
+        if self.tokens is not None:
+            visual = {
+                "tokens": torch.from_numpy(
+                    np.stack(
+                        [
+                            np.stack([self.tokens[c][i] for c in cfg.cameras])
+                            for i in history.tolist()
+                        ]
+                    ).astype(np.float32)
+                )  # (h, M, P, C)
+            }
+        else:
+            images = np.stack(
+                [np.stack([self.files.images[c][i] for c in cfg.cameras]) for i in history.tolist()]
+            )  # (h, M, S, S, 3)
+            visual = {
+                "images": torch.from_numpy(np.ascontiguousarray(images.transpose(0, 1, 4, 2, 3)))
+            }
         deltas = self._deltas[history].copy()
         deltas[obs_is_pad] = 0.0
         past_actions = frames.actions[past].copy()
         past_actions[past_is_pad] = 0.0
         return {
-            "images": torch.from_numpy(np.ascontiguousarray(images.transpose(0, 1, 4, 2, 3))),
+            **visual,
             "obs_is_pad": torch.from_numpy(obs_is_pad),
             "delta_poses": torch.from_numpy(deltas.astype(np.float32)),
             "past_actions": torch.from_numpy(past_actions.astype(np.float32)).reshape(

@@ -91,17 +91,23 @@ class ImageEncoder(nn.Module):
         self.code = nn.Linear(dims[-1] * num_patches, config.code_dim)
         self.num_patches = num_patches
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
-        """(N, 3, S, S) uint8 or float in [0, 1] -> (N, D) codes."""
+    def tokens(self, images: torch.Tensor) -> torch.Tensor:
+        """(N, 3, S, S) uint8 or float in [0, 1] -> (N, P, C) backbone patch tokens."""
         pixels = images.to(torch.float32) / 255.0 if images.dtype == torch.uint8 else images
         encoder = cast(PatchEncoder, self.backbone)
         if self.is_frozen:
             with torch.no_grad():
-                tokens = encoder.encode(pixels)
-        else:
-            tokens = encoder.encode(pixels)
+                return encoder.encode(pixels)
+        return encoder.encode(pixels)
+
+    def from_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
+        """(N, P, C) patch tokens (e.g. from a cache of a frozen backbone) -> (N, D) codes."""
         reduced = cast(torch.Tensor, self.reduce(tokens.to(torch.float32).transpose(1, 2)))
         return torch.relu(self.code(reduced.flatten(1)))
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """(N, 3, S, S) uint8 or float in [0, 1] -> (N, D) codes."""
+        return self.from_tokens(self.tokens(images))
 
 
 class PolicyNetwork(nn.Module):

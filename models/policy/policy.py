@@ -61,6 +61,11 @@ class BCPolicy(nn.Module):
         lowdim = [obs[k] for k in OBS_KEYS]
         if "codes" in obs:
             return self.network.fuse(obs["codes"], *lowdim)
+        if "tokens" in obs:  # cached tokens of a frozen backbone: (B, h, M, P, C)
+            tokens = obs["tokens"]
+            b, h, m = tokens.shape[:3]
+            codes = self.network.encoder.from_tokens(tokens.reshape(b * h * m, *tokens.shape[3:]))
+            return self.network.fuse(codes.reshape(b, h, m, -1), *lowdim)
         images = obs["images"]
         b, h, m = images.shape[:3]
         with autocast_context(self.config.precision if not self.training else "fp32"):
@@ -94,7 +99,8 @@ class BCPolicy(nn.Module):
         """The action chunk a_{t:t+ℓ}: (B, ℓ, 2) v m/s, omega rad/s.
 
         Args:
-            obs: ``images`` (B, h, M, 3, S, S) or precomputed ``codes`` (B, h, M, D), and
+            obs: ``images`` (B, h, M, 3, S, S), cached backbone ``tokens`` (B, h, M, P, C) or
+                precomputed ``codes`` (B, h, M, D), and
                 ``delta_poses`` (B, h, 12), ``past_actions`` (B, h - 1, 2), ``obs_is_pad``
                 (B, h), ``past_action_is_pad`` (B, h - 1), ``goal_robot`` (B, 3).
         """

@@ -15,11 +15,20 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import cast
 
+import numpy as np
+import numpy.typing as npt
 import torch
 from torch.utils.data import DataLoader
 
-from models.datasets.bc import BCWindows, load_bc_dataset, split_episodes_for_validation
+from models.backbones.base import PatchEncoder
+from models.datasets.bc import (
+    BCDatasetFiles,
+    BCWindows,
+    load_bc_dataset,
+    split_episodes_for_validation,
+)
 from models.policy.config import BCConfig, TrainConfig
 from models.policy.network import build_backbone
 from models.policy.policy import BCPolicy, load_policy, save_policy
@@ -39,6 +48,51 @@ class TrainResult:
     train_windows: int
     val_windows: int
     seconds: float
+
+
+def cache_tokens(
+    files: BCDatasetFiles, policy: BCPolicy, folder: Path, batch_size: int = 64
+) -> dict[str, npt.NDArray[np.float16]]:
+    """Patch tokens of every frame of a frozen backbone, computed once and kept on disk.
+
+    The cache lives in ``folder / <backbone version>`` as one ``(N, P, C)`` float16 array per
+    camera; a cache of the same backbone version is reused.
+
+    Raises:
+        ConfigError: the policy's backbone is trained (its tokens change every step).
+    """
+    if not policy.config.is_backbone_frozen:
+        raise ConfigError("token caching needs a frozen backbone (freeze_backbone=True)")
+    encoder = policy.network.encoder
+    version = cast(PatchEncoder, encoder.backbone).version
+    target = folder / version
+    out: dict[str, npt.NDArray[np.float16]] = {}
+    for camera in policy.config.cameras:
+        path = target / f"{camera}.npy"
+        images = files.images[camera]
+        if path.is_file():
+            cached = np.load(path, mmap_mode="r")
+            if len(cached) == len(images):
+                out[camera] = cached
+                continue
+        target.mkdir(parents=True, exist_ok=True)
+        rows: list[npt.NDArray[np.float16]] = []
+        with torch.no_grad():
+            for start in range(0, len(images), batch_size):
+                chunk = np.ascontiguousarray(
+                    images[start : start + batch_size].transpose(0, 3, 1, 2)
+                )
+                rows.append(encoder.tokens(torch.from_numpy(chunk)).numpy().astype(np.float16))
+        tmp = target / f"{camera}.tmp.npy"
+        np.save(tmp, np.concatenate(rows))
+        tmp.replace(path)
+        out[camera] = np.load(path, mmap_mode="r")
+        logger.info("cached %d token sets of camera %s in %s", len(images), camera, path)
+    return out
+
+
+def _without_epochs(train: dict[str, object]) -> dict[str, object]:
+    return {k: v for k, v in train.items() if k != "epochs"}
 
 
 def _evaluate(policy: BCPolicy, loader: DataLoader[dict[str, torch.Tensor]]) -> dict[str, float]:
@@ -88,12 +142,6 @@ def train_bc_policy(
             f"BCConfig.image_size_px={config.image_size_px}"
         )
     train_eps, val_eps = split_episodes_for_validation(files, train.val_fraction, train.seed)
-    train_set = BCWindows(
-        files, config, train_eps, include_flagged=train.include_flagged, seed=train.seed
-    )
-    val_set = BCWindows(files, config, val_eps, include_flagged=False, seed=train.seed + 1)
-    if len(train_set) == 0:
-        raise ConfigError(f"{dataset_dir}: no training windows in episodes {train_eps}")
     out_dir.mkdir(parents=True, exist_ok=True)
     run_config = {
         "policy": config.to_dict(),
@@ -109,7 +157,9 @@ def train_bc_policy(
     generator = torch.Generator().manual_seed(train.seed)
     if resume and (last / "train_state.pt").is_file() and config_path.is_file():
         earlier = json.loads(config_path.read_text())
-        if earlier["policy"] != run_config["policy"] or earlier["train"] != run_config["train"]:
+        if earlier["policy"] != run_config["policy"] or _without_epochs(earlier["train"]) != (
+            _without_epochs(train.to_dict())
+        ):
             raise ConfigError(
                 f"{out_dir}: holds a run with other settings ({config_path}); choose a new "
                 f"--out or pass --no-resume"
@@ -123,6 +173,16 @@ def train_bc_policy(
         policy = BCPolicy(config, build_backbone(config, weights), files.stats)
         state = None
     config_path.write_text(json.dumps(run_config, indent=2))
+    tokens = cache_tokens(files, policy, out_dir / "tokens") if config.is_backbone_frozen else None
+    train_set = BCWindows(
+        files, config, train_eps, include_flagged=train.include_flagged, seed=train.seed,
+        tokens=tokens,
+    )  # fmt: skip
+    val_set = BCWindows(
+        files, config, val_eps, include_flagged=False, seed=train.seed + 1, tokens=tokens
+    )
+    if len(train_set) == 0:
+        raise ConfigError(f"{dataset_dir}: no training windows in episodes {train_eps}")
     params = [p for p in policy.parameters() if p.requires_grad]
     optimiser = torch.optim.AdamW(params, lr=train.learning_rate, weight_decay=train.weight_decay)
     if state is not None:
@@ -142,10 +202,10 @@ def train_bc_policy(
             optimiser.zero_grad(set_to_none=True)
             loss.backward()
             optimiser.step()
-            total += float(loss) * len(batch["actions"])
+            total += float(loss.detach()) * len(batch["actions"])
             count += len(batch["actions"])
             if on_batch is not None:
-                on_batch(i + 1, float(loss))
+                on_batch(i + 1, float(loss.detach()))
         train_loss = total / max(count, 1)
         val = _evaluate(policy, val_loader) if len(val_set) else {"loss": train_loss}
         record = {

@@ -1,0 +1,89 @@
+"""Training on an exported folder: checkpoints, metrics, resume, frozen-backbone token cache."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import torch
+from bc_factories import tiny_config
+
+from models.datasets.bc import BCWindows, ExportSummary, load_bc_dataset
+from models.policy.config import TrainConfig
+from models.policy.network import build_backbone
+from models.policy.policy import BCPolicy, load_policy
+from models.policy.train import cache_tokens, train_bc_policy
+from topomap.errors import ConfigError
+
+Exported = tuple[Path, ExportSummary, list[Path]]
+
+
+def test_training_writes_checkpoint_metrics_and_resumes(tmp_path: Path, exported: Exported) -> None:
+    cfg = tiny_config()
+    out = tmp_path / "run"
+    result = train_bc_policy(
+        exported[0], out, cfg, TrainConfig(epochs=1, batch_size=16, val_fraction=0.34)
+    )
+    assert result.epochs_run == 1 and result.val_windows > 0
+    for name in (
+        "config.json",
+        "weights.pt",
+        "stats.json",
+        "train_config.json",
+        "last/train_state.pt",
+    ):
+        assert (out / name).is_file()
+    # More epochs on the same run continue from the last one.
+    resumed = train_bc_policy(
+        exported[0], out, cfg, TrainConfig(epochs=2, batch_size=16, val_fraction=0.34)
+    )
+    assert resumed.epochs_run == 1
+    lines = (out / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["epoch"] for x in lines] == [1, 2]
+    assert load_policy(out).config == cfg
+
+
+def test_rerun_resumes_where_it_stopped(tmp_path: Path, exported: Exported) -> None:
+    cfg = tiny_config()
+    train = TrainConfig(epochs=2, batch_size=16, val_fraction=0.34)
+    out = tmp_path / "run"
+    train_bc_policy(exported[0], out, cfg, train)
+    again = train_bc_policy(exported[0], out, cfg, train)
+    assert again.epochs_run == 0
+    assert [json.loads(x)["epoch"] for x in (out / "metrics.jsonl").read_text().splitlines()] == [
+        1,
+        2,
+    ]
+
+
+def test_other_settings_in_the_same_folder_are_refused(tmp_path: Path, exported: Exported) -> None:
+    out = tmp_path / "run"
+    train_bc_policy(exported[0], out, tiny_config(), TrainConfig(epochs=1, batch_size=16))
+    with pytest.raises(ConfigError, match=r"holds a run with other settings"):
+        train_bc_policy(
+            exported[0], out, tiny_config(code_dim=4), TrainConfig(epochs=1, batch_size=16)
+        )
+
+
+def test_token_cache_gives_the_same_loss_as_images(tmp_path: Path, exported: Exported) -> None:
+    files = load_bc_dataset(exported[0])
+    cfg = tiny_config(freeze_backbone=True)
+    policy = BCPolicy(cfg, build_backbone(cfg), files.stats).eval()
+    tokens = cache_tokens(files, policy, tmp_path / "tokens")
+    assert cache_tokens(files, policy, tmp_path / "tokens")["front"].filename is not None  # reused
+    with_images = BCWindows(files, cfg)
+    with_tokens = BCWindows(files, cfg, tokens=tokens)
+    items = [with_images[i] for i in (0, 9)], [with_tokens[i] for i in (0, 9)]
+    a, b = ({k: torch.stack([it[k] for it in group]) for k in group[0]} for group in items)
+    assert "tokens" in b and "images" not in b
+    loss_a, _ = policy(a)
+    loss_b, _ = policy(b)
+    assert float(loss_b) == pytest.approx(float(loss_a), rel=1e-2)
+
+
+def test_token_cache_needs_a_frozen_backbone(tmp_path: Path, exported: Exported) -> None:
+    files = load_bc_dataset(exported[0])
+    cfg = tiny_config()
+    with pytest.raises(ConfigError, match=r"needs a frozen backbone"):
+        cache_tokens(files, BCPolicy(cfg, build_backbone(cfg)), tmp_path)
