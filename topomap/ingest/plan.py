@@ -32,6 +32,9 @@ logger = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 
+MIN_ALIGN_SPEED_MPS = 0.2
+"""Only fixes moving faster than this align the odometry's yaw to the GPS track."""
+
 
 @dataclass(frozen=True, slots=True)
 class NodePlan:
@@ -103,7 +106,8 @@ def plan_nodes(
             np.stack([o.orientation_xyzw for o in streams.odom]),
             t_ns,
         )
-        offset = sync.align_yaw_offset(yaw_from_quaternion(odom_q), track, moving)
+        is_moving = moving & (sync.track_speed(t_ns, antenna) > MIN_ALIGN_SPEED_MPS)
+        offset = sync.align_yaw_offset(yaw_from_quaternion(odom_q), track, is_moving)
         orientations = sync.rotate_yaw(odom_q, offset)
     else:
         heading = sync.HeadingSource.GPS_TRACK

@@ -159,8 +159,10 @@ def track_yaw(
 ) -> tuple[FloatArray, BoolArray]:
     """Heading of travel along a track of positions (T, 3), ENU.
 
-    Each sample's heading points to the first later sample at least ``baseline_m`` away
-    (horizontally). Samples with no such sample keep the last heading found.
+    Each sample's heading is that of a centred chord: from the last earlier sample at least
+    ``baseline_m / 2`` away (horizontally) to the first later one as far, which on a circle is
+    the tangent, unbiased by the turn. At the ends of the track a one-sided chord is used.
+    Samples with neither keep the last heading found (the robot stands still).
 
     Returns:
         yaw (T,) rad counter-clockwise from east, and (T,) True where it was measured
@@ -172,18 +174,31 @@ def track_yaw(
     if n < 2:
         return yaw, measured
     xy = positions[:, :2]
-    # travelled[i] is the path length up to i; the target of i is the first j with chord >= d.
+    half = baseline_m / 2.0
+    # travelled[i] is the path length up to i; chords are never longer than the path.
     step = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     travelled = np.concatenate([[0.0], np.cumsum(step)])
-    candidate = np.searchsorted(travelled, travelled + baseline_m, side="left")
+    ahead_from = np.searchsorted(travelled, travelled + half, side="left")
+    behind_from = np.searchsorted(travelled, travelled - half, side="right") - 1
+
+    def chord(i: int, a: int, b: int) -> bool:
+        delta = xy[b] - xy[a]
+        yaw[i] = np.arctan2(delta[1], delta[0])
+        return True
+
     for i in range(n):
-        j = int(candidate[i])
-        while j < n and np.hypot(*(xy[j] - xy[i])) < baseline_m:
+        j = int(ahead_from[i])
+        while j < n and np.hypot(*(xy[j] - xy[i])) < half:
             j += 1
-        if j < n:
-            delta = xy[j] - xy[i]
-            yaw[i] = np.arctan2(delta[1], delta[0])
-            measured[i] = True
+        k = int(behind_from[i])
+        while k >= 0 and np.hypot(*(xy[k] - xy[i])) < half:
+            k -= 1
+        if j < n and k >= 0:
+            measured[i] = chord(i, k, j)
+        elif j < n:
+            measured[i] = chord(i, i, j)
+        elif k >= 0:
+            measured[i] = chord(i, k, i)
     if measured.any():
         index = np.where(measured, np.arange(n), -1)
         last = np.maximum.accumulate(index)
@@ -191,6 +206,18 @@ def track_yaw(
         last[last < 0] = first
         yaw = yaw[last]
     return yaw, measured
+
+
+def track_speed(stamps_ns: IntArray, positions: FloatArray) -> FloatArray:
+    """Horizontal speed (T,) m/s at each sample of a track, by centred differences."""
+    if len(stamps_ns) < 2:
+        return np.zeros(len(stamps_ns))
+    t_s = (stamps_ns - stamps_ns[0]).astype(np.float64) / 1e9
+    if np.any(np.diff(t_s) <= 0):
+        t_s = t_s + np.arange(len(t_s)) * 1e-9  # repeated stamps: keep the gradient finite
+    velocity = np.gradient(positions[:, :2], t_s, axis=0)
+    speed: FloatArray = np.hypot(velocity[:, 0], velocity[:, 1])
+    return speed
 
 
 def align_yaw_offset(

@@ -65,6 +65,11 @@ class Drive:
     raw_encoding: str | None = None
     """Write raw sensor_msgs/Image in this encoding (rgb8 or bgr8 pixels) instead."""
     start_ns: int = START_NS
+    image_log_delay_ns: int = 0
+    """Images are logged this long after their stamp (a slow camera pipeline)."""
+    with_odom: bool = False
+    odom_yaw_offset_rad: float = 0.0
+    """The odometry frame is turned this much from ENU (odom yaw = true yaw - offset)."""
     centre_offset_m: tuple[float, float] = (0.0, 0.0)
 
 
@@ -100,8 +105,10 @@ def write_drive(
         ]
         writer.write_tf_static(drive.start_ns, transforms)
         events: list[tuple[int, str, int]] = []
-        for kind, hz in (("gps", drive.gps_hz), ("imu", drive.imu_hz), ("cam", drive.camera_hz)):
-            if kind == "imu" and not drive.with_imu:
+        rates = (("gps", drive.gps_hz), ("imu", drive.imu_hz), ("odom", 20.0),
+                 ("cam", drive.camera_hz))  # fmt: skip
+        for kind, hz in rates:
+            if (kind == "imu" and not drive.with_imu) or (kind == "odom" and not drive.with_odom):
                 continue
             n = int(drive.duration_s * hz)
             events += [(drive.start_ns + round(i * 1e9 / hz), kind, i) for i in range(n)]
@@ -111,7 +118,11 @@ def write_drive(
             stamp = log_ns + drive.header_offset_ns
             position, yaw = pose_at(t_s, drive)
             if kind == "gps":
-                antenna = position + robot.gps_antenna_m
+                c, s_ = np.cos(yaw), np.sin(yaw)
+                lever = robot.gps_antenna_m
+                antenna = position + np.array(
+                    [c * lever[0] - s_ * lever[1], s_ * lever[0] + c * lever[1], lever[2]]
+                )
                 lat, lon, alt = frame.to_wgs84(antenna[None])
                 status = drive.gps_status
                 if drive.no_fix_every and i % drive.no_fix_every == 0:
@@ -133,6 +144,13 @@ def write_drive(
                     angular_velocity_radps=(0.0, 0.0, drive.speed_mps / drive.radius_m),
                     log_time_ns=log_ns,
                 )
+            elif kind == "odom":
+                writer.write_odometry(
+                    robot.topics.odom or "/odom", stamp, position,
+                    quaternion_from_yaw(yaw - drive.odom_yaw_offset_rad),
+                    v_mps=drive.speed_mps, omega_radps=drive.speed_mps / drive.radius_m,
+                    log_time_ns=log_ns,
+                )  # fmt: skip
             else:
                 if drive.with_cmd:
                     writer.write_twist(
@@ -153,7 +171,7 @@ def write_drive(
                             np.ascontiguousarray(raw),
                             drive.raw_encoding,
                             frame_id=f"{spec.name}_optical",
-                            log_time_ns=log_ns,
+                            log_time_ns=log_ns + drive.image_log_delay_ns,
                         )
                     else:
                         ok, jpeg = cv2.imencode(".jpg", cv2.cvtColor(pixels, cv2.COLOR_RGB2BGR))
@@ -164,7 +182,7 @@ def write_drive(
                             jpeg.tobytes(),
                             drive.image_format,
                             frame_id=f"{spec.name}_optical",
-                            log_time_ns=log_ns,
+                            log_time_ns=log_ns + drive.image_log_delay_ns,
                         )
                     if i == 0 and spec.info_topic is not None:
                         writer.write_camera_info(

@@ -415,9 +415,9 @@ def test_gps_track_heading_when_no_imu(store: Store, robot: RobotConfig, tmp_pat
     built = store.load_built(store.get_map("m").id)
     assert built is not None
     yaw = 2 * np.arctan2(built.topo.orientations[:5, 2], built.topo.orientations[:5, 3])
-    # Driving a circle counter-clockwise from the origin heading east: yaw = s / R (+ half a step).
-    stamps_s = (built.topo.stamps_ns[:5] - Drive().start_ns) / 1e9
-    np.testing.assert_allclose(yaw, stamps_s / 4.0 + 0.5 / 8.0, atol=0.05)
+    # Driving a circle counter-clockwise from the origin heading east: yaw = s / R.
+    stamps_s = (built.topo.stamps_ns[1:5] - Drive().start_ns) / 1e9
+    np.testing.assert_allclose(np.cos(yaw[1:] - stamps_s / 4.0), 1.0, atol=1e-3)
 
 
 def test_robot_without_camera_intrinsics_uses_camera_info(
@@ -431,3 +431,66 @@ def test_robot_without_camera_intrinsics_uses_camera_info(
     cameras = summary_of(result)["cameras"]
     assert cameras["front"]["intrinsics"] == "camera_info"
     assert cameras["front"]["width"] == 56
+
+
+@pytest.mark.parametrize("fmt", list(RecordingFormat))
+def test_late_images_are_read_in_a_second_pass_with_the_same_map(
+    tmp_path: Path, robot: RobotConfig, fmt: RecordingFormat
+) -> None:
+    """Images logged 3 s after their stamps defeat the one-pass prediction, not the result."""
+    drive = Drive(duration_s=10.0)
+    late = replace(drive, image_log_delay_ns=3_000_000_000)
+    results = []
+    for name, d in (("on_time", drive), ("late", late)):
+        path = write_drive(tmp_path / f"{name}_{SUFFIX[fmt]}", fmt, robot, d)
+        with Store.open(tmp_path / f"{name}.sqlite") as store:
+            result = ingest(store, path, robot)
+            info = store.get_map("m")
+            built = store.load_built(info.id)
+            assert built is not None
+            images = [
+                (r.node_index, r.camera, r.stamp_ns, r.data)
+                for node in range(summary_of(result)["nodes"])
+                for r in store.node_images(info.id, node)
+            ]
+            results.append((summary_of(result), built, images))
+    (on_time, built_a, images_a), (late_summary, built_b, images_b) = results
+    assert on_time["images_read_twice"] == 0
+    assert late_summary["images_read_twice"] > 0
+    np.testing.assert_array_equal(built_a.topo.positions, built_b.topo.positions)
+    assert images_a == images_b
+
+
+def test_odometry_heading_is_aligned_to_the_gps_track(
+    store: Store, robot: RobotConfig, tmp_path: Path
+) -> None:
+    path = write_drive(
+        tmp_path / "run.bag",
+        RecordingFormat.ROS1,
+        robot,
+        Drive(duration_s=20.0, with_imu=False, with_odom=True, odom_yaw_offset_rad=1.2),
+    )
+    result = ingest(store, path, robot)
+    assert summary_of(result)["heading_source"] == "odom"
+    built = store.load_built(store.get_map("m").id)
+    assert built is not None
+    visited = built.topo.visited_mask
+    yaw = 2 * np.arctan2(built.topo.orientations[visited, 2], built.topo.orientations[visited, 3])
+    true_yaw = (built.topo.stamps_ns[visited] - Drive().start_ns) / 1e9 / 4.0
+    np.testing.assert_allclose(np.cos(yaw - true_yaw), 1.0, atol=2e-3)
+    # Measured velocities of the 5 Hz samples come from the odometry twist.
+    samples = store.samples(result.recording_id)
+    assert all(s.meas_v_mps == 1.0 for s in samples[2:-2])
+
+
+def test_antenna_lever_arm_is_removed(store: Store, robot: RobotConfig, tmp_path: Path) -> None:
+    lever = replace(robot, gps_antenna_m=np.array([-0.4, 0.2, 0.8]))
+    path = write_drive(tmp_path / "run.bag", RecordingFormat.ROS1, lever, Drive(duration_s=20.0))
+    ingest(store, path, lever)
+    built = store.load_built(store.get_map("m").id)
+    assert built is not None
+    xy = built.topo.positions[built.topo.visited_mask, :2]
+    # base_link drives a 4 m circle centred at (0, 4); the antenna a circle of another radius.
+    origin_shift = np.array([-0.4, 0.2])  # the map origin is the first antenna fix
+    radius = np.hypot(xy[:, 0] + origin_shift[0], xy[:, 1] + origin_shift[1] - 4.0)
+    np.testing.assert_allclose(radius, 4.0, atol=0.01)

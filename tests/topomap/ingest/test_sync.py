@@ -103,10 +103,18 @@ def test_track_yaw_follows_a_circle_and_holds_when_stopped() -> None:
     circle = np.column_stack([5 * np.sin(angle), 5 * (1 - np.cos(angle)), np.zeros(200)])
     stopped = np.repeat(circle[-1:], 20, axis=0)
     yaw, measured = sync.track_yaw(np.concatenate([circle, stopped]))
-    # A chord of 0.5 m on a 5 m circle points 0.05 rad past the tangent.
-    np.testing.assert_allclose(np.cos(yaw[:150] - angle[:150] - 0.05), 1.0, atol=2e-3)
-    assert not measured[-20:].any()
-    assert np.all(yaw[-20:] == yaw[-21])
+    assert measured[:200].all()
+    # Centred chords follow the tangent (one-sided ones at the ends are 0.025 rad off).
+    np.testing.assert_allclose(np.cos(yaw[10:190] - angle[10:190]), 1.0, atol=1e-5)
+    # Standing still, the heading stays that of the end of the circle.
+    np.testing.assert_allclose(np.cos(yaw[-20:] - angle[-1]), 1.0, atol=1e-3)
+    assert sync.track_yaw(np.zeros((5, 3)))[1].tolist() == [False] * 5
+
+
+def test_track_speed_of_a_uniform_drive() -> None:
+    t = np.arange(0, 10**9 * 5, 10**8, dtype=np.int64)
+    positions = np.column_stack([1.5 * t / 1e9, np.zeros(len(t)), np.zeros(len(t))])
+    np.testing.assert_allclose(sync.track_speed(t, positions), 1.5)
 
 
 def test_align_yaw_offset_recovers_a_rotation() -> None:
