@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 from bc_factories import tiny_config
@@ -71,7 +72,9 @@ def test_token_cache_gives_the_same_loss_as_images(tmp_path: Path, exported: Exp
     cfg = tiny_config(freeze_backbone=True)
     policy = BCPolicy(cfg, build_backbone(cfg), files.stats).eval()
     tokens = cache_tokens(files, policy, tmp_path / "tokens")
-    assert cache_tokens(files, policy, tmp_path / "tokens")["front"].filename is not None  # reused
+    assert isinstance(
+        cache_tokens(files, policy, tmp_path / "tokens")["front"], np.memmap
+    )  # reused
     with_images = BCWindows(files, cfg)
     with_tokens = BCWindows(files, cfg, tokens=tokens)
     items = [with_images[i] for i in (0, 9)], [with_tokens[i] for i in (0, 9)]
