@@ -23,7 +23,7 @@ def find_sample_recording(folder: Path) -> Path:
     if not candidates:
         raise TopomapError(
             f"no sample recording in {folder}; make one with "
-            f"`topomap sim record --site 7 --minutes 2 --out {folder}/sample.mcap`"
+            f"`topomap sim record --site 7 --minutes 1 --jpeg-quality 80 --out {folder}/sim-7-20x20`"
         )
     return candidates[0]
 
@@ -59,7 +59,9 @@ def demo(
     config = load_robot_config(robot)
     db.parent.mkdir(parents=True, exist_ok=True)
     with Store.open(db) as store:
-        result = ingest_recording(store, source, config, site="sample-site", map_name="sample")
+        # The site is named as the simulator names it, so `topomap sim label` finds its truth.
+        site = source.name.removesuffix(".mcap").removesuffix(".bag")
+        result = ingest_recording(store, source, config, site=site, map_name="sample")
         info = store.get_map("sample")
         stats = store.stats(info.id)
     verb = "already in" if result.is_duplicate else "ingested into"
