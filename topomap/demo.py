@@ -22,8 +22,8 @@ def find_sample_recording(folder: Path) -> Path:
     candidates += sorted(p.parent for p in folder.glob("*/metadata.yaml"))
     if not candidates:
         raise TopomapError(
-            f"no sample recording in {folder}; make one with "
-            f"`topomap sim record --site 7 --minutes 1 --jpeg-quality 80 --out {folder}/sim-7-20x20`"
+            f"no sample recording in {folder}; make one with `topomap sim record --site 7 "
+            f"--minutes 1 --jpeg-quality 80 --out {folder}/sim-7-20x20`"
         )
     return candidates[0]
 
