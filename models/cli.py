@@ -1,0 +1,402 @@
+"""Commands for Trav_θ: train, predict, evaluate, export the dataset and the model.
+
+The ``topomap`` console script registers them (``topomap train trav``, ...). Only config enums
+are imported here; torch loads inside each command, so ``topomap --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import json as jsonlib
+import logging
+import tempfile
+from pathlib import Path
+from typing import Literal
+
+from models.trav.config import BackboneKind, GoalEncoding, Precision
+from topomap.errors import ConfigError
+
+BackboneName = Literal["dinov2-s14", "small"]
+GoalEncodingName = Literal["patch-depth", "camera-xyz"]
+
+logger = logging.getLogger(__name__)
+
+
+def _names(text: str) -> list[str]:
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
+def _annotators(text: str) -> list[str] | None:
+    return _names(text) or None
+
+
+def _trav_config(backbone: BackboneKind, goal_encoding: GoalEncoding) -> object:
+    from models.trav.config import TravConfig
+
+    if backbone is BackboneKind.SMALL:
+        return TravConfig(
+            backbone=backbone, embed_dim=64, goal_encoding=goal_encoding, freeze_backbone=False
+        )
+    return TravConfig(backbone=backbone, goal_encoding=goal_encoding)
+
+
+def train_trav_dataset(
+    dataset: Path,
+    out: Path,
+    *,
+    backbone: BackboneName = "dinov2-s14",
+    weights: Path | None = None,
+    goal_encoding: GoalEncodingName = "patch-depth",
+    epochs: int = 20,
+    batch_size: int = 64,
+    learning_rate: float = 1e-3,
+    seed: int = 0,
+    precision: Literal["bf16", "fp32"] = "bf16",
+    cache: Path | None = None,
+    resume: bool = True,
+) -> None:
+    """Train Trav_θ on an exported dataset folder (no store needed).
+
+    Runs unchanged under torchrun for several processes or GPUs, e.g.
+    ``torchrun --nproc-per-node 4 --no-python topomap train trav-dataset --dataset data/trav
+    --out runs/t1 --backbone small``.
+
+    Args:
+        dataset: Folder from ``topomap export trav-dataset``.
+        out: Checkpoint folder (resumed when it holds train_state.pt).
+        backbone: ``dinov2-s14`` (needs --weights) or ``small``.
+        weights: DINOv2 ViT-S/14 weights: dinov2_vits14_pretrain.pth or a HF folder.
+        goal_encoding: ``patch-depth`` (reference release) or ``camera-xyz`` (paper).
+        epochs: Passes over the training split.
+        batch_size: Samples per step and process.
+        learning_rate: AdamW learning rate.
+        seed: Seed of every random choice.
+        precision: Backbone arithmetic for the token cache.
+        cache: Token cache folder (default DATASET/features).
+        resume: Continue an interrupted run in OUT.
+    """
+    from tqdm import tqdm
+
+    from models.datasets.trav import Split, load_trav_index
+    from models.trav.config import TrainConfig, TravConfig
+    from models.trav.train import EpochReport, distributed_context, train_trav
+
+    rank, world, _ = distributed_context()
+    trav = _trav_config(BackboneKind(backbone), GoalEncoding(goal_encoding))
+    assert isinstance(trav, TravConfig)
+    config = TrainConfig(
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        seed=seed,
+        precision=Precision(precision),
+    )
+    total = load_trav_index(dataset).select(Split.TRAIN).size
+    bar = tqdm(total=-(-total // world) * epochs, unit="sample", disable=rank != 0)
+
+    def report(r: EpochReport) -> None:
+        val = (
+            f", val acc {r.val_image.accuracy:.3f} (edges {r.val_edge.accuracy:.3f})"
+            if r.val_image and r.val_edge
+            else ""
+        )
+        bar.write(f"epoch {r.epoch}: loss {r.train_loss:.4f}{val} in {r.seconds:.1f} s")
+
+    def advance(n: int) -> None:
+        bar.update(n)
+
+    result = train_trav(
+        dataset,
+        out,
+        trav,
+        config,
+        backbone_weights=weights,
+        cache_root=cache,
+        resume=resume,
+        on_epoch=report,
+        on_batch=advance,
+    )
+    bar.close()
+    if rank == 0:
+        print(
+            f"checkpoint {result.checkpoint} (best epoch {result.best_epoch}, "
+            f"{result.world_size} process(es))"
+        )
+
+
+def train_trav_cmd(
+    db: Path,
+    out: Path,
+    *,
+    maps: str = "",
+    val_maps: str = "",
+    annotators: str = "",
+    backbone: BackboneName = "dinov2-s14",
+    weights: Path | None = None,
+    goal_encoding: GoalEncodingName = "patch-depth",
+    epochs: int = 20,
+    batch_size: int = 64,
+    learning_rate: float = 1e-3,
+    seed: int = 0,
+    resume: bool = True,
+) -> None:
+    """Train Trav_θ on the labelled edges of maps in the store.
+
+    Exports the maps to OUT/dataset (recording a label snapshot), then trains; OUT becomes a
+    checkpoint folder with config.json, weights.safetensors and stats.json. Example:
+    ``topomap train trav --db runs/forest.sqlite --out runs/trav1 --backbone small
+    --maps site1,site2 --val-maps site3``.
+
+    Args:
+        db: Store path or database URL.
+        out: Run folder.
+        maps: Training maps, comma-separated (default every map with labels).
+        val_maps: Validation maps, comma-separated (validated each epoch).
+        annotators: Whose labels count, comma-separated (default every human; 'oracle' for the
+            simulator's ground truth).
+        backbone: ``dinov2-s14`` (needs --weights) or ``small``.
+        weights: DINOv2 ViT-S/14 weights file or folder.
+        goal_encoding: ``patch-depth`` or ``camera-xyz``.
+        epochs: Passes over the training split.
+        batch_size: Samples per step and process.
+        learning_rate: AdamW learning rate.
+        seed: Seed of every random choice.
+        resume: Continue an interrupted run in OUT (its dataset export is reused).
+    """
+    from torch import distributed as dist
+
+    from models.datasets.trav import assign_splits, export_trav_dataset
+    from models.trav.train import distributed_context
+    from topomap.store import Store
+
+    if backbone == "dinov2-s14" and weights is None:
+        raise ConfigError("--backbone dinov2-s14 needs --weights FILE; or use --backbone small")
+    rank, _, _ = distributed_context()
+    dataset = out / "dataset"
+    if rank == 0 and not (resume and (dataset / "info.json").is_file()):
+        with Store.open(db, create=False) as store:
+            who = _annotators(annotators)
+            names = _names(maps) or [
+                m.name for m in store.list_maps() if store.labelled_edges(m.id, who)
+            ]
+            names = [n for n in names if n not in _names(val_maps)]
+            if not names:
+                raise ConfigError(f"{db}: no map has labels by {who or 'humans'}")
+            export_trav_dataset(
+                store, assign_splits(names, _names(val_maps)), dataset, annotators=who
+            )
+    if dist.is_initialized():
+        dist.barrier()
+    train_trav_dataset(
+        dataset,
+        out,
+        backbone=backbone,
+        weights=weights,
+        goal_encoding=goal_encoding,
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        seed=seed,
+        resume=resume,
+    )
+
+
+def export_trav_dataset(
+    db: Path,
+    out: Path,
+    *,
+    maps: str,
+    val_maps: str = "",
+    test_maps: str = "",
+    annotators: str = "",
+    snapshot: int | None = None,
+) -> None:
+    """Export Trav_θ samples to a self-contained folder (images, Parquet index, info.json).
+
+    Example: ``topomap export trav-dataset --db runs/forest.sqlite --maps a,b --val-maps c
+    --out data/trav``.
+
+    Args:
+        db: Store path or database URL.
+        out: Folder to create.
+        maps: Training maps, comma-separated.
+        val_maps: Validation maps, comma-separated.
+        test_maps: Test maps (their sites must not be training sites), comma-separated.
+        annotators: Whose labels count (default every human; 'oracle' for simulator truth).
+        snapshot: Label snapshot id to reproduce (default: snapshot the labels now).
+    """
+    from models.datasets.trav import assign_splits
+    from models.datasets.trav import export_trav_dataset as export
+    from topomap.store import Store
+
+    with Store.open(db, create=False) as store:
+        splits = assign_splits(_names(maps), _names(val_maps), _names(test_maps))
+        summary = export(
+            store, splits, out, annotators=_annotators(annotators), label_snapshot_id=snapshot
+        )
+    print(
+        f"{summary.samples} samples from {summary.images} images in {out} "
+        f"(label snapshot {summary.label_snapshot_id})"
+    )
+    for split, counts in summary.balance.items():
+        print(
+            f"  {split}: {counts['traversable']} traversable, "
+            f"{counts['untraversable']} untraversable"
+        )
+
+
+def predict_trav(
+    db: Path,
+    model: Path,
+    *,
+    map: str = "",
+    name: str = "",
+    weights: Path | None = None,
+    cache: Path | None = None,
+) -> None:
+    """Write Trav_θ's image- and edge-level predictions into the store.
+
+    They feed the labeling app's uncertainty and disagreement queues and ``load_map(model=)``.
+    Example: ``topomap predict trav --db runs/forest.sqlite --model runs/trav1 --map site4``.
+
+    Args:
+        db: Store path or database URL.
+        model: Checkpoint folder.
+        map: Maps to score, comma-separated (default every map).
+        name: Model name in the store (default the checkpoint folder's name).
+        weights: DINOv2 weights, if not at the path recorded in the checkpoint.
+        cache: Feature cache folder (default MODEL/cache).
+    """
+    from models.checkpoint import read_checkpoint_config
+    from models.trav.predict import TravPredictor
+    from models.trav.scoring import predict_map, write_predictions
+    from topomap.store import Store
+
+    predictor = TravPredictor.from_checkpoint(
+        model, backbone_weights=weights, cache_root=cache or model / "cache"
+    )
+    config = read_checkpoint_config(model)
+    data = config.get("data")
+    snapshot = data.get("label_snapshot_id") if isinstance(data, dict) else None
+    model_name = name or model.resolve().name
+    with Store.open(db, create=False) as store:
+        names = _names(map) or [m.name for m in store.list_maps()]
+        for map_name in names:
+            prediction = predict_map(store, map_name, predictor)
+            write_predictions(
+                store,
+                map_name,
+                model_name,
+                prediction,
+                checkpoint=str(model.resolve()),
+                config=config,
+                label_snapshot_id=snapshot,
+            )
+            n_trav = sum(p >= 0.5 for p in prediction.edge_probabilities.values())
+            print(
+                f"{map_name}: {len(prediction.edge_probabilities)} edges scored "
+                f"({n_trav} traversable), {len(prediction.image_probabilities)} images-goals"
+            )
+
+
+def eval_trav(
+    db: Path,
+    model: Path,
+    *,
+    maps: str,
+    annotators: str = "",
+    out: Path | None = None,
+    weights: Path | None = None,
+    threshold: float = 0.5,
+    json: bool = False,
+) -> None:
+    """Evaluate Trav_θ on labelled maps: confusion matrices (PNG + JSON), accuracy, F1, FP rate.
+
+    Edge-level metrics follow Definition 2 (image-level ones are in the JSON too). Example:
+    ``topomap eval trav --db runs/sim.sqlite --model runs/trav1 --maps site4 --annotators
+    oracle --json``.
+
+    Args:
+        db: Store path or database URL.
+        model: Checkpoint folder.
+        maps: Maps to evaluate, comma-separated.
+        annotators: Whose labels are the truth (default every human; 'oracle' in simulation).
+        out: Folder for <map>.png and <map>.json (default MODEL/eval).
+        weights: DINOv2 weights, if not at the path recorded in the checkpoint.
+        threshold: Probability at and above which an edge counts as traversable.
+        json: Print one JSON object per map (accuracy, f1, fp_rate, confusion).
+    """
+    from models.datasets.trav import Split, export_trav_dataset, load_trav_index
+    from models.trav.evaluate import save_evaluation
+    from models.trav.predict import TravPredictor, evaluate_index
+    from topomap.store import Store
+
+    predictor = TravPredictor.from_checkpoint(
+        model, backbone_weights=weights, cache_root=model / "cache"
+    )
+    folder = out or model / "eval"
+    with tempfile.TemporaryDirectory() as tmp, Store.open(db, create=False) as store:
+        names = _names(maps)
+        export_trav_dataset(
+            store,
+            {n: Split.TEST for n in names},
+            Path(tmp) / "eval",
+            annotators=_annotators(annotators),
+        )
+        index = load_trav_index(Path(tmp) / "eval")
+        for name in names:
+            evaluation = evaluate_index(predictor, index.select(maps=[name]), name, threshold)
+            _, png_path = save_evaluation(evaluation, folder)
+            if json:
+                print(jsonlib.dumps(evaluation.to_dict()))
+            else:
+                e = evaluation.edge
+                print(
+                    f"{name}: {e.n} edges, accuracy {e.accuracy:.1%}, F1 {e.f1:.3f}, "
+                    f"FP rate {e.fp_rate:.1%} -> {png_path}"
+                )
+
+
+def export_trav(
+    model: Path,
+    *,
+    format: Literal["onnx", "torchscript"] = "onnx",
+    out: Path | None = None,
+    weights: Path | None = None,
+) -> None:
+    """Export Trav_θ for the robot (ONNX for TensorRT, or TorchScript), checked against torch.
+
+    Example: ``topomap export trav --model runs/trav1 --format onnx``.
+
+    Args:
+        model: Checkpoint folder.
+        format: ``onnx`` or ``torchscript``.
+        out: Output file (default MODEL/trav.onnx or MODEL/trav.pt).
+        weights: DINOv2 weights, if not at the path recorded in the checkpoint.
+    """
+    from models.export import ExportFormat
+    from models.export import export_trav as export
+
+    fmt = ExportFormat(format)
+    target = out or model / ("trav.onnx" if fmt is ExportFormat.ONNX else "trav.pt")
+    export(model, target, fmt, backbone_weights=weights)
+    print(f"wrote {target} (matches torch to 1e-4)")
+
+
+COMMANDS = {
+    "train.trav": train_trav_cmd,
+    "train.trav-dataset": train_trav_dataset,
+    "predict.trav": predict_trav,
+    "eval.trav": eval_trav,
+    "export.trav-dataset": export_trav_dataset,
+    "export.trav": export_trav,
+}
+"""Command name (dots separate words) -> function, for the entry-point registration."""
+
+
+if __name__ == "__main__":
+    import tyro
+
+    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
+    tyro.extras.subcommand_cli_from_dict(
+        {k.replace(".", "-"): v for k, v in COMMANDS.items()}  # type: ignore[arg-type]  # tyro stub
+    )

@@ -1,0 +1,376 @@
+"""Training of Trav_θ from an exported dataset, on a CPU or under torchrun (DDP).
+
+With a frozen backbone the patch tokens of every image come from the feature cache (computed
+once, bf16 autocast by default) and only the head trains; colour jitter then has no effect and
+goal-position noise is the augmentation. With the small backbone the whole network trains on the
+images, with colour jitter. Launched by ``torchrun`` the same call runs DistributedDataParallel
+(gloo on CPU, NCCL on GPUs): each process takes its share of each epoch and rank 0 writes.
+The output folder is a checkpoint (see :mod:`models.checkpoint`) plus ``train_state.pt``, from
+which an interrupted run resumes.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import cast
+
+import numpy as np
+import torch
+from torch import distributed as dist
+from torch import nn
+from torch.nn import functional
+from torch.nn.parallel import DistributedDataParallel
+from torch.utils.data import DataLoader, DistributedSampler
+
+from models.backbones.base import PatchEncoder
+from models.checkpoint import model_state, save_trav_checkpoint
+from models.datasets.samples import TravSamples
+from models.datasets.trav import DatasetError, Split, TravIndex, load_trav_index
+from models.features import FeatureCache, cached_tokens, tokens_namespace
+from models.trav.config import TrainConfig, TravConfig
+from models.trav.evaluate import BinaryMetrics, evaluate_samples
+from models.trav.network import TRAVERSABLE_CLASS, TravModel, build_backbone
+from topomap.errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+STATE_FILE = "train_state.pt"
+
+
+@dataclass(frozen=True, slots=True)
+class EpochReport:
+    """One finished epoch."""
+
+    epoch: int
+    train_loss: float
+    val_image: BinaryMetrics | None
+    val_edge: BinaryMetrics | None
+    seconds: float
+
+
+@dataclass(frozen=True, slots=True)
+class TrainResult:
+    """A finished run."""
+
+    checkpoint: Path
+    history: list[dict[str, object]]
+    world_size: int
+    best_epoch: int
+
+
+def distributed_context() -> tuple[int, int, torch.device]:
+    """(rank, world size, device), joining the process group when torchrun launched us."""
+    if not dist.is_initialized() and dist.is_torchelastic_launched():
+        dist.init_process_group("nccl" if torch.cuda.is_available() else "gloo")
+    if not dist.is_initialized():
+        return 0, 1, torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    rank, world = dist.get_rank(), dist.get_world_size()
+    if torch.cuda.is_available():
+        local = int(os.environ.get("LOCAL_RANK", "0"))  # set by torchrun
+        torch.cuda.set_device(local)
+        return rank, world, torch.device("cuda", local)
+    return rank, world, torch.device("cpu")
+
+
+def _class_weights(labels: np.ndarray, balance: bool) -> torch.Tensor:
+    counts = np.bincount(labels, minlength=2).astype(np.float64)
+    if not balance or counts.min() == 0:
+        return torch.ones(2)
+    return torch.tensor(counts.sum() / (2 * counts), dtype=torch.float32)
+
+
+class _Batches:
+    """Tokens or images of a split, feeding the model one batch at a time."""
+
+    def __init__(
+        self,
+        samples: TravSamples,
+        tokens: torch.Tensor | None,
+        device: torch.device,
+    ) -> None:
+        self.samples = samples
+        self.tokens = tokens
+        self.device = device
+
+    def inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        if self.tokens is not None:
+            return self.tokens[batch["image_index"]].to(self.device, torch.float32)
+        return batch["image"].to(self.device)
+
+
+def _probabilities(model: nn.Module, batches: _Batches, batch_size: int) -> np.ndarray:
+    loader = DataLoader(batches.samples, batch_size=batch_size, shuffle=False)
+    out = []
+    model.eval()
+    with torch.no_grad():
+        for batch in loader:
+            logits = model(batches.inputs(batch), batch["goal"].to(batches.device))
+            out.append(torch.softmax(logits.float(), dim=1)[:, TRAVERSABLE_CLASS].cpu().numpy())
+    model.train()
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def _tokens_for(
+    samples: TravSamples,
+    encoder: PatchEncoder,
+    cache_root: Path,
+    config: TrainConfig,
+    rank: int,
+) -> torch.Tensor:
+    cache = FeatureCache(cache_root, tokens_namespace(encoder))
+    if rank == 0:
+        tokens = cached_tokens(
+            encoder,
+            cache,
+            samples.image_shas,
+            samples.index.load_image,
+            precision=config.precision,
+        )
+    if dist.is_initialized():
+        dist.barrier()
+    if rank != 0:
+        tokens = cached_tokens(
+            encoder,
+            cache,
+            samples.image_shas,
+            samples.index.load_image,
+            precision=config.precision,
+        )
+    return tokens
+
+
+def train_trav(
+    dataset: Path,
+    out: Path,
+    trav: TravConfig,
+    config: TrainConfig,
+    *,
+    backbone_weights: Path | None = None,
+    cache_root: Path | None = None,
+    resume: bool = True,
+    meta: dict[str, object] | None = None,
+    on_epoch: Callable[[EpochReport], None] | None = None,
+    on_batch: Callable[[int], None] | None = None,
+) -> TrainResult:
+    """Train Trav_θ on the training split of an exported dataset; validate on its val split.
+
+    Args:
+        dataset: Folder written by :func:`models.datasets.trav.export_trav_dataset`.
+        out: Checkpoint folder (the best epoch by validation accuracy, else the last).
+        trav: Architecture.
+        config: Optimisation and augmentation.
+        backbone_weights: DINOv2 weights when ``trav.backbone`` is ``dinov2-s14``.
+        cache_root: Token cache folder (default ``<dataset>/features``).
+        resume: Continue from ``out/train_state.pt`` when present.
+        meta: More provenance for config.json (e.g. the store and maps).
+        on_epoch: Called on rank 0 after each epoch.
+        on_batch: Called on rank 0 with the number of samples of each finished batch.
+
+    Raises:
+        DatasetError: no training samples.
+        ConfigError: a resumed state of another configuration.
+    """
+    rank, world, device = distributed_context()
+    index = load_trav_index(dataset)
+    train_index = index.select(Split.TRAIN)
+    val_index = index.select(Split.VAL)
+    if train_index.size == 0:
+        raise DatasetError(f"{dataset}: no samples in the 'train' split")
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(config.seed)
+        model = TravModel(trav, build_backbone(trav, backbone_weights))
+    model.to(device)
+    frozen = trav.freeze_backbone
+    train_samples = TravSamples(
+        train_index, trav.goal_encoding, with_images=not frozen, augment=True, config=config
+    )
+    val_samples = TravSamples(
+        val_index, trav.goal_encoding, with_images=not frozen, augment=False, config=config
+    )
+    encoder = cast(PatchEncoder, model.backbone)
+    cache_root = cache_root or dataset / "features"
+    if frozen:
+        model.backbone.eval()
+        train = _Batches(
+            train_samples, _tokens_for(train_samples, encoder, cache_root, config, rank), device
+        )
+        val = _Batches(
+            val_samples,
+            _tokens_for(val_samples, encoder, cache_root, config, rank) if val_index.size else None,
+            device,
+        )
+        trained: nn.Module = model.head
+    else:
+        train = _Batches(train_samples, None, device)
+        val = _Batches(val_samples, None, device)
+        trained = model
+    optimiser = torch.optim.AdamW(
+        [p for p in trained.parameters() if p.requires_grad],
+        lr=config.learning_rate,
+        weight_decay=config.weight_decay,
+    )
+    history: list[dict[str, object]] = []
+    start_epoch, best_score, best_epoch = 0, -1.0, -1
+    state_path = out / STATE_FILE
+    run_config: dict[str, dict[str, object]] = {"trav": trav.to_dict(), "train": config.to_dict()}
+    if resume and state_path.is_file():
+        state = torch.load(state_path, map_location=device, weights_only=True)
+        if _without_epochs(state["run_config"]) != _without_epochs(run_config):
+            raise ConfigError(
+                f"{state_path}: was written by another configuration; use a new --out or "
+                "--no-resume"
+            )
+        model.load_state_dict(state["model"], strict=False)
+        optimiser.load_state_dict(state["optimiser"])
+        history, start_epoch = list(state["history"]), int(state["epoch"]) + 1
+        best_score, best_epoch = float(state["best_score"]), int(state["best_epoch"])
+        logger.info("resuming %s at epoch %d", out, start_epoch)
+    ddp: nn.Module = trained
+    if world > 1:
+        ddp = DistributedDataParallel(
+            trained, device_ids=[device.index] if device.type == "cuda" else None
+        )
+    weights = _class_weights(train_samples.labels, config.balance_classes).to(device)
+    sampler: DistributedSampler[dict[str, torch.Tensor]] = DistributedSampler(
+        train_samples, num_replicas=world, rank=rank, shuffle=True, seed=config.seed
+    )
+    loader = DataLoader(train_samples, batch_size=config.batch_size, sampler=sampler)
+    if rank == 0:
+        logger.info(
+            "training on %d samples (%d images), validating on %d; world size %d",
+            train_index.size,
+            len(train_samples.image_shas),
+            val_index.size,
+            world,
+        )
+    for epoch in range(start_epoch, config.epochs):
+        began = time.perf_counter()
+        sampler.set_epoch(epoch)
+        train_samples.set_epoch(epoch)
+        ddp.train()
+        if frozen:
+            model.backbone.eval()
+        total, count = 0.0, 0
+        for batch in loader:
+            logits = ddp(train.inputs(batch), batch["goal"].to(device))  # tokens or images
+            loss = functional.cross_entropy(logits, batch["label"].to(device), weight=weights)
+            optimiser.zero_grad(set_to_none=True)
+            loss.backward()  # type: ignore[no-untyped-call]  # torch stub
+            optimiser.step()
+            total += float(loss.detach()) * len(batch["label"])
+            count += len(batch["label"])
+            if on_batch is not None and rank == 0:
+                on_batch(len(batch["label"]))
+        summed = torch.tensor([total, float(count)], dtype=torch.float64)
+        if world > 1:
+            dist.all_reduce(summed)
+        train_loss = float(summed[0]) / max(float(summed[1]), 1.0)
+        val_image = val_edge = None
+        if val_index.size:
+            probs = _probabilities(trained, val, config.batch_size)
+            evaluation = evaluate_samples(
+                "val", val_index.columns["edge_index"].astype(np.int64), val_samples.labels, probs
+            )
+            val_image, val_edge = evaluation.image, evaluation.edge
+        report = EpochReport(epoch, train_loss, val_image, val_edge, time.perf_counter() - began)
+        history.append(
+            {
+                "epoch": epoch,
+                "train_loss": train_loss,
+                "val_image": val_image.to_dict() if val_image else None,
+                "val_edge": val_edge.to_dict() if val_edge else None,
+                "seconds": report.seconds,
+            }
+        )
+        score = val_image.accuracy if val_image is not None else float(epoch)
+        if rank == 0:
+            if score > best_score:
+                best_score, best_epoch = score, epoch
+                _save(
+                    out,
+                    model,
+                    backbone_weights,
+                    index,
+                    run_config,
+                    meta,
+                    history,
+                    world,
+                    best_epoch,
+                )
+            torch.save(
+                {
+                    "run_config": run_config,
+                    "model": model_state(model),
+                    "optimiser": optimiser.state_dict(),
+                    "history": history,
+                    "epoch": epoch,
+                    "best_score": best_score,
+                    "best_epoch": best_epoch,
+                },
+                state_path,
+            )
+            if on_epoch is not None:
+                on_epoch(report)
+    if rank == 0:
+        _write_stats(out, index, history, world, best_epoch)
+    if world > 1:
+        dist.barrier()
+    return TrainResult(out, history, world, best_epoch)
+
+
+def _without_epochs(run_config: dict[str, dict[str, object]]) -> dict[str, dict[str, object]]:
+    """The run config that a resumed run must share (it may run more epochs)."""
+    return run_config | {"train": {k: v for k, v in run_config["train"].items() if k != "epochs"}}
+
+
+def _provenance(index: TravIndex) -> dict[str, object]:
+    return {
+        "dataset": str(index.root.resolve()),
+        "label_snapshot_id": index.info.get("label_snapshot_id"),
+        "annotators": index.info.get("annotators"),
+        "maps": {
+            name: {"site": m["site"], "split": m["split"]}
+            for name, m in cast(dict[str, dict[str, object]], index.info["maps"]).items()
+        },
+        "balance": index.info.get("balance"),
+    }
+
+
+def _save(
+    out: Path,
+    model: TravModel,
+    backbone_weights: Path | None,
+    index: TravIndex,
+    run_config: dict[str, dict[str, object]],
+    meta: dict[str, object] | None,
+    history: list[dict[str, object]],
+    world: int,
+    best_epoch: int,
+) -> None:
+    save_trav_checkpoint(
+        out,
+        model,
+        backbone_weights=backbone_weights,
+        meta={"train": run_config["train"], "data": _provenance(index)} | (meta or {}),
+        stats={"history": history, "world_size": world, "best_epoch": best_epoch},
+    )
+
+
+def _write_stats(
+    out: Path, index: TravIndex, history: list[dict[str, object]], world: int, best_epoch: int
+) -> None:
+    import json
+
+    stats = {
+        "history": history,
+        "world_size": world,
+        "best_epoch": best_epoch,
+        "best": history[best_epoch - int(history[0]["epoch"])] if history else None,  # type: ignore[call-overload]
+        "data": _provenance(index),
+    }
+    (out / "stats.json").write_text(json.dumps(stats, indent=2, default=str))

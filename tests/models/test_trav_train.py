@@ -1,0 +1,196 @@
+"""Trav_θ end to end: store -> export -> train (CPU, DDP) -> predictions in the store -> eval."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from trav_factories import add_map, label_map, sim_robot
+
+from models.cli import eval_trav, export_trav_dataset, predict_trav, train_trav_cmd
+from models.datasets.trav import Split, assign_splits, load_trav_index
+from models.datasets.trav import export_trav_dataset as export
+from models.trav.config import BackboneKind, TrainConfig, TravConfig
+from models.trav.evaluate import binary_metrics, edge_level
+from models.trav.train import train_trav
+from topomap.errors import ConfigError
+from topomap.model import EdgeKind, Traversability
+from topomap.store import Store
+
+SMALL = TravConfig(
+    backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1, freeze_backbone=False
+)
+FROZEN_SMALL = TravConfig(
+    backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1, freeze_backbone=True
+)
+
+
+@pytest.fixture(scope="module")
+def db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three labelled maps on two sites (module scope: tests only read the labels)."""
+    path = tmp_path_factory.mktemp("trav") / "store.sqlite"
+    robot = sim_robot()
+    with Store.open(path) as store:
+        for site, name, seed in (("north", "n1", 1), ("north", "n2", 2), ("south", "s1", 3)):
+            label_map(store, add_map(store, robot, site, name, seed))
+    return path
+
+
+@pytest.fixture(scope="module")
+def dataset(db: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("ds") / "trav"
+    with Store.open(db) as store:
+        export(store, assign_splits(["n1", "n2"], ["s1"]), out)
+    return out
+
+
+def test_training_writes_a_checkpoint_and_resumes(dataset: Path, tmp_path: Path) -> None:
+    out = tmp_path / "run"
+    config = TrainConfig(epochs=1, batch_size=16)
+    first = train_trav(dataset, out, SMALL, config)
+    assert {p.name for p in out.iterdir()} >= {
+        "config.json",
+        "weights.safetensors",
+        "stats.json",
+        "train_state.pt",
+    }
+    assert len(first.history) == 1 and first.world_size == 1
+    written = json.loads((out / "config.json").read_text())
+    index = load_trav_index(dataset)
+    assert written["data"]["label_snapshot_id"] == index.info["label_snapshot_id"]
+    assert written["data"]["maps"]["s1"] == {"site": "south", "split": "val"}
+    assert written["trav"]["backbone"] == "small"
+    resumed = train_trav(dataset, out, SMALL, TrainConfig(epochs=2, batch_size=16))
+    assert [h["epoch"] for h in resumed.history] == [0, 1]
+    assert resumed.history[0] == first.history[0]
+    with pytest.raises(ConfigError, match=r"another configuration"):
+        train_trav(dataset, out, SMALL, TrainConfig(epochs=2, batch_size=8))
+
+
+def test_frozen_backbone_trains_from_the_token_cache(dataset: Path, tmp_path: Path) -> None:
+    cache = tmp_path / "cache"
+    result = train_trav(
+        dataset,
+        tmp_path / "run",
+        FROZEN_SMALL,
+        TrainConfig(epochs=3, batch_size=8, learning_rate=3e-3),
+        cache_root=cache,
+    )
+    n_images = len(set(load_trav_index(dataset).select(Split.TRAIN).columns["image_sha256"]))
+    n_val = len(set(load_trav_index(dataset).select(Split.VAL).columns["image_sha256"]))
+    assert len(list(cache.rglob("*.npy"))) == n_images + n_val
+    losses = [float(str(h["train_loss"])) for h in result.history]
+    assert losses[-1] < losses[0]
+
+
+def test_predictions_go_into_the_store_by_definition_2(db: Path, tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    train_trav_cmd(db, run, maps="n1", val_maps="s1", backbone="small", epochs=1, batch_size=16)
+    assert (run / "dataset" / "info.json").is_file()
+    predict_trav(db, run, map="n2,s1", name="trav-test")
+    with Store.open(db) as store:
+        info = store.get_map("n2")
+        edges = store.edge_predictions(info.id, "trav-test")
+        images = store.image_predictions(info.id, "trav-test")
+        built = store.load_built(info.id)
+        assert built is not None
+        seen = {
+            tuple(sorted((int(a), int(b))))
+            for a, b in zip(built.visibility.viewer, built.visibility.target, strict=True)
+        }
+        expected = {e for e, (a, b) in enumerate(built.topo.edges.tolist()) if (a, b) in seen}
+        assert set(edges) == expected and len(images) == len(built.visibility.viewer)
+        for e, p in edges.items():
+            a, b = built.topo.edges[e]
+            own = [q for v, _, t, q in images if {v, t} == {int(a), int(b)}]
+            assert p == pytest.approx(max(own))
+        resolved = store.load_map(info.id, model="trav-test", annotators=["nobody"])
+        for e, p in edges.items():
+            if built.topo.edge_kinds[e] != EdgeKind.DRIVEN.code:
+                want = Traversability.TRAVERSABLE if p >= 0.5 else Traversability.UNTRAVERSABLE
+                assert resolved.edge_states[e] == want.code
+        predict_trav(db, run, map="n2", name="trav-test")  # replaces, does not duplicate
+        assert len(store.image_predictions(info.id, "trav-test")) == len(images)
+
+
+def test_eval_writes_confusion_png_and_json(
+    db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run = tmp_path / "run"
+    train_trav_cmd(db, run, maps="n1", backbone="small", epochs=1, batch_size=16)
+    capsys.readouterr()
+    eval_trav(db, run, maps="n2,s1", json=True)
+    lines = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.strip()]
+    assert [d["map"] for d in lines] == ["n2", "s1"]
+    for d in lines:
+        assert set(d) >= {"accuracy", "f1", "fp_rate", "confusion", "image"}
+        assert sum(map(sum, d["confusion"])) == d["n"] > 0
+        assert (run / "eval" / f"{d['map']}.png").stat().st_size > 1000
+        assert json.loads((run / "eval" / f"{d['map']}.json").read_text()) == d
+
+
+def test_export_command_reports_balance(
+    db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    export_trav_dataset(db, tmp_path / "ds", maps="n1", test_maps="s1")
+    out = capsys.readouterr().out
+    assert "train:" in out and "test:" in out and "untraversable" in out
+    with pytest.raises(ConfigError, match=r"not empty"):
+        export_trav_dataset(db, tmp_path / "ds", maps="n1")
+
+
+def test_metrics_and_definition_2_by_hand() -> None:
+    labels = np.array([1, 1, 0, 0, 0, 1])
+    predicted = np.array([1, 0, 1, 0, 0, 1])
+    m = binary_metrics(labels, predicted)
+    assert m.confusion == ((2, 1), (1, 2))
+    assert m.accuracy == pytest.approx(4 / 6) and m.fp_rate == pytest.approx(1 / 3)
+    assert m.f1 == pytest.approx(2 * 2 / (2 * 2 + 1 + 1))
+    edges, edge_labels, probs = edge_level(
+        np.array([5, 5, 2, 2, 7]), np.array([1, 1, 0, 0, 1]), np.array([0.1, 0.8, 0.3, 0.2, 0.4])
+    )
+    assert edges.tolist() == [2, 5, 7] and edge_labels.tolist() == [0, 1, 1]
+    assert probs.tolist() == [0.3, 0.8, 0.4]
+
+
+def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
+    out = tmp_path / "ddp"
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("RANK", "WORLD_SIZE"))}
+    env["OMP_NUM_THREADS"] = "1"
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc-per-node=2",
+            "--standalone",
+            "-m",
+            "models.cli",
+            "train-trav-dataset",
+            "--dataset",
+            str(dataset),
+            "--out",
+            str(out),
+            "--backbone",
+            "small",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "8",
+        ],
+        check=False,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+        cwd=Path(__file__).parents[2],
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["world_size"] == 2
+    assert "2 process(es)" in done.stdout
