@@ -233,6 +233,8 @@ class _Run:
     last_node_xy: FloatArray | None = None
     connect_previous: bool = True
     goal: _Goal | None = None
+    frontier: int | None = None
+    """The frontier being driven to; kept across replans while it stays reachable."""
     replans: int = 0
     start_ns: int | None = None
     stale_since_ns: int | None = None
@@ -536,7 +538,9 @@ class Explorer:
         start = nearest_visited_node(topo, xy)
         if start is None:
             raise RuntimeError("replanning before the first node was stored")
-        decision = plan_next(topo, self.robot.frontiers, start, xy, yaw, self.config.explore)
+        decision = plan_next(
+            topo, self.robot.frontiers, start, xy, yaw, self.config.explore, state.frontier
+        )
         state.replans += 1
         if decision.is_done:
             if (
@@ -554,6 +558,7 @@ class Explorer:
             logger.info("no reachable frontier left (%d active in the zone)", len(decision.active))
             return False
         assert decision.waypoint is not None and decision.edge is not None
+        state.frontier = decision.frontier
         state.goal = _Goal(
             topo.positions[decision.waypoint].copy(), stamp_ns, decision.waypoint, decision.edge
         )

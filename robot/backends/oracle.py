@@ -87,6 +87,8 @@ class OracleEdgeScorer:
 
 
 _OFFSETS = ((0, 1), (1, 0), (1, 1), (1, -1))
+_TURN_CLEARANCE_M = 0.62
+"""Clearance needed to turn a Husky on the spot (half its diagonal plus a little)."""
 
 
 class OracleController:
@@ -101,7 +103,7 @@ class OracleController:
         map_origin: GeoOrigin,
         max_speed_mps: float = 1.0,
         max_turn_radps: float = 1.0,
-        comfort_m: float = 0.8,
+        comfort_m: float = 1.0,
         lookahead_m: float = 0.6,
     ) -> None:
         """Plan on ``truth``; goals arrive in the ENU frame anchored at ``map_origin``."""
@@ -170,7 +172,10 @@ class OracleController:
         heading = math.atan2(target[1] - xy[1], target[0] - xy[0])
         error = (heading - yaw + math.pi) % (2 * math.pi) - math.pi
         if abs(error) > 0.8:
-            return 0.0, math.copysign(self.max_turn_radps * 0.8, error)
+            rc = self.truth.cell_of(xy[None, :])[0]
+            # Turning on the spot sweeps the chassis corners (0.6 m out): creep where tight.
+            creep = 0.0 if self.truth.clearance_m[rc[0], rc[1]] >= _TURN_CLEARANCE_M else 0.15
+            return creep, math.copysign(self.max_turn_radps * 0.8, error)
         to_goal = float(np.linalg.norm(goal - xy))
         v = self.max_speed_mps * max(0.2, 1.0 - abs(error) / 1.0) * min(1.0, 0.3 + to_goal)
         omega = float(np.clip(2.0 * error, -self.max_turn_radps, self.max_turn_radps))

@@ -171,16 +171,26 @@ def plan_next(
     xy_m: FloatArray,
     yaw_rad: float,
     config: ExploreConfig,
+    current_frontier: int | None = None,
 ) -> Decision:
     """Select the frontier and plan to it from node ``start`` with the robot at (xy, yaw).
 
     The path never leaves the zone: nodes outside it are dropped from the planning graph.
+
+    ``current_frontier`` is the frontier the robot is already heading for. It is kept while it
+    is still an active, reachable candidate, and only the path to it is replanned. Without this
+    commitment the turn-then-drive ranking oscillates: when the path to the chosen frontier
+    starts away from it, the robot faces another frontier at the first waypoint, picks it, and
+    turns back at the next one.
     """
     allowed = zone_nodes(topo, frontiers)
     allowed[start] = True
     adjacency = map_adjacency(topo, allowed)
     active, candidates = reachable_frontiers(topo, adjacency, start, frontiers)
-    frontier = select_frontier(topo, candidates, xy_m, yaw_rad, config)
+    if current_frontier is not None and np.any(candidates == current_frontier):
+        frontier: int | None = current_frontier
+    else:
+        frontier = select_frontier(topo, candidates, xy_m, yaw_rad, config)
     if frontier is None:
         logger.debug(
             "no reachable frontier: %d active, none connected to node %d", len(active), start

@@ -159,3 +159,23 @@ def test_paths_never_leave_the_zone() -> None:
 def test_config_rejects_non_positive_values() -> None:
     with pytest.raises(ConfigError, match=r"goal_timeout_s=0"):
         ExploreConfig(goal_timeout_s=0)
+
+
+def test_the_current_frontier_is_kept_while_it_is_reachable() -> None:
+    topo = _map([(float(x), 0.0) for x in range(5)])
+    config = ExploreConfig()
+    # At node 2 facing west the west frontier is the cheapest...
+    fresh = plan_next(topo, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config)
+    assert fresh.frontier is not None and topo.positions[fresh.frontier, 0] < 2.0
+    # ...but a robot already heading for an east frontier keeps it and only replans the path.
+    east = int(max(fresh.candidates, key=lambda n: float(topo.positions[n, 0])))
+    assert topo.positions[east, 0] > 2.0
+    kept = plan_next(topo, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config, east)
+    assert kept.frontier == east and kept.path is not None and kept.path.nodes[-1] == east
+    # Once it is no longer reachable, a new one is selected.
+    states = topo.edge_states.copy()
+    for edge in np.flatnonzero((topo.edges == east).any(axis=1)):
+        states = mark_untraversable(states, int(edge))
+    blocked = topo.with_edge_states(states)
+    moved_on = plan_next(blocked, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config, east)
+    assert moved_on.frontier is not None and moved_on.frontier != east
