@@ -26,12 +26,12 @@ from labeltool.session import (
     DEFAULT_LEASE_S,
     ClientSession,
     Labeler,
-    LeaseBook,
     MapContext,
     SessionBook,
+    StoreLeases,
     read_predictions,
 )
-from topomap.errors import ConfigError, StoreError
+from topomap.errors import ConfigError, StoreError, TopomapError
 from topomap.queue import QueueKind, labelable_mask, probability_array
 from topomap.store.records import MapInfo
 from topomap.store.store import ORACLE_ANNOTATOR, Store
@@ -102,7 +102,7 @@ class LabelApp:
         self.store = store
         self.config = config
         self.gate = TokenGate(config.token)
-        self.labeler = Labeler(store, LeaseBook(), config.lease_s)
+        self.labeler = Labeler(store, StoreLeases(store), config.lease_s)
         self.sessions = SessionBook()
         self._contexts: dict[int, MapContext] = {}
         self._ui: dict[int, _ClientUi] = {}
@@ -225,6 +225,16 @@ class LabelApp:
             ui = self._ui.get(client.client_id)
         if session is None or ui is None or not session.is_authorized:
             return
+        try:
+            message = self._apply(session, ui, name)
+        except TopomapError as err:  # e.g. the store went away; the user sees why
+            logger.warning("client %d: %s failed: %s", client.client_id, name, err)
+            message = f"Not saved: {err}"
+        self._show(client, session, ui, message)
+        if ui.labels_since_redraw and session.context.topo.num_edges <= MAP_REDRAW_MAX_EDGES:
+            self._redraw_map(session, ui)
+
+    def _apply(self, session: ClientSession, ui: _ClientUi, name: str) -> str:
         if name in LABEL_BUTTONS:
             state = LABEL_BUTTONS[name]
             assert state is not None  # every label button has a state
@@ -243,9 +253,7 @@ class LabelApp:
             ui.labels_since_redraw += 1
         else:
             raise ValueError(f"unknown action {name!r}")
-        self._show(client, session, ui, message)
-        if ui.labels_since_redraw and session.context.topo.num_edges <= MAP_REDRAW_MAX_EDGES:
-            self._redraw_map(session, ui)
+        return message
 
     def _show(
         self, client: viser.ClientHandle, session: ClientSession, ui: _ClientUi, message: str
@@ -323,8 +331,17 @@ class LabelApp:
         @controls.model.on_update
         def _(_event: viser.GuiEvent[viser.GuiTextHandle]) -> None:
             session = self.sessions.get(client.client_id)
-            if session is not None:
-                session.model = controls.model.value.strip() or None
+            if session is None:
+                return
+            model = controls.model.value.strip() or None
+            if model is not None:
+                try:
+                    read_predictions(self.store, session.context.info.id, model)
+                except StoreError as err:
+                    ui.edge.message.content = str(err)
+                    return
+            session.model = model
+            ui.edge.message.content = f"Model: {model or 'none'}."
 
         @controls.site.on_update
         def _(_event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:

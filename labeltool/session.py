@@ -7,6 +7,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 import numpy.typing as npt
@@ -22,12 +23,51 @@ DEFAULT_LEASE_S = 300.0
 """How long an edge stays reserved for the annotator it was offered to."""
 
 
-class LeaseBook:
-    """Edge leases among the clients of this server: one annotator per edge until it expires.
+LEASE_BATCH = 64
+"""Candidates offered to one lease attempt (keeps the store's IN clause small)."""
 
-    Thread-safe (viser callbacks run on a thread pool). Leases are kept in this process, so two
-    labeling servers on one database do not see each other's leases; they still never lose or
-    mix labels, which the store keeps per annotator.
+
+class Leases(Protocol):
+    """Who may label which edge right now: one holder per edge until its lease expires."""
+
+    def acquire(
+        self, map_id: int, candidates: Sequence[int], holder: str, duration_s: float
+    ) -> int | None:
+        """Lease the first candidate no one else holds (renewing one's own); None if none."""
+        ...
+
+    def release(self, map_id: int, edge: int, holder: str) -> None:
+        """Give back ``holder``'s lease of an edge (no-op if someone else holds it)."""
+        ...
+
+
+class StoreLeases:
+    """Leases kept in the store, so several labeling servers on one database share them."""
+
+    def __init__(self, store: Store) -> None:
+        self.store = store
+
+    def acquire(
+        self, map_id: int, candidates: Sequence[int], holder: str, duration_s: float
+    ) -> int | None:
+        """Lease the first free candidate, asking the store in batches of LEASE_BATCH."""
+        for start in range(0, len(candidates), LEASE_BATCH):
+            batch = candidates[start : start + LEASE_BATCH]
+            edge = self.store.acquire_lease(map_id, batch, holder, duration_s)
+            if edge is not None:
+                return edge
+        return None
+
+    def release(self, map_id: int, edge: int, holder: str) -> None:
+        """Give back ``holder``'s lease of an edge."""
+        self.store.release_lease(map_id, edge, holder)
+
+
+class LeaseBook:
+    """Edge leases held in this process (one server; tests and stores without leases).
+
+    Thread-safe (viser callbacks run on a thread pool). Two labeling servers on one database do
+    not see each other's leases here; use :class:`StoreLeases` for that.
     """
 
     def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
@@ -124,13 +164,12 @@ class ClientSession:
 
 
 def read_predictions(store: Store, map_id: int, model: str) -> dict[int, float]:
-    """Edge index -> probability traversable of ``model`` on the map (empty if none stored)."""
-    reader = getattr(store, "edge_predictions", None)
-    if reader is None:  # Store.edge_predictions has not landed in this store version
-        logger.warning("store %s cannot read edge predictions yet", store.url)
-        return {}
-    found: dict[int, float] = reader(map_id, model)
-    return found
+    """Edge index -> probability traversable of ``model`` on the map.
+
+    Raises:
+        StoreError: no such model; the message lists the models present.
+    """
+    return store.edge_predictions(map_id, model)
 
 
 class Labeler:
@@ -140,7 +179,7 @@ class Labeler:
     callback threads; each client's state is guarded by its session's lock.
     """
 
-    def __init__(self, store: Store, leases: LeaseBook, lease_s: float = DEFAULT_LEASE_S) -> None:
+    def __init__(self, store: Store, leases: Leases, lease_s: float = DEFAULT_LEASE_S) -> None:
         self.store = store
         self.leases = leases
         self.lease_s = lease_s
@@ -149,14 +188,18 @@ class Labeler:
         """(K,) edge indices of the session's queue, best first (the queue's own order)."""
         topo = session.context.topo
         map_id = session.context.info.id
-        labels = self.store.labels(map_id)
-        triples = [
-            (s.edge_index, s.annotator, s.state) for s in labels if s.annotator != ORACLE_ANNOTATOR
-        ]
         n = topo.num_edges
         labelled = np.zeros(n, bool)
-        labelled[[e for e, _, _ in triples]] = True
-        votes = vote_counts(triples, n)
+        votes = None
+        if session.queue is QueueKind.DISAGREEMENT:
+            triples = [
+                (s.edge_index, s.annotator, s.state)
+                for s in self.store.labels(map_id)
+                if s.annotator != ORACLE_ANNOTATOR
+            ]
+            votes = vote_counts(triples, n)
+        else:
+            labelled[list(self.store.labelled_edges(map_id))] = True
         probabilities = (
             probability_array(read_predictions(self.store, map_id, session.model), n)
             if session.model
@@ -300,11 +343,14 @@ class SessionBook:
 
 __all__ = [
     "DEFAULT_LEASE_S",
+    "LEASE_BATCH",
     "ClientSession",
     "Labeler",
     "LeaseBook",
+    "Leases",
     "MapContext",
     "SessionBook",
     "Status",
+    "StoreLeases",
     "read_predictions",
 ]
