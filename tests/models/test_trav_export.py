@@ -1,0 +1,54 @@
+"""ONNX and TorchScript exports of Trav_θ give the outputs of torch."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from models.backbones.tiny import SmallEncoder
+from models.checkpoint import save_trav_checkpoint
+from models.cli import export_trav
+from models.export import ExportFormat, TravProbability, run_exported
+from models.trav.config import BackboneKind, GoalEncoding, TravConfig
+from models.trav.network import TravModel
+
+
+def checkpoint(folder: Path, encoding: GoalEncoding) -> TravModel:
+    config = TravConfig(
+        backbone=BackboneKind.SMALL,
+        embed_dim=64,
+        hidden_dim=32,
+        goal_encoding=encoding,
+        freeze_backbone=False,
+    )
+    model = TravModel(config, SmallEncoder(64, seed=2)).eval()
+    save_trav_checkpoint(folder, model, backbone_weights=None, meta={}, stats={})
+    return model
+
+
+@pytest.mark.parametrize(
+    ("fmt", "encoding"),
+    [
+        ("onnx", GoalEncoding.PATCH_DEPTH),
+        ("onnx", GoalEncoding.CAMERA_XYZ),
+        ("torchscript", GoalEncoding.PATCH_DEPTH),
+    ],
+)
+def test_exported_model_equals_torch(tmp_path: Path, fmt: str, encoding: GoalEncoding) -> None:
+    model = checkpoint(tmp_path / "ck", encoding)
+    export_trav(tmp_path / "ck", format=fmt)  # type: ignore[arg-type]
+    path = tmp_path / "ck" / ("trav.onnx" if fmt == "onnx" else "trav.pt")
+    g = torch.Generator().manual_seed(7)
+    images = torch.rand((5, 3, 224, 224), generator=g)
+    goal = torch.rand((5, encoding.width), generator=g) * 3
+    with torch.no_grad():
+        expected = TravProbability(model)(images, goal).numpy()
+    got = run_exported(path, ExportFormat(fmt), images, goal)
+    assert got.shape == (5,)
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    sidecar = json.loads((path.parent / f"{path.name}.json").read_text())
+    assert sidecar["trav"]["goal_encoding"] == encoding.value
