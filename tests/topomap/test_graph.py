@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from scipy.spatial.transform import Rotation
 
 from topomap.config import FrontierConfig, MapConfig
 from topomap.errors import ConfigError, TopomapError
@@ -273,7 +274,11 @@ def random_walk(n: int, seed: int, step_m: float = 1.0) -> tuple[np.ndarray, np.
 
 
 def test_visibility_matches_project_for_every_edge() -> None:
-    positions, orientations = random_walk(120, seed=1)
+    positions, yaw_only = random_walk(120, seed=1)
+    # Tilt the robot too (roll and pitch up to 0.3 rad) so every quaternion term matters.
+    rng = np.random.default_rng(4)
+    tilt = Rotation.from_euler("xy", rng.uniform(-0.3, 0.3, size=(120, 2)))
+    orientations = (Rotation.from_quat(yaw_only) * tilt).as_quat()
     cameras = husky_cameras()
     built = build_map(
         positions, orientations, np.arange(120, dtype=np.int64), CONFIG, cameras,
