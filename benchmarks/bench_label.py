@@ -65,17 +65,21 @@ def _latency(db: Path, map_id: int, *, is_prefetching: bool) -> list[float]:
 
 
 def _decode_baseline(db: Path, map_id: int) -> float:
+    """Speed-up of :func:`decode_image` over a full-size decode and resize (best of 3)."""
     with Store.open(db, create=False) as store:
-        records = store.node_images(map_id, 0)
-    t0 = time.perf_counter()
-    for r in records:
-        bgr = cv2.imdecode(np.frombuffer(r.data, np.uint8), cv2.IMREAD_COLOR)
-        cv2.resize(bgr, (320, 240), interpolation=cv2.INTER_AREA)
-    full = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for r in records:
-        decode_image(r.data, 320)
-    return full / max(time.perf_counter() - t0, 1e-9)
+        records = [r for node in range(6) for r in store.node_images(map_id, node)]
+    full, reduced = [], []
+    for _ in range(3):
+        t0 = time.perf_counter()
+        for r in records:
+            bgr = cv2.imdecode(np.frombuffer(r.data, np.uint8), cv2.IMREAD_COLOR)
+            cv2.resize(bgr, (320, 240), interpolation=cv2.INTER_AREA)
+        full.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        for r in records:
+            decode_image(r.data, 320)
+        reduced.append(time.perf_counter() - t0)
+    return min(full) / min(reduced)
 
 
 def _big_map(num_edges: int, rng: np.random.Generator) -> TopoMap:

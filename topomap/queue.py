@@ -28,7 +28,8 @@ class QueueKind(Enum):
     """Edges to frontier nodes first (paper Sec. V-C step 2: more untraversable examples),
     then every other unlabelled labelable edge."""
     UNCERTAIN = "uncertain"
-    """Unlabelled edges with a model prediction, probability nearest 0.5 first."""
+    """Unlabelled edges with a model prediction, probability nearest 0.5 first (ties in any
+    fixed order)."""
     DISAGREEMENT = "disagreement"
     """Labelled edges where annotators differ, then where the human majority differs from the
     model, most confident model first (review)."""
@@ -150,7 +151,7 @@ def rank_edges(
             return np.zeros(0, np.int64)
         candidates = np.flatnonzero(open_mask & ~np.isnan(probabilities))
         margin = np.abs(probabilities[candidates] - 0.5)
-        return candidates[np.argsort(margin, kind="stable")].astype(np.int64)
+        return candidates[np.argsort(margin)].astype(np.int64)
     return _disagreements(probabilities, votes)
 
 
@@ -170,7 +171,7 @@ def _disagreements(
     predicted = ~np.isnan(p)
     differs = predicted & ((p >= 0.5) != (yes[voted] > no[voted]))
     model_only = voted[differs]
-    second = model_only[np.argsort(-np.abs(p[differs] - 0.5), kind="stable")]
+    second = model_only[np.argsort(-np.abs(p[differs] - 0.5))]
     return np.concatenate([first, second]).astype(np.int64)
 
 
