@@ -47,6 +47,16 @@ class Coverage:
     """Reachable cells holding a visited node."""
     reachable: IndexArray
     """(c, 2) the reachable cells."""
+    centre_reachable_cells: int = 0
+    """Reachable cells whose centre (where the frontier node sits) is reachable too."""
+    centre_visited_cells: int = 0
+
+    @property
+    def centre_coverage(self) -> float:
+        """Visited over centre-reachable cells: the cells the frontier method can target."""
+        if not self.centre_reachable_cells:
+            return 1.0
+        return self.centre_visited_cells / self.centre_reachable_cells
 
     @property
     def coverage(self) -> float:
@@ -87,8 +97,16 @@ def truth_coverage(
     cells = np.unique(cells[grid_site.contains(cells)], axis=0)
     occupied = grid_site.cells_of(positions_site[visited, :2])
     keys = {(int(i), int(j)) for i, j in occupied}
-    hit = sum((int(i), int(j)) in keys for i, j in cells)
-    return Coverage(len(cells), int(hit), cells.astype(np.int64))
+    is_hit = np.array([(int(i), int(j)) in keys for i, j in cells], dtype=bool)
+    centres = truth.cell_of(grid_site.centres_of(cells))
+    is_centre_ok = components[centres[:, 0], centres[:, 1]] == start_label
+    return Coverage(
+        reachable_cells=len(cells),
+        visited_cells=int(is_hit.sum()),
+        reachable=cells.astype(np.int64),
+        centre_reachable_cells=int(is_centre_ok.sum()),
+        centre_visited_cells=int((is_hit & is_centre_ok).sum()),
+    )
 
 
 def classify_interventions(
@@ -116,6 +134,9 @@ class RunReport:
     coverage: float
     reachable_cells: int
     visited_cells: int
+    centre_coverage: float
+    """Coverage of the cells whose centre is reachable (frontier nodes sit at centres)."""
+    centre_reachable_cells: int
     area_m2: float
     distance_m: float
     duration_s: float
@@ -137,6 +158,8 @@ class RunReport:
             "coverage": round(self.coverage, 4),
             "reachable_cells": self.reachable_cells,
             "visited_cells": self.visited_cells,
+            "centre_coverage": round(self.centre_coverage, 4),
+            "centre_reachable_cells": self.centre_reachable_cells,
             "area_m2": self.area_m2,
             "distance_m": round(self.distance_m, 2),
             "duration_s": round(self.duration_s, 1),
@@ -156,7 +179,9 @@ class RunReport:
             [
                 f"map {self.map} ({self.selection} selection): {self.end}",
                 f"  coverage {100 * self.coverage:.1f} % ({self.visited_cells} of "
-                f"{self.reachable_cells} reachable {self.area_m2:g} m² cells)",
+                f"{self.reachable_cells} reachable {self.area_m2:g} m² cells; "
+                f"{100 * self.centre_coverage:.1f} % of the {self.centre_reachable_cells} "
+                "whose centre is reachable)",
                 f"  distance {self.distance_m:.1f} m, time {self.duration_s:.0f} s, turning "
                 f"{math.degrees(self.turned_rad):.0f} deg, {self.nodes} nodes, "
                 f"{self.replans} replans",
@@ -183,6 +208,8 @@ def make_report(
         coverage=coverage.coverage,
         reachable_cells=coverage.reachable_cells,
         visited_cells=coverage.visited_cells,
+        centre_coverage=coverage.centre_coverage,
+        centre_reachable_cells=coverage.centre_reachable_cells,
         area_m2=frontiers.cell_size_m**2,
         distance_m=result.distance_m if distance_m is None else distance_m,
         duration_s=result.duration_s,
