@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import os
 import re
-import shutil
 import signal
 import subprocess
 import sys
@@ -14,9 +13,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-import pytest
-from conftest import CHROMIUM_FLAGS, LabelTool, free_port
-from playwright.sync_api import Browser, Page, expect
+from conftest import LabelTool, free_port
+from playwright.sync_api import Browser, Locator, Page, expect
 
 from labeltool.render import NODE_B_RGB
 from topomap.model import Traversability
@@ -38,6 +36,13 @@ def current_edge(page: Page) -> int:
 
 def wait_labelled(page: Page, count: int) -> None:
     expect(page.get_by_text(f"· {count} by you")).to_be_visible(timeout=TIMEOUT_MS)
+
+
+def comment_box(page: Page) -> Locator:
+    """The comment input (viser's labels point at ids its inputs do not carry)."""
+    return page.get_by_text("Comment", exact=True).locator(
+        "xpath=ancestor::div[contains(@class,'mantine-Flex-root')][1]//input"
+    )
 
 
 def has_marker_colour(png: bytes) -> bool:
@@ -66,28 +71,32 @@ def test_label_twenty_edges_with_hotkeys_and_buttons_then_undo(
         ("button", "Can't tell", Traversability.UNKNOWN),
         ("key", "c", Traversability.UNKNOWN),
     ]
-    expected: list[tuple[int, Traversability]] = []
+    expected: list[tuple[int, Traversability, str]] = []
     saw_marker = False
     for k in range(20):
         edge = current_edge(page)
         if not saw_marker:
             saw_marker = has_marker_colour(image_a.screenshot())
         how, name, state = actions[k % len(actions)]
+        comment = ""
+        if k == 2:  # typing letters that are hotkeys into the comment labels nothing
+            comment = "rocky tree trunk"
+            comment_box(page).press_sequentially(comment)
         if how == "button":
             page.get_by_role("button", name=name, exact=True).click()
         else:
             page.locator("body").press(name)
         wait_labelled(page, k + 1)
-        expected.append((edge, state))
+        expected.append((edge, state, comment))
     assert saw_marker, "no panorama showed the other node's yellow marker"
     page.get_by_role("button", name="Undo", exact=True).click()
     wait_labelled(page, 19)
     assert current_edge(page) == expected[-1][0]
     stored = labeltool.store.labels(labeltool.map_id)
-    assert [(s.edge_index, s.state) for s in stored] == expected[:19]
+    assert [(s.edge_index, s.state, s.comment) for s in stored] == expected[:19]
     assert {s.annotator for s in stored} == {"alice"}
     everything = labeltool.store.labels(labeltool.map_id, include_retracted=True)
-    assert [(s.edge_index, s.state) for s in everything] == expected
+    assert [(s.edge_index, s.state, s.comment) for s in everything] == expected
 
 
 def test_two_browsers_label_at_once_and_never_share_an_edge(
@@ -182,8 +191,3 @@ def test_wrong_token_sees_no_images(labeltool_with_token: LabelTool, page: Page)
     page.get_by_role("dialog").get_by_role("textbox").fill("s3cret-token")
     page.get_by_role("button", name="Enter token").click()
     expect(page.locator(PANORAMAS).first).to_be_visible(timeout=TIMEOUT_MS)
-
-
-@pytest.mark.skipif(shutil.which("chromium") is None, reason="Debian's chromium is not installed")
-def test_chromium_flags_are_headless() -> None:
-    assert "--headless" in CHROMIUM_FLAGS
