@@ -187,7 +187,9 @@ def ingest_recording(
         streams = scan_recording(
             recording, topics, cameras, prefetch if cameras else None, progress
         )
+        marks = {"scan": time.perf_counter()}
         sha256 = hashed.result()
+        marks["hash_wait"] = time.perf_counter()
         found = store.find_recording(sha256)
         if found is not None:
             logger.info("%s is already in the store (recording %d); skipped", path, found.id)
@@ -202,12 +204,20 @@ def ingest_recording(
         models, camera_notes = camera_models(path, robot, streams, map_name, map_cameras)
         existing = store.load_built(map_info.id) if map_info is not None else None
         built, first_new, node_indices, old_edges = _extend_map(existing, plan, robot, models)
+        marks["plan_and_build"] = time.perf_counter()
         images, reread = _fetch_images(recording, streams, plan, node_indices, prefetch, progress)
+        marks["images"] = time.perf_counter()
         summary = _summary(
             recording, topics, streams, plan, built, first_new, old_edges, images, camera_notes
         )
         summary["images_read_twice"] = reread
         summary["seconds"] = round(time.perf_counter() - started, 3)
+        previous = started
+        timings: dict[str, float] = {}
+        for phase, mark in marks.items():
+            timings[phase] = round(mark - previous, 3)
+            previous = mark
+        summary["timings_s"] = timings
         write = RecordingWrite(
             sha256=sha256,
             path=str(path),
@@ -221,7 +231,9 @@ def ingest_recording(
         )
     if map_info is None:
         map_info = store.get_or_create_map(site, map_name, origin, robot)
+    before_store = time.perf_counter()
     info = store.add_recording(map_info.id, write)
+    timings["store"] = round(time.perf_counter() - before_store, 3)
     logger.info(
         "ingested %s: %d nodes, %d images, %d samples into map %r in %.1f s",
         path, len(node_indices), len(images), len(plan.samples), map_name,
