@@ -88,18 +88,27 @@ def incremental(
     return builder.snapshot().topo.num_edges  # the snapshot projects the new pairs
 
 
-def timed(function: Callable[..., object], *args: object, **kwargs: object) -> float:
-    """Seconds one call of ``function(*args, **kwargs)`` takes."""
-    start = time.perf_counter()
+CLOCKS: dict[str, Callable[[], float]] = {"wall": time.perf_counter, "cpu": time.process_time}
+
+
+def timed(
+    clock: Callable[[], float], function: Callable[..., object], *args: object, **kwargs: object
+) -> float:
+    """Seconds one call of ``function(*args, **kwargs)`` takes on ``clock``."""
+    start = clock()
     function(*args, **kwargs)
-    return time.perf_counter() - start
+    return clock() - start
 
 
 def best_of(
-    repeats: int, function: Callable[..., object], *args: object, **kwargs: object
+    clock: Callable[[], float],
+    repeats: int,
+    function: Callable[..., object],
+    *args: object,
+    **kwargs: object,
 ) -> float:
     """The fastest of ``repeats`` calls, in seconds."""
-    return min(timed(function, *args, **kwargs) for _ in range(repeats))
+    return min(timed(clock, function, *args, **kwargs) for _ in range(repeats))
 
 
 class Gate:
@@ -135,7 +144,12 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--robot", type=Path, default=ROOT / "data" / "robots" / "husky-oakd.yaml")
     parser.add_argument("--frontier-nodes", type=int, default=10**4)
+    parser.add_argument(
+        "--clock", choices=sorted(CLOCKS), default="wall",
+        help="wall time, or this process's CPU time (steadier on a shared machine)",
+    )  # fmt: skip
     args = parser.parse_args()
+    clock = CLOCKS[args.clock]
 
     config = MapConfig()
     cameras = [spec.model().scaled(640, 480) for spec in load_robot_config(args.robot).cameras]
@@ -145,7 +159,8 @@ def main() -> None:
         "brute": Gate(args.limit_s, 2.0),
     }
     print(f"map building, d = {config.node_spacing_m} m, r = {config.neighbour_radius_m} m, "
-          f"{len(cameras)} cameras {cameras[0].width}x{cameras[0].height}")  # fmt: skip
+          f"{len(cameras)} cameras {cameras[0].width}x{cameras[0].height}, "
+          f"{args.clock} seconds")  # fmt: skip
     header = (
         f"{'nodes':>9} {'edges':>9} {'vis rows':>9} | {'batch':>9} {'edges':>9} {'visib.':>9} | "
         f"{'increm.':>9} {'ratio':>9} | {'rebuild':>9} {'ratio':>9} | {'brute':>9} {'ratio':>9}"
@@ -157,8 +172,8 @@ def main() -> None:
     for n in args.sizes:
         positions, orientations, stamps = random_walk(n, args.seed)
         xy = positions[:, :2]
-        batch_s = timed(build_map, positions, orientations, stamps, config, cameras)
-        edges_s = timed(build_map, positions, orientations, stamps, config, [])
+        batch_s = timed(clock, build_map, positions, orientations, stamps, config, cameras)
+        edges_s = timed(clock, build_map, positions, orientations, stamps, config, [])
         built = build_map(positions, orientations, stamps, config, cameras)
         edge_count, vis_rows = built.topo.num_edges, len(built.visibility)
         del built
@@ -173,9 +188,9 @@ def main() -> None:
             if not gate.allows(n):
                 results[name] = None
                 continue
-            start = time.perf_counter()
+            start = clock()
             count = function(*function_args)
-            results[name] = seconds = time.perf_counter() - start
+            results[name] = seconds = clock() - start
             gate.record(n, seconds)
             # Same number of edges: the 1 m DRIVEN edges all lie within r, so all are pairs.
             if count != edge_count:
@@ -199,16 +214,15 @@ def main() -> None:
         full = build_map(
             positions, orientations, stamps, config, [], frontiers=frontiers, extent=extent
         )
-        cells_s = best_of(5, find_frontiers, positions, grid)
-        active_s = best_of(5, active_frontier_nodes, full.topo, frontiers, extent)
-        with_s = best_of(
-            5, build_map, positions, orientations, stamps, config, [],
+        cells_s = best_of(clock, 5, find_frontiers, positions, grid)
+        active_s = best_of(clock, 5, active_frontier_nodes, full.topo, frontiers, extent)
+        with_s = best_of(clock, 5, build_map, positions, orientations, stamps, config, [],
             frontiers=frontiers, extent=extent,
         )  # fmt: skip
-        without_s = best_of(5, build_map, positions, orientations, stamps, config, [])
+        without_s = best_of(clock, 5, build_map, positions, orientations, stamps, config, [])
         builder = MapBuilder.from_built(plain, config, [], frontiers, extent)
-        update_s = timed(builder.update_frontiers)
-        again_s = timed(builder.update_frontiers)
+        update_s = timed(clock, builder.update_frontiers)
+        again_s = timed(clock, builder.update_frontiers)
         print(
             f"  {extent.value:>8}: {full.topo.num_nodes - n:>5} frontier nodes | cells from "
             f"scratch {cells_s * 1e3:6.2f} ms | active_frontier_nodes {active_s * 1e3:6.2f} ms | "

@@ -722,7 +722,8 @@ class MapBuilder:
         cells = self._occupancy.frontier_cells()
         radius = self.config.neighbour_radius_m
         first_node, first_edge = self.num_nodes, self.num_edges
-        new_cells = [c for c in map(tuple, cells.tolist()) if c not in self._frontier_of_cell]
+        cell_keys = [(i, j) for i, j in cells.tolist()]
+        new_cells = [c for c in cell_keys if c not in self._frontier_of_cell]
         centres = grid.centres_of(np.array(new_cells, dtype=np.int64).reshape(-1, 2))
         visited_ids = self._visited_ids.view()
         if len(new_cells) >= _BULK_FRONTIERS:
@@ -754,9 +755,7 @@ class MapBuilder:
         self._frontier_tree.insert_many(centres)
         self._frontier_ids.extend(nodes)
         self._frontier_of_cell.update(zip(new_cells, nodes.tolist(), strict=True))
-        active = np.sort(
-            np.array([self._frontier_of_cell[(int(i), int(j))] for i, j in cells], dtype=np.int64)
-        )
+        active = np.sort(np.array([self._frontier_of_cell[c] for c in cell_keys], dtype=np.int64))
         return FrontierUpdate(
             nodes=np.arange(first_node, self.num_nodes, dtype=np.int64),
             edges=np.arange(first_edge, self.num_edges, dtype=np.int64),
