@@ -93,6 +93,8 @@ class GoalController(Protocol):
     """What the explorer needs from π_θ: an action toward a goal, one control tick at a time."""
 
     name: str
+    needs_images: bool
+    """Whether :meth:`select_action` needs the camera images of every tick."""
 
     def reset(self) -> None:
         """Start afresh: called on every new waypoint."""
@@ -362,7 +364,7 @@ class Explorer:
         period_s = 1.0 / self.robot.control_hz
         while True:
             tick_start = time.monotonic()
-            obs = self.backend.observe()
+            obs = self.backend.observe(with_images=self.controller.needs_images)
             if state.start_ns is None:
                 state.start_ns = obs.stamp_ns
             elapsed_s = (obs.stamp_ns - state.start_ns) * 1e-9

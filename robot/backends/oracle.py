@@ -95,6 +95,7 @@ class OracleController:
     """A :class:`~robot.explorer.GoalController` that follows safe paths on the truth grid."""
 
     name = "oracle-bc"
+    needs_images = False
 
     def __init__(
         self,

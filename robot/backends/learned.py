@@ -1,0 +1,142 @@
+"""Adapters from the trained models to what the explorer needs: Trav_θ and π_θ.
+
+:class:`TravEdgeScorer` turns a :class:`models.trav.predict.TravPredictor` into an
+:class:`~robot.explorer.EdgeScorer`: for every visibility row of the new edges it puts the
+target node into the viewing camera's optical frame, encodes each image once and scores every
+(image, goal) pair; the edge takes the maximum (Definition 2). :class:`BCGoalController` turns a
+:class:`models.policy.controller.BCController` into a :class:`~robot.explorer.GoalController`.
+torch and the models are imported here, so only the explorer's model path pulls them in.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping, Sequence
+
+import cv2
+import numpy as np
+import numpy.typing as npt
+import torch
+
+from models.policy.controller import BCController, Frame
+from models.trav.predict import TravPredictor, encode_goals_array
+from robot.backends.base import ImageArray, Observation
+from robot.explorer import EdgeScores
+from topomap.geometry.camera import CameraModel
+from topomap.geometry.frames import invert_transform, transform_from_pose
+from topomap.graph import BuiltMap
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+
+TRAV_IMAGE_PX = 224
+"""Side of the square images Trav_θ takes."""
+
+
+class TravEdgeScorer:
+    """Trav_θ as the explorer's :class:`~robot.explorer.EdgeScorer`."""
+
+    def __init__(self, predictor: TravPredictor, cameras: Sequence[CameraModel], name: str) -> None:
+        """Score with ``predictor``.
+
+        Args:
+            predictor: the trained Trav_θ.
+            cameras: the map's cameras, in camera-index order.
+            name: the model's name in the store.
+        """
+        self.predictor = predictor
+        self.cameras = tuple(cameras)
+        self.name = name
+
+    def score_edges(
+        self,
+        built: BuiltMap,
+        edges: IndexArray,
+        images_of: Callable[[int], Mapping[str, ImageArray]],
+    ) -> EdgeScores:
+        """Probabilities for ``edges`` (k,) from every image of either end seeing the other."""
+        topo, vis = built.topo, built.visibility
+        pairs = topo.edges[np.asarray(edges, dtype=np.int64)]
+        edge_of = {(int(a), int(b)): int(e) for e, (a, b) in zip(edges, pairs, strict=True)}
+        lo = np.minimum(vis.viewer, vis.target)
+        hi = np.maximum(vis.viewer, vis.target)
+        rows = [k for k in range(len(vis)) if (int(lo[k]), int(hi[k])) in edge_of]
+        if not rows:
+            return EdgeScores({}, ())
+        keys = [f"{int(vis.viewer[k])}:{int(vis.camera[k])}" for k in rows]
+        unique = list(dict.fromkeys(keys))
+        decoded: dict[int, Mapping[str, ImageArray]] = {}
+
+        def load(key: str) -> npt.NDArray[np.uint8]:
+            viewer, camera = (int(part) for part in key.split(":"))
+            if viewer not in decoded:
+                decoded[viewer] = images_of(viewer)
+            image = decoded[viewer][self.cameras[camera].name]
+            if image.shape[:2] != (TRAV_IMAGE_PX, TRAV_IMAGE_PX):
+                size = (TRAV_IMAGE_PX, TRAV_IMAGE_PX)
+                return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
+            return np.ascontiguousarray(image, dtype=np.uint8)
+
+        reduced = self.predictor.reduced_features(unique, load)
+        position = {key: i for i, key in enumerate(unique)}
+        goal_camera = np.empty((len(rows), 3))
+        image_wh = np.empty((len(rows), 2))
+        for i, k in enumerate(rows):
+            viewer, target = int(vis.viewer[k]), int(vis.target[k])
+            camera = self.cameras[int(vis.camera[k])]
+            T_world_camera = (
+                transform_from_pose(topo.positions[viewer], topo.orientations[viewer])
+                @ camera.T_base_camera
+            )
+            T_camera_world = invert_transform(T_world_camera)
+            goal_camera[i] = T_camera_world[:3, :3] @ topo.positions[target] + T_camera_world[:3, 3]
+            image_wh[i] = (camera.width, camera.height)
+        goal = encode_goals_array(
+            goal_camera, np.asarray(vis.pixel[rows], dtype=np.float64), image_wh, self.predictor
+        )
+        index = torch.tensor([position[key] for key in keys], dtype=torch.int64)
+        probabilities = self.predictor.score_pairs(reduced, index, goal).numpy().astype(np.float64)
+        edge_p: dict[int, float] = {}
+        image_p: list[tuple[int, str, int, float]] = []
+        for k, p in zip(rows, probabilities.tolist(), strict=True):
+            viewer, target = int(vis.viewer[k]), int(vis.target[k])
+            edge = edge_of[(min(viewer, target), max(viewer, target))]
+            edge_p[edge] = max(edge_p.get(edge, 0.0), p)
+            image_p.append((viewer, self.cameras[int(vis.camera[k])].name, target, p))
+        return EdgeScores(edge_p, tuple(image_p))
+
+
+class BCGoalController:
+    """π_θ as the explorer's :class:`~robot.explorer.GoalController` (needs images every tick)."""
+
+    needs_images = True
+
+    def __init__(self, controller: BCController, name: str) -> None:
+        """Drive with ``controller``; ``name`` identifies the policy in logs and reports."""
+        self.controller = controller
+        self.name = name
+        self._goal: FloatArray | None = None
+
+    def reset(self) -> None:
+        """Forget the goal; the next action sets the new one."""
+        self._goal = None
+
+    def select_action(
+        self, observation: Observation, T_world_robot: FloatArray, goal_world: FloatArray
+    ) -> tuple[float, float]:
+        """a_t of π_θ toward ``goal_world`` (3,), map frame."""
+        goal = np.asarray(goal_world, dtype=np.float64).reshape(3)
+        if self._goal is None or not np.allclose(goal, self._goal):
+            self._goal = goal
+            self.controller.set_goal(goal)
+        step = self.controller.step(
+            Frame(
+                images=observation.images,
+                T_world_robot=T_world_robot,
+                v_mps=observation.v_mps,
+                omega_radps=observation.omega_radps,
+            )
+        )
+        return step.v_mps, step.omega_radps

@@ -1,0 +1,73 @@
+"""The Trav_θ adapter against Trav_θ's own single-pair inference, on a map with real sightings."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from models.backbones.tiny import SmallEncoder
+from models.trav.config import BackboneKind, GoalEncoding, Precision, TravConfig
+from models.trav.network import TravModel
+from models.trav.predict import TravPredictor, encode_goals_array
+from robot.backends.learned import TravEdgeScorer
+from topomap.config import MapConfig
+from topomap.geometry.frames import invert_transform, quaternion_from_yaw, transform_from_pose
+from topomap.graph import MapBuilder
+from topomap.robot_config import RobotConfig
+
+
+@pytest.mark.parametrize("encoding", [GoalEncoding.CAMERA_XYZ, GoalEncoding.PATCH_DEPTH])
+def test_edge_scores_match_single_pair_predictions(
+    sim_robot: RobotConfig, encoding: GoalEncoding
+) -> None:
+    torch.manual_seed(0)
+    config = TravConfig(
+        backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, goal_encoding=encoding,
+        freeze_backbone=False,
+    )  # fmt: skip
+    predictor = TravPredictor(
+        TravModel(config, SmallEncoder(64, seed=3)).eval(), precision=Precision.FP32
+    )
+    cameras = tuple(c.model() for c in sim_robot.cameras)
+    builder = MapBuilder(MapConfig(), cameras)
+    # A bent line of nodes: later nodes see earlier ones in their side and rear-side cameras.
+    for k, yaw in enumerate([0.0, 0.0, 0.4, 0.8, 1.2, 1.6]):
+        xy = np.array([np.cos(yaw), np.sin(yaw)]) * 1.2 * k
+        builder.add_node(np.array([*xy, 0.0]), quaternion_from_yaw(yaw + 2.5), k)
+    built = builder.snapshot()
+    rng = np.random.default_rng(0)
+    images = {
+        n: {c.name: rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for c in cameras}
+        for n in range(built.topo.num_nodes)
+    }
+    edges = np.arange(built.topo.num_edges, dtype=np.int64)
+    scores = TravEdgeScorer(predictor, cameras, "tiny").score_edges(
+        built, edges, images.__getitem__
+    )
+    vis, topo = built.visibility, built.topo
+    assert len(vis) >= 4 and len(scores.images) == len(vis)
+    expected_edges: dict[int, float] = {}
+    for (viewer, camera, target, p), k in zip(scores.images, range(len(vis)), strict=True):
+        assert (viewer, camera, target) == (
+            int(vis.viewer[k]), cameras[int(vis.camera[k])].name, int(vis.target[k]),
+        )  # fmt: skip
+        cam = cameras[int(vis.camera[k])]
+        T_camera_world = invert_transform(
+            transform_from_pose(topo.positions[viewer], topo.orientations[viewer])
+            @ cam.T_base_camera
+        )
+        goal_camera = T_camera_world[:3, :3] @ topo.positions[target] + T_camera_world[:3, 3]
+        goal = encode_goals_array(
+            goal_camera[None], vis.pixel[k : k + 1].astype(np.float64),
+            np.array([[cam.width, cam.height]], dtype=np.float64), predictor,
+        )  # fmt: skip
+        pixels = torch.from_numpy(images[viewer][camera]).permute(2, 0, 1)[None].float() / 255.0
+        single = float(predictor.predict(pixels, goal)[0])
+        assert p == pytest.approx(single, abs=1e-5)
+        a, b = sorted((viewer, target))
+        edge = int(np.flatnonzero((topo.edges[:, 0] == a) & (topo.edges[:, 1] == b))[0])
+        expected_edges[edge] = max(expected_edges.get(edge, 0.0), single)
+    assert scores.edges.keys() == expected_edges.keys()
+    for edge, p in expected_edges.items():
+        assert scores.edges[edge] == pytest.approx(p, abs=1e-5)
