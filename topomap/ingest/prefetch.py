@@ -86,7 +86,9 @@ class ImagePrefetch:
 
     def advance(self, log_ns: int) -> None:
         """The log reached ``log_ns``: keep and decode the images of newly decided nodes."""
-        self._keep(self._selector.advance(log_ns))
+        picks = self._selector.advance(log_ns)
+        if picks:
+            self._keep(picks)
 
     def finish(self) -> None:
         """The pass ended: decide the remaining fixes."""

@@ -98,7 +98,9 @@ def is_fix_usable(
         math.isfinite(lat_deg) and math.isfinite(lon_deg) and math.isfinite(alt_m)
     ):
         return False
-    var_e, var_n = (0.0 if math.isnan(v) else float(v) for v in variance_m2[:2])
+    var_e, var_n = float(variance_m2[0]), float(variance_m2[1])
+    var_e = 0.0 if math.isnan(var_e) else var_e
+    var_n = 0.0 if math.isnan(var_n) else var_n
     return math.sqrt(max(var_e, var_n, 0.0)) <= max_horizontal_std_m
 
 
@@ -351,7 +353,11 @@ class OnlineNodeSelector:
 
     def add_image(self, camera: str, ordinal: int, stamp_ns: int, log_ns: int) -> None:
         """An image of ``camera`` (its ``ordinal``-th message) arrived."""
-        self._images[camera].append((stamp_ns, ordinal, log_ns))
+        images = self._images[camera]
+        images.append((stamp_ns, ordinal, log_ns))
+        horizon = log_ns - 2 * self.lookahead_ns - self.tolerance_ns
+        while images[0][2] < horizon:
+            images.popleft()
 
     def add_fix(self, stamp_ns: int, east_m: float, north_m: float, log_ns: int) -> None:
         """A valid GPS fix arrived (position in the map frame)."""
@@ -359,13 +365,12 @@ class OnlineNodeSelector:
 
     def advance(self, log_ns: int) -> list[tuple[str, int]]:
         """Decide the fixes the log has moved past; (camera, ordinal) of the images picked."""
+        fixes = self._fixes
+        if not fixes or fixes[0][0] > log_ns - self.lookahead_ns:
+            return []
         picked: list[tuple[str, int]] = []
-        while self._fixes and self._fixes[0][0] <= log_ns - self.lookahead_ns:
-            picked += self._decide(self._fixes.popleft())
-        horizon = log_ns - 2 * self.lookahead_ns - self.tolerance_ns
-        for images in self._images.values():
-            while images and images[0][2] < horizon:
-                images.popleft()
+        while fixes and fixes[0][0] <= log_ns - self.lookahead_ns:
+            picked += self._decide(fixes.popleft())
         return picked
 
     def finish(self) -> list[tuple[str, int]]:
