@@ -57,8 +57,8 @@ BoolArray = npt.NDArray[np.bool_]
 CodeArray = npt.NDArray[np.int8]
 _Scalar = TypeVar("_Scalar", bound=np.generic)
 
-_CHUNK = 1 << 19
-"""Directed pairs projected at once (bounds the memory of visibility computation)."""
+_CHUNK = 1 << 14
+"""Directed pairs projected at once: bounds memory, and small enough to stay in cache."""
 
 _BULK_FRONTIERS = 64
 """From this many new frontier nodes on, update_frontiers uses one temporary cKDTree."""
