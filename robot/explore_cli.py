@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Literal
 from topomap.planning.heuristic import Selection
 
 if TYPE_CHECKING:
-    from robot.explorer import RunResult
+    from robot.explorer import EdgeScorer, GoalController, RunResult
     from robot.report import RunReport
 
 logger = logging.getLogger(__name__)
@@ -38,7 +38,7 @@ class SimRun:
 
 def run_sim(
     seed: int,
-    db: Path,
+    db: str | Path,
     out: Path,
     *,
     size: str = "20x20",
@@ -48,8 +48,14 @@ def run_sim(
     max_minutes: float = 30.0,
     sensor_seed: int = 0,
     goal_timeout_s: float = 30.0,
+    trav: Path | None = None,
+    bc: Path | None = None,
+    backbone_weights: Path | None = None,
 ) -> SimRun:
-    """Explore simulated site ``seed`` with the oracle stand-ins for Trav_θ and π_θ.
+    """Explore simulated site ``seed`` with Trav_θ and π_θ, or their oracle stand-ins.
+
+    ``trav`` and ``bc`` are checkpoint folders of the trained models; where one is None the
+    simulator's ground-truth oracle takes its place (an upper bound, reported as such).
 
     Writes into ``out``: ``report.json``, ``map.png`` and ``config.json`` (the resolved run
     settings). The map goes into the store at ``db`` node by node.
@@ -99,19 +105,34 @@ def run_sim(
     out.mkdir(parents=True, exist_ok=True)
     settings = {
         "site_seed": seed, "size": size, "robot": str(robot_path), "map": name, "db": str(db),
-        "selection": selection.value, "sensor_seed": sensor_seed, "trav": "oracle",
-        "bc": "oracle", "zone_cells": cells, "explorer": _jsonable(asdict(config)),
+        "selection": selection.value, "sensor_seed": sensor_seed,
+        "trav": str(trav) if trav else "oracle", "bc": str(bc) if bc else "oracle",
+        "zone_cells": cells, "explorer": _jsonable(asdict(config)),
     }  # fmt: skip
     (out / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
     with SimBackend(site, robot, sensor_seed) as backend, Store.open(db, create=True) as store:
         cameras = tuple(c.model() for c in robot.cameras)
-        scorer = OracleEdgeScorer(site, backend.truth, cameras, site.origin)
-        controller = OracleController(
+        oracle = OracleEdgeScorer(site, backend.truth, cameras, site.origin)
+        scorer: EdgeScorer = oracle
+        controller: GoalController = OracleController(
             site, backend.truth, site.origin, robot.limits.v_max_mps, robot.limits.omega_max_radps
         )
+        if trav is not None:
+            from models.trav.predict import TravPredictor
+            from robot.backends.learned import TravEdgeScorer
+
+            predictor = TravPredictor.from_checkpoint(trav, backbone_weights=backbone_weights)
+            scorer = TravEdgeScorer(predictor, cameras, f"trav:{trav.name}")
+        if bc is not None:
+            from models.policy.controller import BCController
+            from models.policy.policy import load_policy
+            from robot.backends.learned import BCGoalController
+
+            policy = load_policy(bc, backbone_weights)
+            controller = BCGoalController(BCController(policy), f"bc:{bc.name}")
         explorer = Explorer(
-            backend, store, robot, scorer, controller,
-            site=site.name, map_name=name, origin=site.origin, config=config, trav_path="oracle",
+            backend, store, robot, scorer, controller, site=site.name, map_name=name,
+            origin=site.origin, config=config, trav_path=str(trav) if trav else "oracle",
         )  # fmt: skip
         result = explorer.run()
         topo = store.load_map(result.map_id, model=scorer.name)
@@ -121,7 +142,7 @@ def run_sim(
         truth_states: dict[int, float] = {}
         if built is not None:
             edges = [r.edge for r in result.interventions if r.edge is not None]
-            truth_states = scorer.score_edges(
+            truth_states = oracle.score_edges(
                 built, np.array(edges, dtype=np.int64), lambda _: {}
             ).edges
         causes = classify_interventions(result, lambda e: truth_states.get(e, 0.0) >= 0.5)
@@ -137,6 +158,93 @@ def run_sim(
     return SimRun(result, report)
 
 
+def run_ros1(
+    master_uri: str,
+    db: str | Path,
+    out: Path,
+    *,
+    robot_path: Path,
+    trav: Path,
+    bc: Path,
+    map_name: str,
+    site: str,
+    selection: Selection = Selection.KINEMATIC,
+    max_minutes: float = 30.0,
+    goal_timeout_s: float = 30.0,
+    backbone_weights: Path | None = None,
+) -> RunReport:
+    """Explore with a ROS 1 robot (Trav_θ and π_θ required), in real time; write the report.
+
+    Without ground truth every cell of the zone counts as reachable, so the coverage reported
+    is a lower bound.
+    """
+    import numpy as np
+
+    from models.policy.controller import BCController
+    from models.policy.policy import load_policy
+    from models.trav.predict import TravPredictor
+    from robot.backends.learned import BCGoalController, TravEdgeScorer
+    from robot.backends.ros1 import Ros1Backend
+    from robot.explorer import Explorer, ExplorerConfig
+    from robot.report import (
+        Coverage,
+        classify_interventions,
+        make_report,
+        save_map_picture,
+        save_report_json,
+    )
+    from topomap.frontiers import GridExtent, map_grid
+    from topomap.planning.explore import ExploreConfig
+    from topomap.robot_config import load_robot_config
+    from topomap.store import Store
+
+    robot = load_robot_config(robot_path)
+    config = ExplorerConfig(
+        explore=ExploreConfig(
+            selection=selection,
+            max_speed_mps=robot.limits.v_max_mps,
+            max_turn_radps=robot.limits.omega_max_radps,
+            goal_timeout_s=goal_timeout_s,
+        ),
+        max_duration_s=max_minutes * 60.0,
+        is_realtime=True,
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    settings = {
+        "ros1": master_uri, "robot": str(robot_path), "map": map_name, "site": site,
+        "db": str(db), "selection": selection.value, "trav": str(trav), "bc": str(bc),
+        "explorer": _jsonable(asdict(config)),
+    }  # fmt: skip
+    (out / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
+    cameras = tuple(c.model() for c in robot.cameras)
+    scorer = TravEdgeScorer(
+        TravPredictor.from_checkpoint(trav, backbone_weights=backbone_weights),
+        cameras,
+        f"trav:{trav.name}",
+    )
+    controller = BCGoalController(BCController(load_policy(bc, backbone_weights)), f"bc:{bc.name}")
+    with Ros1Backend(robot, master_uri) as backend, Store.open(db, create=True) as store:
+        explorer = Explorer(
+            backend, store, robot, scorer, controller, site=site, map_name=map_name,
+            config=config, trav_path=str(trav),
+        )  # fmt: skip
+        result = explorer.run()
+        topo = store.load_map(result.map_id, model=scorer.name)
+    grid = map_grid(topo, robot.frontiers, GridExtent.ZONE)
+    zone = robot.frontiers.zone_cells**2
+    visited = 0
+    if grid is not None:
+        cells = grid.cells_of(topo.positions[topo.visited_mask])
+        visited = len(np.unique(cells[grid.contains(cells)], axis=0))
+    coverage = Coverage(zone, visited, np.zeros((0, 2), np.int64), zone, visited)
+    report = make_report(
+        result, coverage, robot.frontiers, selection.value, classify_interventions(result)
+    )
+    save_report_json(report, out / "report.json")
+    save_map_picture(topo, out / "map.png", result.trajectory[:, :2], robot.frontiers)
+    return report
+
+
 def _jsonable(value: object) -> object:
     if isinstance(value, dict):
         return {str(k): _jsonable(v) for k, v in value.items()}
@@ -148,9 +256,11 @@ def _jsonable(value: object) -> object:
 
 
 def explore(
-    db: Path,
+    db: str,
     out: Path,
     sim: int | None = None,
+    ros1: str | None = None,
+    site: str = "field",
     size: str = "20x20",
     robot: Path = SIM_ROBOT,
     map: str | None = None,
@@ -158,24 +268,33 @@ def explore(
     max_minutes: float = 30.0,
     seed: int = 0,
     goal_timeout_s: float = 30.0,
+    trav: Path | None = None,
+    bc: Path | None = None,
+    backbone_weights: Path | None = None,
     json: bool = False,
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
 
     With ``--sim SEED`` the robot is the simulated Husky in procedural site SEED (a 20 m x 20 m
-    test site unless ``--size`` says otherwise); Trav_θ and π_θ are the simulator's ground-truth
-    oracles (upper bounds) until the trained-model adapters land. Writes ``OUT/report.json``,
-    ``OUT/map.png`` and ``OUT/config.json``; ``--json`` also prints the report as one JSON object.
+    test site unless ``--size`` says otherwise). ``--trav`` and ``--bc`` name trained checkpoint
+    folders; without them the simulator's ground-truth oracles stand in (upper bounds). Writes
+    ``OUT/report.json``, ``OUT/map.png`` and ``OUT/config.json``; ``--json`` prints the report as
+    one JSON object instead of text.
 
     Examples:
         topomap explore --sim 11 --db runs/explore.sqlite --out runs/explore-11
+        topomap explore --sim 11 --trav runs/A --bc runs/B --db runs/x.sqlite --out runs/x11
         topomap explore --sim 12 --selection euclidean --db runs/explore.sqlite --out runs/e12
         topomap explore --sim 3 --size 30x30 --json --db runs/x.sqlite --out runs/x
+        topomap explore --ros1 http://husky:11311 --robot data/robots/husky-oakd.yaml
+            --trav runs/A --bc runs/B --map gault-1 --db runs/field.sqlite --out runs/g1
 
     Args:
         db: The store (SQLite path or database URL) the map is written into.
         out: Folder for the report, the map picture and the resolved config.
         sim: Seed of the simulated site to explore.
+        ros1: ROS master URI of a ROS 1 robot to explore with (needs --trav and --bc).
+        site: Site name in the store, for --ros1 runs.
         size: Simulated site size, metres east x north; the zone is the whole site.
         robot: Robot config (cameras, topics, d, r, λ, limits).
         map: Name of the new map (default: explore-SITE-SELECTION).
@@ -183,23 +302,34 @@ def explore(
         max_minutes: Stop after this much (simulated) time.
         seed: Seed of the sensor noise.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.
+        trav: Trav_θ checkpoint folder; the ground-truth oracle when omitted.
+        bc: π_θ checkpoint folder; the ground-truth oracle controller when omitted.
+        backbone_weights: DINOv2 weights for checkpoints built on it.
         json: Print the report as one JSON object instead of text.
     """
     from topomap.errors import ConfigError
 
-    if sim is None:
-        raise ConfigError(
-            "--sim SEED is required: the ROS backends run through robot.backends.ros1 / ros2 "
-            "and are not wired to this command yet"
-        )
-    run = run_sim(
-        sim, db, out, size=size, robot_path=robot, map_name=map,
-        selection=Selection(selection), max_minutes=max_minutes, sensor_seed=seed,
-        goal_timeout_s=goal_timeout_s,
-    )  # fmt: skip
+    if (sim is None) == (ros1 is None):
+        raise ConfigError("give exactly one of --sim SEED and --ros1 MASTER_URI")
+    chosen = Selection(selection)
+    if ros1 is not None:
+        if trav is None or bc is None:
+            raise ConfigError("--ros1 needs trained models: --trav FOLDER and --bc FOLDER")
+        report = run_ros1(
+            ros1, db, out, robot_path=robot, trav=trav, bc=bc, map_name=map or f"explore-{site}",
+            site=site, selection=chosen, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
+            backbone_weights=backbone_weights,
+        )  # fmt: skip
+    else:
+        assert sim is not None
+        report = run_sim(
+            sim, db, out, size=size, robot_path=robot, map_name=map, selection=chosen,
+            max_minutes=max_minutes, sensor_seed=seed, goal_timeout_s=goal_timeout_s, trav=trav,
+            bc=bc, backbone_weights=backbone_weights,
+        ).report  # fmt: skip
     if json:
         import json as json_module
 
-        print(json_module.dumps(run.report.to_dict()))  # noqa: T201 (CLI output)
+        print(json_module.dumps(report.to_dict()))  # noqa: T201 (CLI output)
     else:
-        print(run.report.to_text())  # noqa: T201 (CLI output)
+        print(report.to_text())  # noqa: T201 (CLI output)

@@ -1,0 +1,39 @@
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from robot.explore_cli import explore
+from topomap.errors import ConfigError
+from topomap.store import Store
+
+
+def test_explore_sim_writes_report_picture_config_and_prints_json(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "run"
+    db = tmp_path / "explore.sqlite"
+    explore(db=str(db), out=out, sim=5, size="10x10", max_minutes=4.0, json=True)
+    printed = json.loads(capsys.readouterr().out)
+    saved = json.loads((out / "report.json").read_text())
+    assert printed == saved
+    for key in ("coverage", "reachable_cells", "visited_cells", "distance_m", "duration_s"):
+        assert key in printed
+    assert set(printed["interventions"]) == {"traversability", "bc", "other"}
+    assert printed["selection"] == "kinematic"
+    assert (out / "map.png").read_bytes()[:4] == b"\x89PNG"
+    config = json.loads((out / "config.json").read_text())
+    assert config["site_seed"] == 5 and config["trav"] == "oracle" and config["zone_cells"] == 5
+    with Store.open(db) as store:
+        info = store.get_map("explore-sim-5-10x10-kinematic")
+        built = store.load_built(info.id)
+    assert built is not None and int(built.topo.visited_mask.sum()) == printed["nodes"]
+
+
+def test_explore_needs_exactly_one_robot(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"exactly one of --sim SEED and --ros1"):
+        explore(db=str(tmp_path / "x.sqlite"), out=tmp_path / "x")
+    with pytest.raises(ConfigError, match=r"--ros1 needs trained models"):
+        explore(db=str(tmp_path / "x.sqlite"), out=tmp_path / "x", ros1="http://localhost:1")
