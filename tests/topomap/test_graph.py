@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import itertools
+from collections import Counter
 from pathlib import Path
 from typing import cast
 
@@ -312,6 +313,39 @@ def test_visibility_matches_project_for_every_edge() -> None:
     np.testing.assert_allclose(table.pixel, [row[3:] for row in expected_rows], atol=1e-6)
     assert np.all(topo.node_kinds[table.viewer] == NodeKind.VISITED.code)
     assert len(table) > topo.num_edges // 2  # most pairs are in view of three cameras
+
+
+def test_visibility_of_a_map_larger_than_one_projection_chunk() -> None:
+    # 3,000 nodes give about 20,000 directed pairs, more than one chunk of 16,384: check a
+    # sample of edges from all over the map against project().
+    positions, orientations = random_walk(3000, seed=8)
+    cameras = husky_cameras()
+    built = build_map(positions, orientations, np.arange(3000, dtype=np.int64), CONFIG, cameras)
+    topo, table = built.topo, built.visibility
+    assert 2 * topo.num_edges > 16_384
+    rows = {
+        (v, c, t): px
+        for v, c, t, px in zip(table.viewer.tolist(), table.camera.tolist(),
+                               table.target.tolist(), table.pixel.tolist(), strict=True)
+    }  # fmt: skip
+    pairs_seen = Counter((v, t) for v, _, t in rows)
+    sample = np.random.default_rng(0).choice(topo.num_edges, size=200, replace=False)
+    for e in [*sorted(sample.tolist()), topo.num_edges - 1]:
+        a, b = topo.edges[e].tolist()
+        flags = []
+        for viewer, target in ((a, b), (b, a)):
+            T_world_robot = transform_from_pose(topo.positions[viewer], topo.orientations[viewer])
+            visible = 0
+            for c, camera in enumerate(cameras):
+                pixels, is_visible = project(
+                    topo.positions[target : target + 1], T_world_robot, camera
+                )
+                if is_visible[0]:
+                    visible += 1
+                    np.testing.assert_allclose(rows[(viewer, c, target)], pixels[0], atol=1e-6)
+            assert pairs_seen[(viewer, target)] == visible
+            flags.append(visible > 0)
+        assert topo.edge_visibility[e] == Visibility.from_flags(*flags).code
 
 
 def assert_same_map(one: BuiltMap, other: BuiltMap) -> None:
