@@ -241,3 +241,22 @@ def test_reduced_cache_scores_like_the_full_model(tmp_path: Path) -> None:
     stacked = torch.from_numpy(np.stack([images[shas[i]] for i in pairs.tolist()]))
     slow = predictor.predict(stacked.permute(0, 3, 1, 2).float() / 255, goal)
     torch.testing.assert_close(fast, slow, atol=5e-3, rtol=0)
+
+
+def test_bf16_pair_scoring_matches_fp32() -> None:
+    torch.manual_seed(0)
+    model = TravModel(
+        TravConfig(backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=64), SmallEncoder(64)
+    ).eval()
+    g = torch.Generator().manual_seed(3)
+    reduced = torch.randn((4, 2560), generator=g)
+    pairs = torch.randint(0, 4, (40_000,), generator=g)
+    goal = torch.rand((40_000, 256), generator=g) * 3
+    fp32 = TravPredictor(model, precision=Precision.FP32).score_pairs(reduced, pairs, goal)
+    bf16 = TravPredictor(model, precision=Precision.BF16).score_pairs(reduced, pairs, goal)
+    with torch.no_grad():
+        plain = torch.softmax(model.head.classify(reduced[pairs], goal), 1)[:, 1]
+    torch.testing.assert_close(fp32, plain, atol=1e-5, rtol=0)
+    assert float((bf16 - fp32).abs().max()) < 0.01
+    clear = (fp32 - 0.5).abs() > 0.01
+    assert torch.equal((bf16 >= 0.5)[clear], (fp32 >= 0.5)[clear])
