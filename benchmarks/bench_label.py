@@ -19,15 +19,21 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "labeltool"))
 
-from site_factory import write_site
+from site_factory import ORIGIN, camera_image, sim_robot, write_site
 
 from labeltool.app import AppConfig, LabelApp
 from labeltool.panels import edge_view
 from labeltool.render import decode_image
-from labeltool.session import ClientSession
+from labeltool.session import ClientSession, Labeler, MapContext, StoreLeases
+from topomap.config import MapConfig
+from topomap.geometry.frames import quaternion_from_yaw
+from topomap.graph import build_map
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibility
 from topomap.queue import QueueKind, labelable_mask, rank_edges, vote_counts
+from topomap.store.records import ImageRecord, LabelRecord, RecordingWrite
 from topomap.store.store import Store
+
+T = Traversability.TRAVERSABLE
 
 LABELS = 40
 
@@ -82,6 +88,56 @@ def _decode_baseline(db: Path, map_id: int) -> float:
     return min(full) / min(reduced)
 
 
+def _store_latency_big_map(tmp: Path) -> tuple[int, list[float], dict[str, float]]:
+    """Label -> next edge through the store alone (no images) on a map with ~8e4 edges."""
+    robot = sim_robot()
+    xs, ys, yaws = [], [], []
+    for r in range(50):
+        forward = r % 2 == 0
+        for i in range(200):
+            xs.append(float(i if forward else 199 - i))
+            ys.append(2.0 * r)
+            yaws.append(0.0 if forward else np.pi)
+    cameras = [c.model() for c in robot.cameras]
+    built = build_map(
+        np.stack([xs, ys, np.zeros(len(xs))], axis=1),
+        quaternion_from_yaw(np.array(yaws)),
+        np.arange(len(xs), dtype=np.int64),
+        MapConfig(),
+        cameras,
+    )
+    jpeg = camera_image(0, 0, 32, 32)
+    images = [
+        ImageRecord(i, c.name, i, jpeg, "jpeg", 32, 32)
+        for i in range(built.topo.num_nodes)
+        for c in cameras
+    ]
+    write = RecordingWrite("f" * 64, "/big", "ros2-mcap", {}, built, 0, images, [], cameras)
+    with Store.open(tmp / "big.sqlite") as store:
+        info = store.get_or_create_map("s", "big", ORIGIN, robot)
+        store.add_recording(info.id, write)
+        context = MapContext(store.get_map("big"), built.topo)
+        labeler = Labeler(store, StoreLeases(store))
+        session = ClientSession(0, "bench", context, queue=QueueKind.ALL)
+        labeler.next_edge(session)
+        times = []
+        for _ in range(20):
+            t0 = time.perf_counter()
+            labeler.submit(session, Traversability.TRAVERSABLE)
+            labeler.status(session)
+            times.append(time.perf_counter() - t0)
+        parts = {}
+        for name, call in (
+            ("add_labels", lambda: store.add_labels(info.id, [LabelRecord(9, T, "x")])),
+            ("labelled_edges", lambda: store.labelled_edges(info.id)),
+            ("acquire_lease", lambda: store.acquire_lease(info.id, [7], "x", 1.0)),
+        ):
+            t0 = time.perf_counter()
+            call()
+            parts[name] = (time.perf_counter() - t0) * 1000
+    return built.topo.num_edges, times, parts
+
+
 def _big_map(num_edges: int, rng: np.random.Generator) -> TopoMap:
     n = num_edges // 4
     a = rng.integers(0, n - 1, num_edges)
@@ -134,6 +190,14 @@ def main() -> None:
                 )
             ratio = _decode_baseline(db, map_id)
             print(f"{'':12} reduced-size JPEG decode vs full decode + resize: {ratio:.1f}x faster")
+        num_edges, times, parts = _store_latency_big_map(Path(tmp))
+    times_ms = np.array(times) * 1000
+    print(
+        f"\nlabel -> next edge, store only (label, labelled set, lease, status), "
+        f"{num_edges:,}-edge map: p50 {np.percentile(times_ms, 50):.0f} ms, "
+        f"p95 {np.percentile(times_ms, 95):.0f} ms"
+    )
+    print("  one call each: " + ", ".join(f"{k} {v:.0f} ms" for k, v in parts.items()))
     rng = np.random.default_rng(0)
     topo = _big_map(100_000, rng)
     labelled = rng.random(topo.num_edges) < 0.3

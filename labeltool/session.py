@@ -135,6 +135,20 @@ class Status:
         )
 
 
+STATUS_REFRESH_S = 10.0
+"""How often the status line recounts the store's labels (others' labels show up then)."""
+
+
+@dataclass(frozen=True, slots=True)
+class _Counts:
+    at_s: float
+    annotator: str
+    today: int
+    by_annotator: int
+    history: int
+    """Length of the session's history when counted."""
+
+
 @dataclass(slots=True)
 class ClientSession:
     """One browser tab's labeling state. Mutable; touched only under its own lock."""
@@ -154,6 +168,8 @@ class ClientSession:
     """The edges likely to follow the current one (their images are prefetched)."""
     """Length of the queue when the current edge was chosen."""
     is_authorized: bool = False
+    counts: _Counts | None = None
+    """The last store count behind the status line."""
     started_s: float = field(default_factory=time.monotonic)
     lock: threading.Lock = field(default_factory=threading.Lock)
 
@@ -300,17 +316,38 @@ class Labeler:
                 session.current_edge = None
 
     def status(self, session: ClientSession) -> Status:
-        """Counts for the status line (queue length as of the last edge chosen)."""
-        labels = self.store.labels(session.context.info.id)
-        midnight_ns = int(time.mktime((*time.localtime()[:3], 0, 0, 0, 0, 0, -1)) * 1_000_000_000)
-        today = sum(1 for s in labels if s.created_ns >= midnight_ns)
-        latest = {(s.edge_index, s.annotator) for s in labels if s.annotator == session.annotator}
-        hours = max((time.monotonic() - session.started_s) / 3600.0, 1e-9)
+        """Counts for the status line (queue length as of the last edge chosen).
+
+        The store is counted at most every :data:`STATUS_REFRESH_S` seconds; in between, this
+        session's own labels and undos are added to the last count.
+        """
+        now_s = time.monotonic()
+        base = session.counts
+        if (
+            base is None
+            or base.annotator != session.annotator
+            or (now_s - base.at_s > STATUS_REFRESH_S)
+        ):
+            labels = self.store.labels(session.context.info.id)
+            midnight = time.mktime((*time.localtime()[:3], 0, 0, 0, 0, 0, -1))
+            midnight_ns = int(midnight * 1_000_000_000)
+            base = _Counts(
+                at_s=now_s,
+                annotator=session.annotator,
+                today=sum(1 for s in labels if s.created_ns >= midnight_ns),
+                by_annotator=len(
+                    {s.edge_index for s in labels if s.annotator == session.annotator}
+                ),
+                history=len(session.history),
+            )
+            session.counts = base
+        delta = len(session.history) - base.history
+        hours = max((now_s - session.started_s) / 3600.0, 1e-9)
         return Status(
             remaining=session.remaining,
-            labelled_today=today,
+            labelled_today=base.today + delta,
             rate_per_h=len(session.history) / hours if session.history else 0.0,
-            by_annotator=len(latest),
+            by_annotator=base.by_annotator + delta,
         )
 
 
