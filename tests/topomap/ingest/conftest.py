@@ -68,6 +68,8 @@ class Drive:
     image_log_delay_ns: int = 0
     """Images are logged this long after their stamp (a slow camera pipeline)."""
     with_odom: bool = False
+    left_gap_s: tuple[float, float] | None = None
+    """The left camera drops every frame in this time window."""
     odom_yaw_offset_rad: float = 0.0
     """The odometry frame is turned this much from ENU (odom yaw = true yaw - offset)."""
     centre_offset_m: tuple[float, float] = (0.0, 0.0)
@@ -161,6 +163,9 @@ def write_drive(
                     )
                 for spec in robot.cameras:
                     if spec.name not in drive.cameras:
+                        continue
+                    gap = drive.left_gap_s
+                    if spec.name == "left" and gap is not None and gap[0] <= t_s < gap[1]:
                         continue
                     pixels = image_for(spec.name, i, drive.image_size)
                     if drive.raw_encoding is not None:

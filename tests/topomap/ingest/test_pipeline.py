@@ -494,3 +494,26 @@ def test_antenna_lever_arm_is_removed(store: Store, robot: RobotConfig, tmp_path
     origin_shift = np.array([-0.4, 0.2])  # the map origin is the first antenna fix
     radius = np.hypot(xy[:, 0] + origin_shift[0], xy[:, 1] + origin_shift[1] - 4.0)
     np.testing.assert_allclose(radius, 4.0, atol=0.01)
+
+
+def test_nodes_missing_a_camera_are_skipped_and_counted(
+    store: Store, robot: RobotConfig, tmp_path: Path
+) -> None:
+    path = write_drive(
+        tmp_path / "run.bag",
+        RecordingFormat.ROS1,
+        robot,
+        Drive(duration_s=20.0, left_gap_s=(8.0, 12.0)),
+    )
+    result = ingest(store, path, robot)
+    skipped = summary_of(result)["skipped"]
+    # 1 m chords on the 4 m circle take 1.0026 s, so nodes fall every 1.1 s of the 10 Hz GPS:
+    # those at 8.8, 9.9 and 11.0 s lack a left image; the next node waits for the camera.
+    assert skipped == {"nodes without a 'left' image within 0.1 s": 3}
+    built = store.load_built(store.get_map("m").id)
+    assert built is not None
+    stamps_s = (built.topo.stamps_ns[built.topo.visited_mask] - Drive().start_ns) / 1e9
+    assert not np.any((stamps_s > 8.1) & (stamps_s < 11.9))
+    # Every node that was kept has all three images.
+    for node in range(len(stamps_s)):
+        assert len(store.node_images(store.get_map("m").id, node)) == 3
