@@ -78,6 +78,7 @@ def run_sim(
     )
     from robot.sim.site import SiteConfig, generate_site, parse_size
     from topomap.config import FrontierConfig
+    from topomap.model import EdgeKind
     from topomap.planning.explore import ExploreConfig
     from topomap.robot_config import load_robot_config
     from topomap.store import Store
@@ -145,7 +146,12 @@ def run_sim(
             truth_states = oracle.score_edges(
                 built, np.array(edges, dtype=np.int64), lambda _: {}
             ).edges
-        causes = classify_interventions(result, lambda e: truth_states.get(e, 0.0) >= 0.5)
+        driven = set()
+        if built is not None:
+            driven = set(np.flatnonzero(built.topo.edge_kinds == EdgeKind.DRIVEN.code).tolist())
+        causes = classify_interventions(
+            result, lambda e: e in driven or truth_states.get(e, 0.0) >= 0.5
+        )
         report = make_report(
             result, coverage, frontiers, selection.value, causes,
             turned_rad=backend.turned_rad, distance_m=backend.odometer_m,

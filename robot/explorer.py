@@ -403,6 +403,8 @@ class Explorer:
                     continue
                 state.scan_target_yaw = None
                 state.force_node = True
+            if state.goal is not None:
+                self._check_goal(state, xy, obs.stamp_ns)
             if (
                 state.force_node
                 or state.last_node_xy is None
@@ -410,8 +412,6 @@ class Explorer:
             ):
                 state.force_node = False
                 self._add_node(state, T, elapsed_s)
-            if state.goal is not None:
-                self._check_goal(state, xy, obs.stamp_ns)
             if state.goal is None and not self._replan(state, xy, yaw, obs.stamp_ns):
                 return EndReason.EXPLORED
             if state.goal is None:  # a start-up scan turn begins
@@ -529,6 +529,11 @@ class Explorer:
             )
             state.timeouts.append(goal.edge)
             logger.info("goal timeout on edge %d: replanning", goal.edge)
+        if event is Event.ARRIVED and goal.waypoint is not None and goal.waypoint == state.frontier:
+            # Reaching a frontier visits its cell: take a node there even when the last one is
+            # closer than d, or the frontier stays active and is chosen again and again.
+            state.force_node = True
+            state.frontier = None
         if event is not None:
             state.goal = None
 
@@ -560,6 +565,11 @@ class Explorer:
             logger.info("no reachable frontier left (%d active in the zone)", len(decision.active))
             return False
         assert decision.waypoint is not None and decision.edge is not None
+        logger.debug(
+            "replan at (%.2f, %.2f): frontier %d (%d candidates), waypoint %d over edge %d",
+            xy[0], xy[1], decision.frontier, len(decision.candidates), decision.waypoint,
+            decision.edge,
+        )  # fmt: skip
         state.frontier = decision.frontier
         state.goal = _Goal(
             topo.positions[decision.waypoint].copy(), stamp_ns, decision.waypoint, decision.edge
