@@ -51,32 +51,31 @@ class LabelStore(PredictionStore):
         """
         with self._read() as s:
             topo = self._load_topo(s, map_id)
-            edge_ids = self._edge_ids(s, map_id)
             states = topo.edge_states.copy()
             if model is not None:
                 model_id = self._model_id(s, model)
-                for edge_id, probability in s.execute(
-                    select(PredictionRow.edge_id, PredictionRow.probability)
-                    .where(PredictionRow.model_id == model_id, PredictionRow.edge_id.is_not(None))
+                for idx, probability in s.execute(
+                    select(EdgeRow.idx, PredictionRow.probability)
+                    .join(EdgeRow, EdgeRow.id == PredictionRow.edge_id)
+                    .where(PredictionRow.model_id == model_id, EdgeRow.map_id == map_id)
                     .order_by(PredictionRow.id)
                 ):
-                    idx = edge_ids.get(int(edge_id or 0))
-                    if idx is not None and topo.edge_kinds[idx] != EdgeKind.DRIVEN.code:
+                    if topo.edge_kinds[idx] != EdgeKind.DRIVEN.code:
                         states[idx] = (
                             Traversability.TRAVERSABLE.code
                             if probability >= threshold
                             else Traversability.UNTRAVERSABLE.code
                         )
-            for idx, state in self._label_states(s, map_id, edge_ids, annotators).items():
+            for idx, state in self._label_states(s, map_id, annotators).items():
                 if topo.edge_kinds[idx] != EdgeKind.DRIVEN.code:
                     states[idx] = state.code
-            for edge_id, mark in s.execute(
-                select(RuntimeMarkRow.edge_id, RuntimeMarkRow.state)
+            for idx, mark in s.execute(
+                select(EdgeRow.idx, RuntimeMarkRow.state)
                 .join(EdgeRow, EdgeRow.id == RuntimeMarkRow.edge_id)
                 .where(EdgeRow.map_id == map_id)
                 .order_by(RuntimeMarkRow.id)
             ):
-                states[edge_ids[int(edge_id)]] = Traversability(mark).code
+                states[idx] = Traversability(mark).code
         return topo.with_edge_states(states)
 
     @staticmethod
@@ -99,9 +98,9 @@ class LabelStore(PredictionStore):
         annotators: Sequence[str] | None,
         snapshot_id: int | None = None,
     ) -> dict[tuple[int, str], LabelRow]:
-        """(edge id, annotator) -> that annotator's latest standing label on the edge."""
+        """(edge index, annotator) -> that annotator's latest standing label on the edge."""
         query = (
-            select(LabelRow)
+            select(LabelRow, EdgeRow.idx)
             .join(EdgeRow, EdgeRow.id == LabelRow.edge_id)
             .where(EdgeRow.map_id == map_id, self._standing(s, snapshot_id))
             .order_by(LabelRow.id)
@@ -111,22 +110,21 @@ class LabelStore(PredictionStore):
         else:
             query = query.where(LabelRow.annotator.in_(list(annotators)))
         latest: dict[tuple[int, str], LabelRow] = {}
-        for row in s.scalars(query):
-            latest[(row.edge_id, row.annotator)] = row
+        for row, idx in s.execute(query):
+            latest[(int(idx), row.annotator)] = row
         return latest
 
     def _label_states(
         self,
         s: Session,
         map_id: int,
-        edge_ids: dict[int, int],
         annotators: Sequence[str] | None,
     ) -> dict[int, Traversability]:
         votes: dict[int, Counter[Traversability]] = defaultdict(Counter)
-        for (edge_id, _), row in self._latest_labels(s, map_id, annotators).items():
+        for (idx, _), row in self._latest_labels(s, map_id, annotators).items():
             state = Traversability(row.state)
             if state is not Traversability.UNKNOWN:
-                votes[edge_ids[edge_id]][state] += 1
+                votes[idx][state] += 1
         out: dict[int, Traversability] = {}
         for idx, counter in votes.items():
             yes = counter[Traversability.TRAVERSABLE]
@@ -141,14 +139,14 @@ class LabelStore(PredictionStore):
             StoreError: an edge index is not in the map.
         """
         with self._write() as s:
-            by_idx = {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+            by_idx = self._edge_ids_of(s, map_id, [label.edge_index for label in labels])
             now = now_ns()
             rows = []
             for label in labels:
                 if label.edge_index not in by_idx:
+                    count = s.scalar(select(func.count()).where(EdgeRow.map_id == map_id)) or 0
                     raise StoreError(
-                        f"map id {map_id} has no edge {label.edge_index} "
-                        f"(edges 0..{len(by_idx) - 1})"
+                        f"map id {map_id} has no edge {label.edge_index} (edges 0..{count - 1})"
                     )
                 rows.append(
                     LabelRow(
@@ -186,9 +184,8 @@ class LabelStore(PredictionStore):
                 :meth:`snapshot_labels`), so a training run's data can be reproduced.
         """
         with self._read() as s:
-            edge_ids = self._edge_ids(s, map_id)
             query = (
-                select(LabelRow)
+                select(LabelRow, EdgeRow.idx)
                 .join(EdgeRow, EdgeRow.id == LabelRow.edge_id)
                 .where(EdgeRow.map_id == map_id)
                 .order_by(LabelRow.id)
@@ -198,13 +195,13 @@ class LabelStore(PredictionStore):
             return [
                 StoredLabel(
                     id=r.id,
-                    edge_index=edge_ids[r.edge_id],
+                    edge_index=int(idx),
                     state=Traversability(r.state),
                     annotator=r.annotator,
                     comment=r.comment,
                     created_ns=r.created_ns,
                 )
-                for r in s.scalars(query)
+                for r, idx in s.execute(query)
             ]
 
     def label_counts(
@@ -222,8 +219,7 @@ class LabelStore(PredictionStore):
     def labelled_edges(self, map_id: int, annotators: Sequence[str] | None = None) -> set[int]:
         """Indices of edges with a standing label (default: by any human annotator)."""
         with self._read() as s:
-            edge_ids = self._edge_ids(s, map_id)
-            return {edge_ids[e] for e, _ in self._latest_labels(s, map_id, annotators)}
+            return {idx for idx, _ in self._latest_labels(s, map_id, annotators)}
 
     def snapshot_labels(self, description: str = "") -> int:
         """Freeze the current set of labels; returns a snapshot id for :meth:`labels`."""
@@ -246,8 +242,9 @@ class LabelStore(PredictionStore):
         """
         now = now_ns()
         with self._write() as s:
-            by_idx = {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+            by_idx = self._edge_ids_of(s, map_id, candidates)
             wanted = [by_idx[c] for c in candidates if c in by_idx]
+            index_of = {i: idx for idx, i in by_idx.items()}
             held = {
                 edge_id: (owner, expires)
                 for edge_id, owner, expires in s.execute(
@@ -271,7 +268,7 @@ class LabelStore(PredictionStore):
                     )
                 )
                 s.flush()
-                return next(idx for idx, i in by_idx.items() if i == edge_id)
+                return index_of[edge_id]
         return None
 
     def release_lease(self, map_id: int, edge_index: int, annotator: str) -> None:

@@ -527,6 +527,23 @@ class MapStore(StoreBase):
         return out
 
     @staticmethod
+    def _edge_ids_of(s: Session, map_id: int, indices: Sequence[int]) -> dict[int, int]:
+        """Edge index -> database edge id, for just ``indices`` (absent ones left out)."""
+        out: dict[int, int] = {}
+        wanted = sorted(set(indices))
+        for start in range(0, len(wanted), 500):
+            chunk = wanted[start : start + 500]
+            out.update(
+                (int(idx), int(i))
+                for i, idx in s.execute(
+                    select(EdgeRow.id, EdgeRow.idx).where(
+                        EdgeRow.map_id == map_id, EdgeRow.idx.in_(chunk)
+                    )
+                )
+            )
+        return out
+
+    @staticmethod
     def _edge_ids(s: Session, map_id: int) -> dict[int, int]:
         """Database edge id -> edge index."""
         return {
