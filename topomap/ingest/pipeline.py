@@ -25,7 +25,13 @@ from topomap.geometry.camera import CameraModel
 from topomap.geometry.geodesy import LocalFrame
 from topomap.graph import BuiltMap, MapBuilder, build_map
 from topomap.ingest.images import ImageDecodeError, StoredImage, store_image_message
-from topomap.ingest.plan import NodePlan, camera_models, first_usable_fix, plan_nodes
+from topomap.ingest.plan import (
+    NodePlan,
+    camera_models,
+    clock_disagreements,
+    first_usable_fix,
+    plan_nodes,
+)
 from topomap.ingest.prefetch import ImagePrefetch
 from topomap.ingest.recording import Recording, content_sha256
 from topomap.ingest.scan import (
@@ -273,6 +279,10 @@ def _summary(
             recording.path,
             large,
         )
+    # Stamps are matched across topics, so their clocks must agree with the GPS clock.
+    clock_warnings = clock_disagreements(offsets, topics.gps)
+    for text in clock_warnings:
+        logger.warning("%s: %s; its messages will not match GPS times", recording.path, text)
     return {
         "recording": str(recording.path),
         "format": recording.format.value,
@@ -298,6 +308,7 @@ def _summary(
         "duration_s": round(duration, 3),
         "skipped": plan.skipped,
         "time_offsets_s": offsets,
+        "clock_warnings": clock_warnings,
         "cameras": camera_notes,
     }
 

@@ -136,6 +136,13 @@ def plan_nodes(
         topic: sync.clock_offset_ns(np.array([h for h, _ in p]), np.array([g for _, g in p])) / 1e9
         for topic, p in streams.offsets_ns.items()
     }
+    if len(nodes) == 0:
+        hints = clock_disagreements(offsets_s, topics.gps)
+        raise RecordingError(
+            path,
+            f"no node has an image of every camera within {robot.map.image_tolerance_s:g} s "
+            f"({skipped})" + (f"; {'; '.join(hints)}" if hints else ""),
+        )
     samples = _samples(
         streams,
         t_ns,
@@ -269,6 +276,16 @@ def camera_models(
             "height": model.height,
         }  # fmt: skip
     return models, notes
+
+
+def clock_disagreements(offsets_s: dict[str, float], gps_topic: str) -> list[str]:
+    """Topics whose header clock is more than 1 s off the GPS topic's (both against bag time)."""
+    gps_offset = offsets_s.get(gps_topic, 0.0)
+    return [
+        f"{topic} header stamps are {offset - gps_offset:+.3f} s off the GPS clock ({gps_topic})"
+        for topic, offset in offsets_s.items()
+        if abs(offset - gps_offset) > 1.0
+    ]
 
 
 def first_usable_fix(streams: Streams, options: IngestOptions) -> GeoOrigin:

@@ -98,11 +98,15 @@ class Streams:
             self.note_offset(topic, value.stamp_ns, log_ns)
         elif topic == topics.imu and isinstance(value, m.ImuOrientation):
             self.imu.append(value)
+            self.note_offset(topic, value.stamp_ns, log_ns)
         elif topic == topics.odom and isinstance(value, m.Odom):
             self.odom.append(value)
+            self.note_offset(topic, value.stamp_ns, log_ns)
         elif topic == topics.cmd and isinstance(value, m.Twist):
             self.cmd_is_stamped = raw.msgtype == m.TWIST_STAMPED
             self.cmd.append(value)
+            if self.cmd_is_stamped:
+                self.note_offset(topic, value.stamp_ns, log_ns)
 
 
 @dataclass(frozen=True, slots=True)

@@ -68,6 +68,8 @@ class Drive:
     image_log_delay_ns: int = 0
     """Images are logged this long after their stamp (a slow camera pipeline)."""
     with_odom: bool = False
+    camera_clock_offset_ns: int = 0
+    """Camera header stamps are this far off the other topics' (a camera on its own clock)."""
     left_gap_s: tuple[float, float] | None = None
     """The left camera drops every frame in this time window."""
     odom_yaw_offset_rad: float = 0.0
@@ -168,11 +170,12 @@ def write_drive(
                     if spec.name == "left" and gap is not None and gap[0] <= t_s < gap[1]:
                         continue
                     pixels = image_for(spec.name, i, drive.image_size)
+                    image_stamp = stamp + drive.camera_clock_offset_ns
                     if drive.raw_encoding is not None:
                         raw = pixels[..., ::-1] if drive.raw_encoding == "bgr8" else pixels
                         writer.write_image(
                             spec.topic,
-                            stamp,
+                            image_stamp,
                             np.ascontiguousarray(raw),
                             drive.raw_encoding,
                             frame_id=f"{spec.name}_optical",
@@ -183,7 +186,7 @@ def write_drive(
                         assert ok
                         writer.write_compressed_image(
                             spec.topic,
-                            stamp,
+                            image_stamp,
                             jpeg.tobytes(),
                             drive.image_format,
                             frame_id=f"{spec.name}_optical",

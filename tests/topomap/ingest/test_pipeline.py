@@ -309,7 +309,8 @@ def test_header_stamps_are_used_and_offsets_reported(
     result = ingest(store, path, robot)
     offsets = summary_of(result)["time_offsets_s"]
     assert offsets == {t: pytest.approx(offset_ns / 1e9) for t in offsets}
-    assert set(offsets) >= {"/gps/fix", "/cam_front/image/compressed"}
+    assert set(offsets) >= {"/gps/fix", "/cam_front/image/compressed", "/imu/data"}
+    assert summary_of(result)["clock_warnings"] == []
     built = store.load_built(store.get_map("m").id)
     assert built is not None
     assert built.topo.stamps_ns[0] == Drive().start_ns + offset_ns
@@ -517,3 +518,21 @@ def test_nodes_missing_a_camera_are_skipped_and_counted(
     # Every node that was kept has all three images.
     for node in range(len(stamps_s)):
         assert len(store.node_images(store.get_map("m").id, node)) == 3
+
+
+def test_cameras_on_another_clock_are_an_error_naming_the_offset(
+    store: Store, robot: RobotConfig, tmp_path: Path
+) -> None:
+    path = write_drive(
+        tmp_path / "run.bag",
+        RecordingFormat.ROS1,
+        robot,
+        Drive(duration_s=6.0, camera_clock_offset_ns=-100_000_000_000),
+    )
+    with pytest.raises(
+        RecordingError,
+        match=r"no node has an image of every camera within 0.1 s"
+        r".*/cam_front/image/compressed header stamps are -100.000 s off the GPS clock",
+    ):
+        ingest(store, path, robot)
+    assert store.list_maps() == []
