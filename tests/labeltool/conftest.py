@@ -1,12 +1,11 @@
 from __future__ import annotations
 
 import shutil
-import socket
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from served_app import LabelTool, free_port
 from site_factory import write_site
 
 from labeltool.app import AppConfig, LabelApp
@@ -22,24 +21,6 @@ CHROMIUM_FLAGS = [
     "--disable-component-update",
     "--disable-sync",
 ]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@dataclass
-class LabelTool:
-    app: LabelApp
-    store: Store
-    map_id: int
-    db: Path
-
-    @property
-    def url(self) -> str:
-        return self.app.url
 
 
 @pytest.fixture

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import cv2
 import numpy as np
-from conftest import LabelTool, free_port
 from playwright.sync_api import Browser, Locator, Page, expect
+from served_app import LabelTool, free_port
 
 from labeltool.render import NODE_B_RGB
 from topomap.model import Traversability
