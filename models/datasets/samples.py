@@ -134,9 +134,70 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
             "label": torch.tensor(self._labels[item]),
         }
         if self.with_images:
-            image = self.image(int(self._image_of[item])).transpose(2, 0, 1).astype(np.float32)
-            image /= 255.0
-            if self.augment:
-                image = jitter_colour(image, rng, self.config)
-            out["image"] = torch.from_numpy(np.ascontiguousarray(image))
+            out["image"] = self.image_tensor(int(self._image_of[item]), rng)
         return out
+
+    def image_tensor(self, image_index: int, rng: np.random.Generator) -> torch.Tensor:
+        """(3, 224, 224) RGB in [0, 1] of one image, colour-jittered when augmenting."""
+        image = self.image(image_index).transpose(2, 0, 1).astype(np.float32) / 255.0
+        if self.augment:
+            image = jitter_colour(image, rng, self.config)
+        return torch.from_numpy(np.ascontiguousarray(image))
+
+    def image_batches(self, batch_size: int, rank: int = 0, world: int = 1) -> list[list[int]]:
+        """This epoch's batches of sample indices, grouped by image, for process ``rank``.
+
+        Images are shuffled (seed, epoch) and dealt to the processes in turn; a batch takes
+        whole images (all their samples) until it holds at least ``batch_size`` samples, so the
+        backbone runs once per image and not once per sample. Every process gets the same
+        number of batches (the shortest share), as DistributedDataParallel needs.
+        """
+        rng = np.random.default_rng([self.config.seed, self.epoch, 7])
+        order = rng.permutation(len(self.image_shas))
+        by_image: dict[int, list[int]] = {}
+        for item, image in enumerate(self._image_of.tolist()):
+            by_image.setdefault(image, []).append(item)
+        shares: list[list[list[int]]] = []
+        for r in range(world):
+            batches: list[list[int]] = [[]]
+            for image in order[r::world].tolist():
+                if len(batches[-1]) >= batch_size:
+                    batches.append([])
+                batches[-1].extend(by_image.get(image, []))
+            shares.append([b for b in batches if b])
+        count = min(len(b) for b in shares)
+        return shares[rank][:count]
+
+    def collate_by_image(
+        self, items: list[int]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Inputs of a batch whose samples share images.
+
+        Returns:
+            images (U, 3, 224, 224) of the U distinct images, image_of (B,) row of each sample
+            in ``images``, goal (B, W), label (B,).
+        """
+        images = list(dict.fromkeys(int(self._image_of[i]) for i in items))
+        row = {image: k for k, image in enumerate(images)}
+        tensors = [
+            self.image_tensor(
+                image, np.random.default_rng([self.config.seed, self.epoch, 1, image])
+            )
+            for image in images
+        ]
+        goals, pixels = [], []
+        for item in items:
+            goal, pixel = self._noisy_goal(
+                item, np.random.default_rng([self.config.seed, self.epoch, item])
+            )
+            goals.append(goal)
+            pixels.append(pixel)
+        labels = self._labels[items]
+        encoded = encode_goal(
+            torch.from_numpy(np.stack(goals)),
+            torch.from_numpy(np.stack(pixels)),
+            torch.from_numpy(self._wh[items].astype(np.float64)),
+            self.encoding,
+        )
+        image_of = torch.tensor([row[int(self._image_of[i])] for i in items], dtype=torch.int64)
+        return torch.stack(tensors), image_of, encoded, torch.from_numpy(labels.astype(np.int64))

@@ -132,9 +132,18 @@ class TravModel(nn.Module):
                 return encoder.encode(images)
         return encoder.encode(images)
 
-    def forward(self, images: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """(B, 3, 224, 224), (B, W) -> (B, 2) logits."""
-        return cast(torch.Tensor, self.head(self.encode(images), goal))
+    def forward(
+        self, images: torch.Tensor, goal: torch.Tensor, image_of: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """Logits (B, 2) of goals (B, W) in images (B, 3, 224, 224).
+
+        With ``image_of`` (B,), ``images`` holds U distinct images (U, 3, 224, 224) and goal b
+        is in image ``image_of[b]``: the backbone then runs once per distinct image.
+        """
+        tokens = self.encode(images)
+        if image_of is not None:
+            tokens = tokens[image_of]
+        return cast(torch.Tensor, self.head(tokens, goal))
 
 
 def build_backbone(config: TravConfig, weights: Path | None) -> nn.Module:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import logging
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import cast
@@ -104,15 +104,46 @@ class _Batches:
 
 
 def _probabilities(model: nn.Module, batches: _Batches, batch_size: int) -> np.ndarray:
-    loader = DataLoader(batches.samples, batch_size=batch_size, shuffle=False)
-    out = []
+    """(S,) probability traversable of every sample, in sample order, without augmentation."""
+    samples = batches.samples
+    out = np.zeros(len(samples))
     model.eval()
     with torch.no_grad():
-        for batch in loader:
-            logits = model(batches.inputs(batch), batch["goal"].to(batches.device))
-            out.append(torch.softmax(logits.float(), dim=1)[:, TRAVERSABLE_CLASS].cpu().numpy())
+        if batches.tokens is None:
+            for items in samples.image_batches(batch_size):
+                images, image_of, goal, _ = samples.collate_by_image(items)
+                logits = model(
+                    images.to(batches.device), goal.to(batches.device), image_of.to(batches.device)
+                )
+                out[items] = torch.softmax(logits.float(), 1)[:, TRAVERSABLE_CLASS].cpu().numpy()
+        else:
+            loader = DataLoader(samples, batch_size=batch_size, shuffle=False)
+            done = 0
+            for batch in loader:
+                logits = model(batches.inputs(batch), batch["goal"].to(batches.device))
+                probs = torch.softmax(logits.float(), dim=1)[:, TRAVERSABLE_CLASS]
+                out[done : done + len(probs)] = probs.cpu().numpy()
+                done += len(probs)
     model.train()
-    return np.concatenate(out) if out else np.zeros(0)
+    return out
+
+
+def _epoch_batches(
+    train: _Batches,
+    loader: DataLoader[dict[str, torch.Tensor]],
+    batch_size: int,
+    rank: int,
+    world: int,
+) -> Iterator[tuple[tuple[torch.Tensor, ...], torch.Tensor]]:
+    """(model inputs, labels) of one epoch: cached tokens per sample, or images grouped."""
+    device = train.device
+    if train.tokens is not None:
+        for batch in loader:
+            yield (train.inputs(batch), batch["goal"].to(device)), batch["label"].to(device)
+        return
+    for items in train.samples.image_batches(batch_size, rank, world):
+        images, image_of, goal, labels = train.samples.collate_by_image(items)
+        yield (images.to(device), goal.to(device), image_of.to(device)), labels.to(device)
 
 
 def _tokens_for(
@@ -256,16 +287,16 @@ def train_trav(
         if frozen:
             model.backbone.eval()
         total, count = 0.0, 0
-        for batch in loader:
-            logits = ddp(train.inputs(batch), batch["goal"].to(device))  # tokens or images
-            loss = functional.cross_entropy(logits, batch["label"].to(device), weight=weights)
+        for inputs, labels in _epoch_batches(train, loader, config.batch_size, rank, world):
+            logits = ddp(*inputs)
+            loss = functional.cross_entropy(logits, labels, weight=weights)
             optimiser.zero_grad(set_to_none=True)
             loss.backward()  # type: ignore[no-untyped-call]  # torch stub
             optimiser.step()
-            total += float(loss.detach()) * len(batch["label"])
-            count += len(batch["label"])
+            total += float(loss.detach()) * len(labels)
+            count += len(labels)
             if on_batch is not None and rank == 0:
-                on_batch(len(batch["label"]))
+                on_batch(len(labels))
         summed = torch.tensor([total, float(count)], dtype=torch.float64)
         if world > 1:
             dist.all_reduce(summed)

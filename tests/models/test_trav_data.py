@@ -205,3 +205,28 @@ def test_samples_shapes_and_repeatable_augmentation(store: Store, tmp_path: Path
     moved = (goals - clean).norm(dim=1)
     assert "image" not in xyz[0] and goals.shape == (index.size, 3)
     assert 0.0 < float(moved.mean()) < 1.0
+
+
+def test_image_batches_group_samples_by_image_and_split_across_processes(
+    store: Store, tmp_path: Path
+) -> None:
+    export_trav_dataset(store, {"n1": Split.TRAIN, "n2": Split.TRAIN}, tmp_path / "ds")
+    index = load_trav_index(tmp_path / "ds")
+    samples = TravSamples(
+        index, GoalEncoding.CAMERA_XYZ, with_images=True, augment=True, config=TrainConfig()
+    )
+    batches = samples.image_batches(8)
+    flat = sorted(i for b in batches for i in b)
+    assert flat == list(range(len(samples)))
+    for b in batches:
+        images = {int(samples.image_of[i]) for i in b}
+        assert all(
+            sum(int(samples.image_of[i]) == im for i in b) == int((samples.image_of == im).sum())
+            for im in images
+        )
+    images, image_of, goal, labels = samples.collate_by_image(batches[0])
+    assert images.shape == (len(set(image_of.tolist())), 3, 224, 224)
+    assert goal.shape == (len(batches[0]), 3) and labels.shape == (len(batches[0]),)
+    a, b = samples.image_batches(8, 0, 2), samples.image_batches(8, 1, 2)
+    assert len(a) == len(b) > 0
+    assert not {i for x in a for i in x} & {i for x in b for i in x}
