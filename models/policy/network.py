@@ -84,7 +84,9 @@ class ImageEncoder(nn.Module):
         dims = (config.embed_dim, *config.reduce_dims)
         layers: list[nn.Module] = []
         for i in range(len(dims) - 1):
-            layers.append(nn.Conv1d(dims[i], dims[i + 1], kernel_size=1))
+            # A 1x1 conv over the patches is a linear layer on each token; nn.Linear on the
+            # last axis computes the same and its backward is ~3x faster on CPU than Conv1d's.
+            layers.append(nn.Linear(dims[i], dims[i + 1]))
             if i < len(dims) - 2:
                 layers.append(nn.ReLU())
         self.reduce = nn.Sequential(*layers)
@@ -102,8 +104,8 @@ class ImageEncoder(nn.Module):
 
     def from_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
         """(N, P, C) patch tokens (e.g. from a cache of a frozen backbone) -> (N, D) codes."""
-        reduced = cast(torch.Tensor, self.reduce(tokens.to(torch.float32).transpose(1, 2)))
-        return torch.relu(self.code(reduced.flatten(1)))
+        reduced = cast(torch.Tensor, self.reduce(tokens.to(torch.float32)))  # (N, P, 10)
+        return torch.relu(self.code(reduced.transpose(1, 2).flatten(1)))  # channel-major
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """(N, 3, S, S) uint8 or float in [0, 1] -> (N, D) codes."""

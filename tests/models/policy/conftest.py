@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -26,3 +27,9 @@ def exported(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, ExportSumm
         )  # fmt: skip
         summary = export_bc_dataset(store, ["m"], tmp / "dataset", image_size_px=56)
     return tmp / "dataset", summary, paths
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _headless_gl() -> None:
+    # MuJoCo picks its GL backend when first imported; the evaluation imports it lazily.
+    os.environ.setdefault("MUJOCO_GL", "egl")

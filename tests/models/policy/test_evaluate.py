@@ -1,0 +1,42 @@
+"""Closed-loop evaluation in the simulator: trials run, end for a reason, and are counted."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from bc_factories import sim_robot, tiny_config
+
+from models.policy.evaluate import EvalConfig, evaluate_in_sim
+from models.policy.network import build_backbone
+from models.policy.policy import BCPolicy
+from topomap.errors import ConfigError
+
+
+def test_closed_loop_trials_end_and_are_summarised() -> None:
+    cfg = tiny_config()
+    policy = BCPolicy(cfg, build_backbone(cfg))
+    result = evaluate_in_sim(policy, sim_robot(), EvalConfig(sim_seed=3, goals=2, timeout_s=1.0))
+    assert len(result.trials) == 2
+    for trial in result.trials:
+        assert (
+            3.0
+            <= (
+                (trial.goal_xy[0] - trial.start_xy[0]) ** 2
+                + (trial.goal_xy[1] - trial.start_xy[1]) ** 2
+            )
+            ** 0.5
+            <= 6.0
+        )
+        assert trial.route_m >= 3.0
+        # An untrained policy cannot cover 3 m in 1 s: each trial ends by timeout or contact.
+        assert not trial.is_success and trial.steps <= 5
+    assert result.success_rate == 0.0 and result.latency_p95_ms > 0
+    out = result.to_dict()
+    assert out["mean_time_s"] is None
+    json.dumps(out)
+
+
+def test_eval_config_validates_goal_range() -> None:
+    with pytest.raises(ConfigError, match=r"goal range \[6.0, 3.0\] m"):
+        EvalConfig(min_goal_m=6.0, max_goal_m=3.0)
