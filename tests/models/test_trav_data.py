@@ -6,7 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
+import pyarrow.parquet as pq  # type: ignore[import-untyped]
 import pytest
 import torch
 from trav_factories import add_map, label_map, sim_robot
@@ -218,15 +218,16 @@ def test_image_batches_group_samples_by_image_and_split_across_processes(
     batches = samples.image_batches(8)
     flat = sorted(i for b in batches for i in b)
     assert flat == list(range(len(samples)))
-    for b in batches:
-        images = {int(samples.image_of[i]) for i in b}
+    for batch in batches:
+        seen = {int(samples.image_of[i]) for i in batch}
         assert all(
-            sum(int(samples.image_of[i]) == im for i in b) == int((samples.image_of == im).sum())
-            for im in images
+            sum(int(samples.image_of[i]) == im for i in batch)
+            == int((samples.image_of == im).sum())
+            for im in seen
         )
     images, image_of, goal, labels = samples.collate_by_image(batches[0])
     assert images.shape == (len(set(image_of.tolist())), 3, 224, 224)
     assert goal.shape == (len(batches[0]), 3) and labels.shape == (len(batches[0]),)
-    a, b = samples.image_batches(8, 0, 2), samples.image_batches(8, 1, 2)
-    assert len(a) == len(b) > 0
-    assert not {i for x in a for i in x} & {i for x in b for i in x}
+    first, second = samples.image_batches(8, 0, 2), samples.image_batches(8, 1, 2)
+    assert len(first) == len(second) > 0
+    assert not {i for x in first for i in x} & {i for x in second for i in x}
