@@ -6,7 +6,9 @@ then times, in the same run:
 
 * (a) a raw scan: every message read, none deserialised;
 * (b) the same scan plus deserialising and decoding only the node images (on 2 threads);
-* the full ingest into a temporary SQLite store.
+* the full ingest into a temporary SQLite store, as it runs by default (node JPEGs validated
+  by a 1/8-scale decode, see ``topomap.ingest.images.validate_jpeg``) and with
+  ``is_full_decode`` (every node JPEG decoded in full, as in (b)).
 
 Target: ingest <= 1.5x (b).
 
@@ -27,7 +29,7 @@ import numpy as np
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.ingest.images import decode_compressed_image, parse_compressed_format
-from topomap.ingest.pipeline import ingest_recording
+from topomap.ingest.pipeline import IngestOptions, ingest_recording
 from topomap.ingest.recording import Recording, RecordingFormat
 from topomap.ingest.writer import RecordingWriter
 from topomap.robot_config import RobotConfig, load_robot_config
@@ -166,10 +168,13 @@ def main() -> None:
         )
         raw_scan(path)  # warm the page cache
 
-        def run_ingest() -> dict[str, object]:
+        def run_ingest(is_full_decode: bool = False) -> dict[str, object]:
             db = root / f"store-{time.monotonic_ns()}.sqlite"
+            options = IngestOptions(is_full_decode=is_full_decode)
             with Store.open(db) as store:
-                result = ingest_recording(store, path, robot, site="bench", map_name="bench")
+                result = ingest_recording(
+                    store, path, robot, site="bench", map_name="bench", options=options
+                )
             return result.summary
 
         summary = run_ingest()  # first run: also gives the node images that (b) decodes
@@ -188,6 +193,7 @@ def main() -> None:
             "scan": lambda: raw_scan(path),
             "decode": lambda: scan_and_decode(path, wanted),
             "ingest": run_ingest,
+            "ingest_full": lambda: run_ingest(is_full_decode=True),
         }
         wall: dict[str, list[float]] = {name: [] for name in runs}
         cpu: dict[str, list[float]] = {name: [] for name in runs}
@@ -207,6 +213,7 @@ def main() -> None:
         "scan": "(a) raw scan",
         "decode": "(b) scan + decode node images",
         "ingest": "ingest (full pipeline, SQLite)",
+        "ingest_full": "ingest, JPEGs fully decoded",
     }
     for name, label in labels.items():
         w, c = min(wall[name]), min(cpu[name])
@@ -222,7 +229,9 @@ def main() -> None:
     verdict = "meets" if ratio <= 1.5 else "misses"
     print(
         f"ingest / (b), wall: {ratio:.2f} ({verdict} the <= 1.5 target); "
-        f"cpu: {min(cpu['ingest']) / min(cpu['decode']):.2f}"
+        f"cpu: {min(cpu['ingest']) / min(cpu['decode']):.2f}; with full JPEG decodes, wall "
+        f"{min(wall['ingest_full']) / min(wall['decode']):.2f}, "
+        f"cpu {min(cpu['ingest_full']) / min(cpu['decode']):.2f}"
     )
 
 

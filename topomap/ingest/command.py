@@ -48,6 +48,7 @@ def ingest(
     no_images: bool = False,
     max_gps_std_m: float = 10.0,
     workers: int = 2,
+    full_decode: bool = False,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
     """Ingest ROS 1 bags, ROS 2 bag folders (sqlite3 or mcap) or .mcap files into a map.
@@ -82,6 +83,7 @@ def ingest(
         no_images: Build a pose-only map: no camera topics are needed or read.
         max_gps_std_m: Skip fixes whose horizontal standard deviation exceeds this.
         workers: Threads that decode node images.
+        full_decode: Validate node JPEGs by a full decode instead of a 1/8-scale one.
         json_output: Print the summary as one JSON object on stdout instead of a table.
     """
     from topomap.store.store import Store
@@ -98,6 +100,7 @@ def ingest(
         with_images=not no_images,
         max_gps_std_m=max_gps_std_m,
         workers=workers,
+        is_full_decode=full_decode,
     )
     map_name = map or site
     started = time.perf_counter()

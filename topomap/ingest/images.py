@@ -258,6 +258,64 @@ def store_compressed(fmt: CompressedFormat, data: bytes) -> tuple[StoredImage, P
     return StoredImage(data, fmt.codec, width, height), pixels
 
 
+_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+"""JPEG start-of-frame markers (the others in C0..CF are DHT, JPG and DAC)."""
+
+
+def jpeg_size(data: bytes) -> tuple[int, int]:
+    """(width, height) from a JPEG's start-of-frame segment, without decoding.
+
+    Raises:
+        ImageDecodeError: No SOI marker or no start-of-frame segment.
+    """
+    if data[:2] != b"\xff\xd8":
+        raise ImageDecodeError(f"{len(data)} bytes do not start with a JPEG SOI marker")
+    pos = 2
+    while pos + 4 <= len(data):
+        if data[pos] != 0xFF:
+            pos += 1
+            continue
+        marker = data[pos + 1]
+        if marker == 0xFF or 0xD0 <= marker <= 0xD9 or marker == 0x01:
+            pos += 2 if marker != 0xFF else 1
+            continue
+        (length,) = struct.unpack_from(">H", data, pos + 2)
+        if marker in _SOF_MARKERS and pos + 9 <= len(data):
+            height, width = struct.unpack_from(">HH", data, pos + 5)
+            return int(width), int(height)
+        pos += 2 + length
+    raise ImageDecodeError(f"{len(data)} bytes of JPEG have no start-of-frame segment")
+
+
+def validate_jpeg(data: bytes) -> tuple[int, int]:
+    """Check that a JPEG decodes, at 1/8 scale, and return its full (width, height).
+
+    libjpeg's DCT scaling still entropy-decodes every block, so broken streams are caught,
+    but the inverse DCT and colour conversion run on 1/64 of the pixels: about 3x cheaper than
+    a full decode. The size comes from the start-of-frame segment.
+
+    Raises:
+        ImageDecodeError: The bytes are not a readable JPEG.
+    """
+    width, height = jpeg_size(data)
+    reduced = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_REDUCED_COLOR_8)
+    if reduced is None or reduced.shape[:2] != (-(-height // 8), -(-width // 8)):
+        raise ImageDecodeError(f"{len(data)} bytes are not a readable jpeg image")
+    return width, height
+
+
+def store_compressed_fast(fmt: CompressedFormat, data: bytes) -> StoredImage:
+    """The stored form of a CompressedImage, validating standard JPEGs by :func:`validate_jpeg`.
+
+    Other images (PNG, swapped channels, compressed depth) go through :func:`store_compressed`.
+    """
+    if fmt.codec == "jpeg" and not (fmt.is_swapped or fmt.is_compressed_depth):
+        width, height = validate_jpeg(data)
+        return StoredImage(data, "jpeg", width, height)
+    stored, _ = store_compressed(fmt, data)
+    return stored
+
+
 def store_raw(
     encoding: str, width: int, height: int, step: int, data: bytes, *, is_bigendian: int = 0
 ) -> tuple[StoredImage, PixelArray]:
@@ -305,8 +363,13 @@ def decode_image_message(msgtype: str, message: object) -> PixelArray:
     return decode_compressed_image(fmt, compressed.data.tobytes())
 
 
-def store_image_message(msgtype: str, message: object) -> StoredImage:
+def store_image_message(
+    msgtype: str, message: object, *, is_full_decode: bool = False
+) -> StoredImage:
     """The stored form of a deserialised Image or CompressedImage (decoded to validate it).
+
+    Standard JPEGs are validated at 1/8 scale (:func:`validate_jpeg`) unless
+    ``is_full_decode``; everything else is decoded in full.
 
     Raises:
         ImageDecodeError: The encoding is unknown or the bytes are not a readable image.
@@ -319,7 +382,8 @@ def store_image_message(msgtype: str, message: object) -> StoredImage:
         )  # fmt: skip
         return stored
     compressed = cast(_CompressedMessage, message)
-    stored, _ = store_compressed(
-        parse_compressed_format(compressed.format), compressed.data.tobytes()
-    )
-    return stored
+    fmt = parse_compressed_format(compressed.format)
+    if is_full_decode:
+        stored, _ = store_compressed(fmt, compressed.data.tobytes())
+        return stored
+    return store_compressed_fast(fmt, compressed.data.tobytes())

@@ -24,7 +24,7 @@ from topomap.errors import RecordingError, TopomapError
 from topomap.geometry.camera import CameraModel
 from topomap.geometry.geodesy import LocalFrame
 from topomap.graph import BuiltMap, MapBuilder, build_map
-from topomap.ingest.images import ImageDecodeError, StoredImage, store_image_message
+from topomap.ingest.images import ImageDecodeError, StoredImage
 from topomap.ingest.plan import (
     NodePlan,
     camera_models,
@@ -96,7 +96,7 @@ def _fetch_images(
             if key in missing:
                 message = recording.deserialize(raw)
                 jobs[key] = (
-                    prefetch.pool.submit(store_image_message, raw.msgtype, message),
+                    prefetch.submit(raw.msgtype, message),
                     message,
                 )
     images = []
@@ -189,6 +189,7 @@ def ingest_recording(
             recording, list(cameras), spacing_m=robot.map.node_spacing_m,
             tolerance_s=robot.map.image_tolerance_s, max_gps_std_m=options.max_gps_std_m,
             origin=map_info.origin if map_info is not None else None, pool=decoding,
+            is_full_decode=options.is_full_decode,
         )  # fmt: skip
         streams = scan_recording(
             recording, topics, cameras, prefetch if cameras else None, progress

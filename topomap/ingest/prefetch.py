@@ -40,6 +40,7 @@ class ImagePrefetch:
         max_gps_std_m: float,
         origin: GeoOrigin | None,
         pool: ThreadPoolExecutor,
+        is_full_decode: bool = False,
     ) -> None:
         """Start predicting.
 
@@ -51,9 +52,11 @@ class ImagePrefetch:
             max_gps_std_m: Fixes less precise than this are not nodes (as in the batch plan).
             origin: The map's origin, or None to take the first usable fix.
             pool: Threads that decode.
+            is_full_decode: Validate JPEGs by a full decode (see :func:`store_image_message`).
         """
         self.recording = recording
         self.pool = pool
+        self.is_full_decode = is_full_decode
         self.max_gps_std_m = max_gps_std_m
         self._plane = TangentPlane(origin.lat_deg, origin.lon_deg) if origin is not None else None
         tolerance_ns = round(tolerance_s * 1e9)
@@ -94,11 +97,17 @@ class ImagePrefetch:
         """The pass ended: decide the remaining fixes."""
         self._keep(self._selector.finish())
 
+    def submit(self, msgtype: str, message: object) -> Future[StoredImage]:
+        """Decode and convert one deserialised image message on the pool."""
+        return self.pool.submit(
+            store_image_message, msgtype, message, is_full_decode=self.is_full_decode
+        )
+
     def _keep(self, picks: list[tuple[str, int]]) -> None:
         for camera, ordinal in picks:
             raw = next((r for o, _, r in self._recent[camera] if o == ordinal), None)
             if raw is None or (camera, ordinal) in self.futures:
                 continue
             message = self.recording.deserialize(raw)
-            future = self.pool.submit(store_image_message, raw.msgtype, message)
+            future = self.submit(raw.msgtype, message)
             self.futures[(camera, ordinal)] = (future, message)

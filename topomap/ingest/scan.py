@@ -51,6 +51,8 @@ class IngestOptions:
     """Threads that decode node images."""
     cmd_max_age_s: float = 0.5
     """A command older than this at a 5 Hz tick counts as zero."""
+    is_full_decode: bool = False
+    """Validate node JPEGs by a full decode instead of a 1/8-scale one (same checks, ~3x slower)."""
 
 
 @dataclass(slots=True)

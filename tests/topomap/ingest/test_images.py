@@ -11,10 +11,13 @@ from topomap.ingest.images import (
     ImageDecodeError,
     decode_compressed_image,
     decode_raw_image,
+    jpeg_size,
     load_stored,
     parse_compressed_format,
     store_compressed,
+    store_compressed_fast,
     store_raw,
+    validate_jpeg,
 )
 
 RED, GREEN, BLUE = (220, 40, 20), (30, 200, 60), (10, 50, 230)
@@ -194,3 +197,31 @@ def test_raw_images_are_stored_as_lossless_png() -> None:
     assert stored.encoding == "png" and (stored.width, stored.height) == (12, 8)
     np.testing.assert_array_equal(load_stored(stored), rgb)
     np.testing.assert_array_equal(pixels, rgb)
+
+
+@pytest.mark.parametrize(
+    ("width", "height", "progressive"), [(61, 37, 0), (640, 480, 0), (33, 100, 1)]
+)
+def test_jpeg_size_and_reduced_validation_match_a_full_decode(
+    width: int, height: int, progressive: int
+) -> None:
+    rng = np.random.default_rng(width)
+    image = rng.integers(0, 256, (height, width, 3), dtype=np.uint8)
+    ok, encoded = cv2.imencode(".jpg", image, [cv2.IMWRITE_JPEG_PROGRESSIVE, progressive])
+    assert ok
+    data = encoded.tobytes()
+    assert jpeg_size(data) == (width, height)
+    assert validate_jpeg(data) == (width, height)
+    fast = store_compressed_fast(parse_compressed_format("jpeg"), data)
+    full, pixels = store_compressed(parse_compressed_format("jpeg"), data)
+    assert fast == full and pixels.shape == (height, width, 3)
+
+
+def test_reduced_validation_catches_broken_jpegs() -> None:
+    ok, encoded = cv2.imencode(".jpg", np.full((64, 64, 3), 90, np.uint8))
+    assert ok
+    data = encoded.tobytes()
+    with pytest.raises(ImageDecodeError, match=r"not a readable jpeg"):
+        validate_jpeg(data[: len(data) // 2])
+    with pytest.raises(ImageDecodeError, match=r"do not start with a JPEG SOI marker"):
+        validate_jpeg(b"\x89PNG" + data)
