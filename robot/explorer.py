@@ -362,8 +362,11 @@ class Explorer:
     def _loop(self, state: _Run) -> EndReason:
         cfg = self.config
         period_s = 1.0 / self.robot.control_hz
+        next_tick = time.monotonic()
         while True:
-            tick_start = time.monotonic()
+            if cfg.is_realtime:  # every iteration, whichever branch it ends in, is one tick
+                time.sleep(max(0.0, next_tick - time.monotonic()))
+                next_tick = max(next_tick + period_s, time.monotonic() - period_s)
             obs = self.backend.observe(with_images=self.controller.needs_images)
             if state.start_ns is None:
                 state.start_ns = obs.stamp_ns
@@ -421,8 +424,6 @@ class Explorer:
             v = min(max(v, limits.v_min_mps), limits.v_max_mps)
             omega = min(max(omega, limits.omega_min_radps), limits.omega_max_radps)
             self.backend.command(v, omega)
-            if cfg.is_realtime:
-                time.sleep(max(0.0, period_s - (time.monotonic() - tick_start)))
 
     def _stop(self, state: _Run, stamp_ns: int, reason: str) -> None:
         if not state.stops or state.stops[-1].reason != reason:

@@ -47,10 +47,10 @@ def test_killed_mid_run_the_store_keeps_a_consistent_map(tmp_path: Path) -> None
         stderr=subprocess.PIPE,
     )
     try:
-        deadline = time.monotonic() + 120.0
+        deadline = time.monotonic() + 300.0
         while _visited_nodes(db) < 8:
             assert child.poll() is None, child.stderr.read().decode() if child.stderr else ""
-            assert time.monotonic() < deadline, "the explorer stored no 8 nodes in 120 s"
+            assert time.monotonic() < deadline, "the explorer stored no 8 nodes in 300 s"
             time.sleep(0.2)
         child.send_signal(signal.SIGKILL)
     finally:

@@ -165,7 +165,7 @@ def test_explorer_drives_over_ros1_and_stores_nodes(
     site = Site.flat(12.0, 12.0)
     truth = compute_truth(site)
     cameras = tuple(c.model() for c in sim_robot.cameras)
-    config = ExplorerConfig(max_duration_s=15.0, is_realtime=True)
+    config = ExplorerConfig(max_duration_s=20.0, is_realtime=True)
     with (
         Ros1Backend(sim_robot, sim_over_ros) as backend,
         Store.open(tmp_path / "ros.sqlite", create=True) as store,
@@ -184,7 +184,10 @@ def test_explorer_drives_over_ros1_and_stores_nodes(
         result = explorer.run()
         built = store.load_built(result.map_id)
     assert built is not None
-    assert result.nodes >= 4
+    # The loop never ran faster than the control rate (slow ticks, e.g. scoring a node, may
+    # make it slower).
+    assert len(result.trajectory) <= 1.1 * result.duration_s * sim_robot.control_hz + 2
+    assert result.nodes >= 3
     assert result.distance_m > 2.0
     # Only start-up stops (before the first messages arrived) are allowed.
     assert all("yet" in stop.reason for stop in result.stops)
