@@ -72,6 +72,15 @@ class TrialOutcome:
     final_distance_m: float
     steps: int
 
+    @property
+    def reason(self) -> str:
+        """'success', 'collision', 'unsafe' or 'timeout'."""
+        if self.is_success:
+            return "success"
+        if self.is_collision:
+            return "collision"
+        return "unsafe" if self.is_unsafe else "timeout"
+
 
 @dataclass(frozen=True, slots=True)
 class EvalResult:
@@ -155,9 +164,9 @@ def evaluate_in_sim(
         controller.latencies_s.clear()
         trials.append(outcome)
         logger.info(
-            "trial %d/%d: %s after %.1f s (route %.1f m, %d steps)", len(trials), config.goals,
-            "success" if outcome.is_success else "failure", outcome.time_s, route_m,
-            outcome.steps,
+            "trial %d/%d: %s after %.1f s (route %.1f m, %d steps, %.1f m left)", len(trials),
+            config.goals, outcome.reason, outcome.time_s, route_m, outcome.steps,
+            outcome.final_distance_m,
         )  # fmt: skip
         if on_trial is not None:
             on_trial(outcome)

@@ -31,6 +31,7 @@ def test_closed_loop_trials_end_and_are_summarised() -> None:
         assert trial.route_m >= 3.0
         # An untrained policy cannot cover 3 m in 1 s: each trial ends by timeout or contact.
         assert not trial.is_success and trial.steps <= 5
+        assert trial.reason in {"timeout", "collision", "unsafe"}
     assert result.success_rate == 0.0 and result.latency_p95_ms > 0
     out = result.to_dict()
     assert out["mean_time_s"] is None
