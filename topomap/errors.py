@@ -45,3 +45,7 @@ class ImportFolderError(TopomapError):
 
 class CheckpointError(TopomapError):
     """A model checkpoint folder is missing files, of another version, or has mismatched keys."""
+
+
+class MapInputError(TopomapError):
+    """Poses given to map building are malformed; the message names the field and the value."""

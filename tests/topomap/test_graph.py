@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from topomap.config import FrontierConfig, MapConfig
-from topomap.errors import ConfigError, TopomapError
+from topomap.errors import ConfigError, MapInputError, TopomapError
 from topomap.frontiers import GridExtent
 from topomap.geometry.camera import CameraModel, project
 from topomap.geometry.frames import quaternion_from_yaw, transform_from_pose
@@ -20,7 +20,6 @@ from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import (
     BuiltMap,
     MapBuilder,
-    MapInputError,
     VisibilityTable,
     build_map,
     select_nodes,
