@@ -78,7 +78,8 @@ def train_trav_dataset(
 
     from models.datasets.trav import Split, load_trav_index
     from models.trav.config import TrainConfig, TravConfig
-    from models.trav.train import EpochReport, distributed_context, train_trav
+    from models.trav.train import EpochReport, distributed_context
+    from models.trav.train import train_trav as run_training
 
     rank, world, _ = distributed_context()
     trav = _trav_config(BackboneKind(backbone), GoalEncoding(goal_encoding))
@@ -104,7 +105,7 @@ def train_trav_dataset(
     def advance(n: int) -> None:
         bar.update(n)
 
-    result = train_trav(
+    result = run_training(
         dataset,
         out,
         trav,
@@ -123,7 +124,7 @@ def train_trav_dataset(
         )
 
 
-def train_trav_cmd(
+def train_trav(
     db: Path,
     out: Path,
     *,
@@ -306,7 +307,7 @@ def eval_trav(
     annotators: str = "",
     out: Path | None = None,
     weights: Path | None = None,
-    threshold: float = 0.5,
+    threshold: float | None = None,
     json: bool = False,
 ) -> None:
     """Evaluate Trav_θ on labelled maps: confusion matrices (PNG + JSON), accuracy, F1, FP rate.
@@ -322,7 +323,8 @@ def eval_trav(
         annotators: Whose labels are the truth (default every human; 'oracle' in simulation).
         out: Folder for <map>.png and <map>.json (default MODEL/eval).
         weights: DINOv2 weights, if not at the path recorded in the checkpoint.
-        threshold: Probability at and above which an edge counts as traversable.
+        threshold: Probability at and above which an edge counts as traversable (default: the
+            checkpoint's, chosen on its validation maps for an FP rate <= 5 %, else 0.5).
         json: Print one JSON object per map (accuracy, f1, fp_rate, confusion).
     """
     from models.datasets.trav import Split, export_trav_dataset, load_trav_index
@@ -334,6 +336,13 @@ def eval_trav(
         model, backbone_weights=weights, cache_root=model / "cache"
     )
     folder = out or model / "eval"
+    if threshold is None:
+        from models.checkpoint import STATS_FILE
+
+        stats_path = model / STATS_FILE
+        stats = jsonlib.loads(stats_path.read_text()) if stats_path.is_file() else {}
+        threshold = float(stats.get("threshold", 0.5))
+        logger.info("threshold %.3f (from %s)", threshold, stats_path)
     with tempfile.TemporaryDirectory() as tmp, Store.open(db, create=False) as store:
         names = _names(maps)
         export_trav_dataset(
@@ -383,7 +392,7 @@ def export_trav(
 
 
 COMMANDS = {
-    "train.trav": train_trav_cmd,
+    "train.trav": train_trav,
     "train.trav-dataset": train_trav_dataset,
     "predict.trav": predict_trav,
     "eval.trav": eval_trav,

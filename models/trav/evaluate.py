@@ -152,3 +152,28 @@ def save_evaluation(evaluation: MapEvaluation, folder: Path) -> tuple[Path, Path
     fig.savefig(png_path, dpi=100)
     plt.close(fig)
     return json_path, png_path
+
+
+def threshold_for_fp_rate(
+    labels: npt.NDArray[np.int64],
+    probabilities: npt.NDArray[np.float64],
+    max_fp_rate: float,
+    floor: float = 0.5,
+) -> float:
+    """The lowest threshold >= ``floor`` whose false-positive rate is at most ``max_fp_rate``.
+
+    Chosen on validation maps, it trades false negatives (cheap: the planner finds another
+    edge) for false positives (costly: the robot is sent into danger).
+
+    Args:
+        labels: (S,) 1 traversable, 0 untraversable.
+        probabilities: (S,) predicted probability traversable.
+        max_fp_rate: Largest acceptable FP / (FP + TN).
+        floor: Never return less than this.
+    """
+    negatives = np.sort(np.asarray(probabilities)[np.asarray(labels) == 0])[::-1]
+    allowed = int(np.floor(max_fp_rate * len(negatives)))
+    if allowed >= len(negatives):
+        return floor
+    # Every negative above the (allowed+1)-th largest may pass; that one must not.
+    return float(max(floor, np.nextafter(negatives[allowed], np.inf)))

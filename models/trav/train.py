@@ -33,13 +33,15 @@ from models.datasets.samples import TravSamples
 from models.datasets.trav import DatasetError, Split, TravIndex, load_trav_index
 from models.features import FeatureCache, cached_tokens, tokens_namespace
 from models.trav.config import TrainConfig, TravConfig
-from models.trav.evaluate import BinaryMetrics, evaluate_samples
+from models.trav.evaluate import BinaryMetrics, edge_level, evaluate_samples, threshold_for_fp_rate
 from models.trav.network import TRAVERSABLE_CLASS, TravModel, build_backbone
 from topomap.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
 STATE_FILE = "train_state.pt"
+MAX_FP_RATE = 0.05
+"""Each epoch records the threshold (>= 0.5) that keeps the validation edges' FP rate below."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -302,12 +304,17 @@ def train_trav(
             dist.all_reduce(summed)
         train_loss = float(summed[0]) / max(float(summed[1]), 1.0)
         val_image = val_edge = None
+        threshold = 0.5
         if val_index.size:
             probs = _probabilities(trained, val, config.batch_size)
             evaluation = evaluate_samples(
                 "val", val_index.columns["edge_index"].astype(np.int64), val_samples.labels, probs
             )
             val_image, val_edge = evaluation.image, evaluation.edge
+            _, edge_labels, edge_probs = edge_level(
+                val_index.columns["edge_index"].astype(np.int64), val_samples.labels, probs
+            )
+            threshold = threshold_for_fp_rate(edge_labels, edge_probs, MAX_FP_RATE)
         report = EpochReport(epoch, train_loss, val_image, val_edge, time.perf_counter() - began)
         history.append(
             {
@@ -315,6 +322,7 @@ def train_trav(
                 "train_loss": train_loss,
                 "val_image": val_image.to_dict() if val_image else None,
                 "val_edge": val_edge.to_dict() if val_edge else None,
+                "threshold": threshold,
                 "seconds": report.seconds,
             }
         )
@@ -397,11 +405,13 @@ def _write_stats(
 ) -> None:
     import json
 
+    best = next((h for h in history if h["epoch"] == best_epoch), None)
     stats = {
         "history": history,
         "world_size": world,
         "best_epoch": best_epoch,
-        "best": history[best_epoch - int(history[0]["epoch"])] if history else None,  # type: ignore[call-overload]
+        "best": best,
+        "threshold": best["threshold"] if best else 0.5,
         "data": _provenance(index),
     }
     (out / "stats.json").write_text(json.dumps(stats, indent=2, default=str))

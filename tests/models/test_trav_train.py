@@ -12,11 +12,12 @@ import numpy as np
 import pytest
 from trav_factories import add_map, label_map, sim_robot
 
-from models.cli import eval_trav, export_trav_dataset, predict_trav, train_trav_cmd
+from models.cli import eval_trav, export_trav_dataset, predict_trav
+from models.cli import train_trav as train_trav_cmd
 from models.datasets.trav import Split, assign_splits, load_trav_index
 from models.datasets.trav import export_trav_dataset as export
 from models.trav.config import BackboneKind, TrainConfig, TravConfig
-from models.trav.evaluate import binary_metrics, edge_level
+from models.trav.evaluate import binary_metrics, edge_level, threshold_for_fp_rate
 from models.trav.train import train_trav
 from topomap.errors import ConfigError
 from topomap.model import EdgeKind, Traversability
@@ -194,3 +195,14 @@ def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
     stats = json.loads((out / "stats.json").read_text())
     assert stats["world_size"] == 2
     assert "2 process(es)" in done.stdout
+
+
+def test_threshold_keeps_the_fp_rate_under_the_limit() -> None:
+    labels = np.array([0] * 20 + [1] * 5)
+    probs = np.concatenate([np.linspace(0.0, 0.95, 20), np.full(5, 0.99)])
+    t = threshold_for_fp_rate(labels, probs, 0.05)
+    fp = binary_metrics(labels, (probs >= t).astype(np.int64)).fp_rate
+    assert fp <= 0.05 and 0.85 < t <= 0.95
+    assert binary_metrics(labels, (probs >= 0.85).astype(np.int64)).fp_rate > 0.05
+    assert threshold_for_fp_rate(labels, np.zeros(25), 0.05) == 0.5
+    assert threshold_for_fp_rate(np.ones(3, np.int64), np.ones(3), 0.05) == 0.5
