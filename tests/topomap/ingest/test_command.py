@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 
 import pytest
-from conftest import SIM_ROBOT, Drive, write_drive
+from ingest_recordings import SIM_ROBOT, Drive, write_drive
 
 from topomap.cli import main
 from topomap.ingest.recording import RecordingFormat

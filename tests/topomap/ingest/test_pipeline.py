@@ -9,7 +9,7 @@ from typing import Any
 import cv2
 import numpy as np
 import pytest
-from conftest import SUFFIX, Drive, write_drive
+from ingest_recordings import SUFFIX, Drive, write_drive
 
 from topomap.errors import RecordingError
 from topomap.ingest.pipeline import IngestOptions, IngestResult, ingest_recording

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import real_bags
+from ingest_recordings import real_bags
 
 from topomap.errors import RecordingError
 from topomap.ingest import messages as m
