@@ -8,7 +8,8 @@ state. One decision (paper Sec. III-D):
    without leaving the zone are the candidates;
 2. the candidate with the least turn-then-drive time from the robot's pose is selected
    (:class:`Selection.EUCLIDEAN` ranks by distance instead, for comparison);
-3. A* gives the path, and only its first waypoint goes to the goal controller. On arrival the
+3. A* gives the path, and only its first waypoint (the first node beyond the arrival radius)
+   goes to the goal controller. On arrival the
    explorer replans; on a goal timeout or an intervention the edge toward the waypoint is marked
    untraversable (:func:`mark_untraversable`) and the explorer replans;
 4. when no candidate is left the run is done.
@@ -83,6 +84,8 @@ class Decision:
     """(c,) reachable active frontier nodes that were ranked."""
     active: IndexArray
     """(f,) all active frontier nodes in the zone, reachable or not."""
+    hop: int = 1
+    """Position on the path of the waypoint: the first node beyond the arrival radius."""
 
     @property
     def is_done(self) -> bool:
@@ -91,17 +94,17 @@ class Decision:
 
     @property
     def waypoint(self) -> int | None:
-        """The first node after the start on the path (the only one sent to π_θ)."""
+        """The first node on the path farther than the arrival radius (the only one sent to π_θ)."""
         if self.path is None or len(self.path.nodes) < 2:
             return None
-        return int(self.path.nodes[1])
+        return int(self.path.nodes[self.hop])
 
     @property
     def edge(self) -> int | None:
-        """The map edge from the start node to :attr:`waypoint`."""
+        """The map edge into :attr:`waypoint` (marked untraversable if it cannot be driven)."""
         if self.path is None or len(self.path.edges) == 0:
             return None
-        return int(self.path.edges[0])
+        return int(self.path.edges[self.hop - 1])
 
 
 def zone_nodes(topo: TopoMap, frontiers: FrontierConfig) -> BoolArray:
@@ -199,7 +202,12 @@ def plan_next(
     path = plan_path(adjacency, start, frontier)
     if path is None:  # connected components said reachable; A* must agree
         raise RuntimeError(f"A* found no path from {start} to connected frontier {frontier}")
-    return Decision(frontier, path, candidates, active)
+    # Nodes already within the arrival radius would count as reached at once and trigger a
+    # replan every tick: the waypoint is the first node beyond it (the frontier at the latest).
+    distances = np.hypot(*(topo.positions[path.nodes[1:], :2] - np.asarray(xy_m)[:2]).T)
+    beyond = np.flatnonzero(distances > config.arrival_radius_m)
+    hop = int(beyond[0]) + 1 if len(beyond) else len(path.nodes) - 1
+    return Decision(frontier, path, candidates, active, hop)
 
 
 def check_waypoint(

@@ -179,3 +179,25 @@ def test_the_current_frontier_is_kept_while_it_is_reachable() -> None:
     blocked = topo.with_edge_states(states)
     moved_on = plan_next(blocked, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config, east)
     assert moved_on.frontier is not None and moved_on.frontier != east
+
+
+def test_waypoint_skips_nodes_already_within_the_arrival_radius() -> None:
+    # Nodes 0.3 m apart; nodes 0 and 1 have no usable frontier edge, so every path from node 0
+    # starts with hops to nodes that are already "reached".
+    topo = _map([(0.3 * k, 0.0) for k in range(8)])
+    states = topo.edge_states.copy()
+    frontier_edges = topo.edge_kinds == EdgeKind.FRONTIER.code
+    states[frontier_edges & np.isin(topo.edges, [0, 1]).any(axis=1)] = (
+        Traversability.UNTRAVERSABLE.code
+    )
+    topo = topo.with_edge_states(states)
+    config = ExploreConfig(arrival_radius_m=0.5)
+    decision = plan_next(topo, FRONTIERS, 0, np.array([0.0, 0.0]), 0.0, config)
+    assert decision.path is not None and decision.waypoint is not None
+    assert np.hypot(*topo.positions[decision.waypoint, :2]) > 0.5
+    k = decision.hop
+    assert k >= 2
+    assert decision.waypoint == int(decision.path.nodes[k])
+    assert decision.edge == int(decision.path.edges[k - 1])
+    for node in decision.path.nodes[1:k]:
+        assert np.hypot(*topo.positions[node, :2]) <= 0.5
