@@ -46,7 +46,7 @@ from topomap.ingest.scan import (
 )
 from topomap.model import EdgeKind
 from topomap.robot_config import RobotConfig
-from topomap.store.records import ImageRecord, MapInfo, RecordingWrite
+from topomap.store.records import ImageRecord, MapInfo, NewMap, RecordingWrite
 from topomap.store.store import Store
 
 __all__ = ["IngestOptions", "IngestResult", "ProgressCallback", "ingest_many", "ingest_recording"]
@@ -236,10 +236,9 @@ def ingest_recording(
             samples=plan.samples,
             cameras=models,
         )
-    if map_info is None:
-        map_info = store.get_or_create_map(site, map_name, origin, robot)
+    target = map_info.id if map_info is not None else NewMap(site, map_name, origin, robot)
     before_store = time.perf_counter()
-    info = store.add_recording(map_info.id, write)
+    info = store.add_recording(target, write)
     timings["store"] = round(time.perf_counter() - before_store, 3)
     logger.info(
         "ingested %s: %d nodes, %d images, %d samples into map %r in %.1f s",

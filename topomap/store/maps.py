@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import logging
 from collections.abc import Sequence
@@ -22,6 +23,7 @@ from topomap.store.engine import StoreBase, now_ns
 from topomap.store.records import (
     ImageRecord,
     MapInfo,
+    NewMap,
     RecordingInfo,
     RecordingWrite,
     SampleRecord,
@@ -59,34 +61,39 @@ class MapStore(StoreBase):
             StoreError: the map exists in another site or for another robot.
         """
         with self._write() as s:
-            row = s.scalars(select(MapRow).where(MapRow.name == name)).one_or_none()
-            if row is None:
-                site_row = s.scalars(select(SiteRow).where(SiteRow.name == site)).one_or_none()
-                if site_row is None:
-                    site_row = SiteRow(name=site, created_ns=now_ns())
-                    s.add(site_row)
-                    s.flush()
-                row = MapRow(
-                    site_id=site_row.id,
-                    name=name,
-                    origin_lat_deg=origin.lat_deg,
-                    origin_lon_deg=origin.lon_deg,
-                    origin_alt_m=origin.alt_m,
-                    robot_json=json.dumps(robot_config_to_dict(robot)),
-                    cameras_json="[]",
-                    created_ns=now_ns(),
-                )
-                s.add(row)
+            return self._map_info(s, self._get_or_create_map(s, NewMap(site, name, origin, robot)))
+
+    def _get_or_create_map(self, s: Session, new: NewMap) -> MapRow:
+        row = s.scalars(select(MapRow).where(MapRow.name == new.name)).one_or_none()
+        if row is None:
+            site_row = s.scalars(select(SiteRow).where(SiteRow.name == new.site)).one_or_none()
+            if site_row is None:
+                site_row = SiteRow(name=new.site, created_ns=now_ns())
+                s.add(site_row)
                 s.flush()
-                logger.info("created map %r in site %r", name, site)
-            info = self._map_info(s, row)
-        if info.site != site:
-            raise StoreError(f"map {name!r} belongs to site {info.site!r}, not {site!r}")
-        if info.robot.name != robot.name:
-            raise StoreError(
-                f"map {name!r} was made with robot {info.robot.name!r}, not {robot.name!r}"
+            row = MapRow(
+                site_id=site_row.id,
+                name=new.name,
+                origin_lat_deg=new.origin.lat_deg,
+                origin_lon_deg=new.origin.lon_deg,
+                origin_alt_m=new.origin.alt_m,
+                robot_json=json.dumps(robot_config_to_dict(new.robot)),
+                cameras_json="[]",
+                created_ns=now_ns(),
             )
-        return info
+            s.add(row)
+            s.flush()
+            logger.info("created map %r in site %r", new.name, new.site)
+        site = s.get(SiteRow, row.site_id)
+        robot_name = json.loads(row.robot_json)["name"]
+        if site is None or site.name != new.site:
+            found = site.name if site is not None else None
+            raise StoreError(f"map {new.name!r} belongs to site {found!r}, not {new.site!r}")
+        if robot_name != new.robot.name:
+            raise StoreError(
+                f"map {new.name!r} was made with robot {robot_name!r}, not {new.robot.name!r}"
+            )
+        return row
 
     def _map_info(self, s: Session, row: MapRow) -> MapInfo:
         site = s.get(SiteRow, row.site_id)
@@ -144,8 +151,13 @@ class MapStore(StoreBase):
             )
             return [self._recording_info(r) for r in rows]
 
-    def add_recording(self, map_id: int, write: RecordingWrite) -> RecordingInfo:
+    def add_recording(self, target: int | NewMap, write: RecordingWrite) -> RecordingInfo:
         """Add a recording's nodes, images, edges, visibility and samples in one transaction.
+
+        Args:
+            target: The map's id, or a :class:`NewMap` created in the same transaction (so a
+                failed write leaves no empty map behind).
+            write: Everything the recording adds.
 
         Raises:
             StoreError: the recording is already in the store, the map's existing nodes differ
@@ -158,9 +170,14 @@ class MapStore(StoreBase):
                 raise StoreError(
                     f"recording {write.path} (sha256 {write.sha256[:12]}) is already in the store"
                 )
-            map_row = s.get(MapRow, map_id)
+            map_row = (
+                self._get_or_create_map(s, target)
+                if isinstance(target, NewMap)
+                else s.get(MapRow, target)
+            )
             if map_row is None:
-                raise StoreError(f"no map with id {map_id}")
+                raise StoreError(f"no map with id {target}")
+            map_id = map_row.id
             self._check_cameras(map_row, write.cameras)
             existing = s.scalar(select(func.count()).where(NodeRow.map_id == map_id)) or 0
             if existing != write.first_new_node:
@@ -258,21 +275,17 @@ class MapStore(StoreBase):
             for e in new_edges
         ]
         self._bulk(s, EdgeRow, edge_rows)
-        blobs_present = (
-            set(
-                s.scalars(
-                    select(ImageBlobRow.sha256).where(
-                        ImageBlobRow.sha256.in_({_sha(i.data) for i in images})
-                    )
-                )
+        digests = [_sha(image.data) for image in images]
+        digests = [_sha(image.data) for image in images]
+        blobs_present = set()
+        for start in range(0, len(digests), 500):
+            chunk = set(digests[start : start + 500])
+            blobs_present |= set(
+                s.scalars(select(ImageBlobRow.sha256).where(ImageBlobRow.sha256.in_(chunk)))
             )
-            if images
-            else set()
-        )
         blob_rows: dict[str, dict[str, object]] = {}
         image_rows = []
-        for image in images:
-            digest = _sha(image.data)
+        for image, digest in zip(images, digests, strict=True):
             if digest not in blobs_present and digest not in blob_rows:
                 blob_rows[digest] = {"sha256": digest, "data": image.data}
             image_rows.append(
@@ -553,6 +566,4 @@ class MapStore(StoreBase):
 
 
 def _sha(data: bytes) -> str:
-    import hashlib
-
     return hashlib.sha256(data).hexdigest()

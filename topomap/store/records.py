@@ -34,6 +34,16 @@ class MapInfo:
 
 
 @dataclass(frozen=True, slots=True)
+class NewMap:
+    """A map to create together with the first recording written into it."""
+
+    site: str
+    name: str
+    origin: GeoOrigin
+    robot: RobotConfig
+
+
+@dataclass(frozen=True, slots=True)
 class RecordingInfo:
     """A recording that was ingested into a map."""
 

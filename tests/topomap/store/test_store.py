@@ -226,3 +226,19 @@ def test_second_recording_appends_to_the_map(tmp_path: Path, robot: RobotConfig)
     assert loaded.topo.num_nodes == second.topo.num_nodes
     assert len(store.recordings(info.id)) == 2
     store.close()
+
+
+def test_failed_first_write_leaves_no_empty_map(tmp_path: Path, robot: RobotConfig) -> None:
+    from topomap.store import NewMap
+
+    db = tmp_path / "store.sqlite"
+    write = recording_write(robot, l_shaped_map(robot))
+    bad = dataclasses.replace(
+        write, images=[*write.images, ImageRecord(999, "front", 0, jpeg(1), "jpeg", 32, 24)]
+    )
+    with Store.open(db) as store:
+        with pytest.raises(StoreError, match="write rejected"):
+            store.add_recording(NewMap("gault", "site-a", ORIGIN, robot), bad)
+        assert store.list_maps() == []
+        info = store.add_recording(NewMap("gault", "site-a", ORIGIN, robot), write)
+        assert store.get_map("site-a").id == info.map_id
