@@ -31,11 +31,20 @@ class BinaryMetrics:
     confusion: tuple[tuple[int, int], tuple[int, int]]
     """[[TN, FP], [FN, TP]]: rows true untraversable/traversable, columns predicted."""
 
+    @property
+    def balanced_accuracy(self) -> float:
+        """Mean of the true-positive and true-negative rates (0.5 for a constant guess)."""
+        (tn, fp), (fn, tp) = self.confusion
+        tpr = tp / (tp + fn) if tp + fn else 0.0
+        tnr = tn / (tn + fp) if tn + fp else 0.0
+        return (tpr + tnr) / 2
+
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form."""
         return {
             "n": self.n,
             "accuracy": self.accuracy,
+            "balanced_accuracy": self.balanced_accuracy,
             "f1": self.f1,
             "fp_rate": self.fp_rate,
             "confusion": [list(self.confusion[0]), list(self.confusion[1])],

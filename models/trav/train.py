@@ -40,6 +40,8 @@ from topomap.errors import ConfigError
 logger = logging.getLogger(__name__)
 
 STATE_FILE = "train_state.pt"
+SELECTION = "val-edge-balanced-accuracy"
+"""How the checkpointed epoch is chosen (recorded in train_state.pt)."""
 MAX_FP_RATE = 0.05
 """Each epoch records the threshold (>= 0.5) that keeps the validation edges' FP rate below."""
 
@@ -194,7 +196,8 @@ def train_trav(
 
     Args:
         dataset: Folder written by :func:`models.datasets.trav.export_trav_dataset`.
-        out: Checkpoint folder (the best epoch by validation accuracy, else the last).
+        out: Checkpoint folder: the epoch with the best balanced accuracy on the validation
+            edges (the last epoch without a validation split).
         trav: Architecture.
         config: Optimisation and augmentation.
         backbone_weights: DINOv2 weights when ``trav.backbone`` is ``dinov2-s14``.
@@ -261,7 +264,8 @@ def train_trav(
         model.load_state_dict(state["model"], strict=False)
         optimiser.load_state_dict(state["optimiser"])
         history, start_epoch = list(state["history"]), int(state["epoch"]) + 1
-        best_score, best_epoch = float(state["best_score"]), int(state["best_epoch"])
+        if state.get("criterion") == SELECTION:
+            best_score, best_epoch = float(state["best_score"]), int(state["best_epoch"])
         logger.info("resuming %s at epoch %d", out, start_epoch)
     ddp: nn.Module = trained
     if world > 1:
@@ -326,7 +330,8 @@ def train_trav(
                 "seconds": report.seconds,
             }
         )
-        score = val_image.accuracy if val_image is not None else float(epoch)
+        # Labels are mostly traversable, so plain accuracy would crown a constant "traversable".
+        score = val_edge.balanced_accuracy if val_edge is not None else float(epoch)
         if rank == 0:
             if score > best_score:
                 best_score, best_epoch = score, epoch
@@ -350,6 +355,7 @@ def train_trav(
                     "epoch": epoch,
                     "best_score": best_score,
                     "best_epoch": best_epoch,
+                    "criterion": SELECTION,
                 },
                 state_path,
             )

@@ -152,6 +152,9 @@ def test_metrics_and_definition_2_by_hand() -> None:
     assert m.confusion == ((2, 1), (1, 2))
     assert m.accuracy == pytest.approx(4 / 6) and m.fp_rate == pytest.approx(1 / 3)
     assert m.f1 == pytest.approx(2 * 2 / (2 * 2 + 1 + 1))
+    assert m.balanced_accuracy == pytest.approx((2 / 3 + 2 / 3) / 2)
+    constant = binary_metrics(labels, np.ones(6, np.int64))
+    assert constant.accuracy == 0.5 and constant.balanced_accuracy == 0.5
     edges, edge_labels, probs = edge_level(
         np.array([5, 5, 2, 2, 7]), np.array([1, 1, 0, 0, 1]), np.array([0.1, 0.8, 0.3, 0.2, 0.4])
     )
