@@ -115,7 +115,8 @@ def export_policy(policy: BCPolicy, folder: Path, fmt: str) -> ExportResult:
             )  # fmt: skip
     else:
         files = (folder / "encoder.pt", folder / "fusion.pt")
-        with torch.no_grad():
+        with torch.no_grad(), warnings.catch_warnings():
+            warnings.simplefilter("ignore", DeprecationWarning)  # TorchScript still works in 2.13
             torch.jit.trace(encoder, (images,)).save(str(files[0]))  # type: ignore[no-untyped-call]  # torch.jit has no annotations
             torch.jit.trace(fusion, lowdim).save(str(files[1]))  # type: ignore[no-untyped-call]
     (folder / "export.json").write_text(
@@ -146,8 +147,10 @@ def run_exported(
         codes = enc.run(None, {"images": images.numpy()})[0]
         feeds = {name: t.numpy() for name, t in zip(FUSION_INPUTS, lowdim, strict=True)}
         return codes, fus.run(None, feeds)[0]
-    enc_ts = torch.jit.load(str(folder / "encoder.pt"))  # type: ignore[no-untyped-call]
-    fus_ts = torch.jit.load(str(folder / "fusion.pt"))  # type: ignore[no-untyped-call]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        enc_ts = torch.jit.load(str(folder / "encoder.pt"))  # type: ignore[no-untyped-call]
+        fus_ts = torch.jit.load(str(folder / "fusion.pt"))  # type: ignore[no-untyped-call]
     with torch.no_grad():
         return (
             cast(torch.Tensor, enc_ts(images)).numpy(),

@@ -82,7 +82,7 @@ def test_token_cache_gives_the_same_loss_as_images(tmp_path: Path, exported: Exp
     assert "tokens" in b and "images" not in b
     loss_a, _ = policy(a)
     loss_b, _ = policy(b)
-    assert float(loss_b) == pytest.approx(float(loss_a), rel=1e-2)
+    assert float(loss_b.detach()) == pytest.approx(float(loss_a.detach()), rel=1e-2)
 
 
 def test_token_cache_needs_a_frozen_backbone(tmp_path: Path, exported: Exported) -> None:
