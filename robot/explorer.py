@@ -230,8 +230,8 @@ class _Run:
     origin: GeoOrigin | None = None
     map_id: int = -1
     stored_nodes: int = 0
-    edge_p: dict[int, float] = field(default_factory=dict)
-    image_p: list[tuple[int, str, int, float]] = field(default_factory=list)
+    recording_id: int | None = None
+    """The run's recording row, created with the first node and extended with each next one."""
     last_node_xy: FloatArray | None = None
     connect_previous: bool = True
     goal: _Goal | None = None
@@ -470,29 +470,30 @@ class Explorer:
         self._images[node] = {r.camera: r for r in records}
         built = builder.snapshot()
         first = state.stored_nodes
-        self.store.add_recording(
-            state.map_id,
-            RecordingWrite(
-                sha256=hashlib.sha256(
-                    f"explore:{self.map_name}:{state.origin}:{node}".encode()
-                ).hexdigest(),
-                path=f"explore:{self.map_name}",
-                format="explore",
-                summary={"node": node, "elapsed_s": round(elapsed_s, 3)},
-                built=built,
-                first_new_node=first,
-                images=records,
-                samples=(),
-                cameras=self.cameras,
-            ),
+        write = RecordingWrite(
+            sha256=hashlib.sha256(
+                f"explore:{self.map_name}:{state.origin}:{state.start_ns}".encode()
+            ).hexdigest(),
+            path=f"explore:{self.map_name}",
+            format="explore",
+            summary={"nodes": node + 1, "elapsed_s": round(elapsed_s, 3)},
+            built=built,
+            first_new_node=first,
+            images=records,
+            samples=(),
+            cameras=self.cameras,
         )
+        if state.recording_id is None:
+            state.recording_id = self.store.add_recording(state.map_id, write).id
+        else:
+            self.store.extend_recording(state.recording_id, write)
         state.built = built
         state.stored_nodes = built.topo.num_nodes
         new_edges = np.flatnonzero(built.topo.edges.max(axis=1) >= first).astype(np.int64)
         scores = self.scorer.score_edges(built, new_edges, self._decode)
-        state.edge_p.update(scores.edges)
-        state.image_p.extend(scores.images)
-        self.store.add_predictions(state.map_id, self.scorer.name, state.edge_p, state.image_p)
+        self.store.add_predictions(
+            state.map_id, self.scorer.name, scores.edges, scores.images, is_update=True
+        )
         logger.debug("node %d: %d new edges, %d predicted", node, len(new_edges), len(scores.edges))
 
     def _intervened(self, state: _Run, obs: Observation) -> None:

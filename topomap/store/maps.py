@@ -177,16 +177,8 @@ class MapStore(StoreBase):
             )
             if map_row is None:
                 raise StoreError(f"no map with id {target}")
-            map_id = map_row.id
-            self._check_cameras(map_row, write.cameras)
-            existing = s.scalar(select(func.count()).where(NodeRow.map_id == map_id)) or 0
-            if existing != write.first_new_node:
-                raise StoreError(
-                    f"map {map_row.name!r} has {existing} nodes but the write starts new nodes at "
-                    f"{write.first_new_node}; reload the map and rebuild"
-                )
             rec = RecordingRow(
-                map_id=map_id,
+                map_id=map_row.id,
                 sha256=write.sha256,
                 path=write.path,
                 format=write.format,
@@ -195,8 +187,7 @@ class MapStore(StoreBase):
             )
             s.add(rec)
             s.flush()
-            self._insert_graph(s, map_id, rec.id, write.built, write.first_new_node, write.images)
-            self._insert_samples(s, rec.id, write.samples)
+            self._append(s, map_row, rec, write)
             info = self._recording_info(rec)
         logger.info(
             "stored recording %s: %d new nodes, %d images, %d samples",
@@ -206,6 +197,46 @@ class MapStore(StoreBase):
             len(write.samples),
         )
         return info
+
+    def extend_recording(self, recording_id: int, write: RecordingWrite) -> RecordingInfo:
+        """Append more of a recording that is still being made (the explorer's live run).
+
+        One transaction, like :meth:`add_recording`; ``write.summary`` replaces the stored one.
+
+        Raises:
+            StoreError: no such recording, or ``write`` does not continue the map.
+        """
+        with self._write() as s:
+            rec = s.get(RecordingRow, recording_id)
+            if rec is None:
+                raise StoreError(f"no recording with id {recording_id}")
+            map_row = s.get(MapRow, rec.map_id)
+            assert map_row is not None  # foreign key
+            rec.summary_json = json.dumps(write.summary)
+            self._append(s, map_row, rec, write)
+            return self._recording_info(rec)
+
+    def _append(
+        self, s: Session, map_row: MapRow, rec: RecordingRow, write: RecordingWrite
+    ) -> None:
+        """Write the nodes, images, edges, visibility and samples ``write`` adds to a map."""
+        self._check_cameras(map_row, write.cameras)
+        existing = s.scalar(select(func.count()).where(NodeRow.map_id == map_row.id)) or 0
+        if existing != write.first_new_node:
+            raise StoreError(
+                f"map {map_row.name!r} has {existing} nodes but the write starts new nodes at "
+                f"{write.first_new_node}; reload the map and rebuild"
+            )
+        self._insert_graph(s, map_row.id, rec.id, write.built, write.first_new_node, write.images)
+        first_seq = s.scalar(select(func.count()).where(SampleRow.recording_id == rec.id)) or 0
+        self._insert_samples(s, rec.id, write.samples, first_seq)
+        logger.debug(
+            "stored %s: %d new nodes, %d images, %d samples",
+            write.path,
+            write.built.topo.num_nodes - write.first_new_node,
+            len(write.images),
+            len(write.samples),
+        )
 
     def _check_cameras(self, map_row: MapRow, cameras: Sequence[CameraModel]) -> None:
         stored = json.loads(map_row.cameras_json)
@@ -352,7 +383,9 @@ class MapStore(StoreBase):
             s.execute(insert(table), list(rows[start : start + _CHUNK]))
 
     @staticmethod
-    def _insert_samples(s: Session, recording_id: int, samples: Sequence[SampleRecord]) -> None:
+    def _insert_samples(
+        s: Session, recording_id: int, samples: Sequence[SampleRecord], first_seq: int = 0
+    ) -> None:
         rows = [
             {
                 "recording_id": recording_id,
@@ -374,7 +407,7 @@ class MapStore(StoreBase):
                 "is_intervention": False,
                 "is_collision": False,
             }
-            for seq, sample in enumerate(samples)
+            for seq, sample in enumerate(samples, start=first_seq)
         ]
         MapStore._bulk(s, SampleRow, rows)
 

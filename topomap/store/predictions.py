@@ -66,8 +66,10 @@ class PredictionStore(MapStore):
         model: str,
         edge_probabilities: Mapping[int, float],
         image_probabilities: Sequence[tuple[int, str, int, float]] = (),
+        *,
+        is_update: bool = False,
     ) -> None:
-        """Replace ``model``'s predictions on a map.
+        """Replace ``model``'s predictions on a map, or with ``is_update`` only those given.
 
         Args:
             map_id: The map.
@@ -75,10 +77,16 @@ class PredictionStore(MapStore):
             edge_probabilities: Edge index -> probability that the edge is traversable.
             image_probabilities: (viewer node index, camera, target node index, probability)
                 for image-level predictions (paper Definition 1).
+            is_update: Keep the model's other predictions on the map and replace only those of
+                the given edges and (image, target) pairs (the explorer adds a node at a time).
         """
         with self._write() as s:
             model_id = self._model_id(s, model)
-            by_idx = {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+            by_idx = (
+                self._edge_ids_of(s, map_id, list(edge_probabilities))
+                if is_update
+                else {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+            )
             images = {
                 (node, camera): image_id
                 for image_id, node, camera in s.execute(
@@ -87,14 +95,29 @@ class PredictionStore(MapStore):
                     )
                 )
             }
-            edge_ids = list(by_idx.values())
-            image_ids = list(images.values())
-            s.execute(
-                delete(PredictionRow).where(
-                    PredictionRow.model_id == model_id,
-                    PredictionRow.edge_id.in_(edge_ids) | PredictionRow.image_id.in_(image_ids),
+            if is_update:
+                s.execute(
+                    delete(PredictionRow).where(
+                        PredictionRow.model_id == model_id,
+                        PredictionRow.edge_id.in_(list(by_idx.values())),
+                    )
                 )
-            )
+                for viewer, camera, target, _ in image_probabilities:
+                    s.execute(
+                        delete(PredictionRow).where(
+                            PredictionRow.model_id == model_id,
+                            PredictionRow.image_id == images.get((viewer, camera)),
+                            PredictionRow.target_idx == target,
+                        )
+                    )
+            else:
+                s.execute(
+                    delete(PredictionRow).where(
+                        PredictionRow.model_id == model_id,
+                        PredictionRow.edge_id.in_(list(by_idx.values()))
+                        | PredictionRow.image_id.in_(list(images.values())),
+                    )
+                )
             now = now_ns()
             rows: list[dict[str, object]] = []
             for edge_index, probability in edge_probabilities.items():

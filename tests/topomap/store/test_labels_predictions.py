@@ -121,3 +121,15 @@ def test_image_lookup_names_what_exists(tmp_path: Path, robot: RobotConfig) -> N
     with pytest.raises(StoreError, match=r"node 2 has no 'rear' image; it has \["):
         store.image(map_id, 2, "rear")
     store.close()
+
+
+def test_prediction_update_keeps_the_other_predictions(tmp_path: Path, robot: RobotConfig) -> None:
+    store, map_id, edges = _store(tmp_path, robot)
+    store.register_model("m", "trav", "runs/m", {})
+    store.add_predictions(map_id, "m", {edges[0]: 0.9, edges[1]: 0.2}, [(0, "front", 1, 0.8)])
+    store.add_predictions(
+        map_id, "m", {edges[1]: 0.6, edges[2]: 0.1}, [(0, "front", 1, 0.3)], is_update=True
+    )
+    assert store.edge_predictions(map_id, "m") == {edges[0]: 0.9, edges[1]: 0.6, edges[2]: 0.1}
+    assert store.image_predictions(map_id, "m") == [(0, "front", 1, 0.3)]
+    store.close()

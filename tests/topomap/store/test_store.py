@@ -242,3 +242,35 @@ def test_failed_first_write_leaves_no_empty_map(tmp_path: Path, robot: RobotConf
         assert store.list_maps() == []
         info = store.add_recording(NewMap("gault", "site-a", ORIGIN, robot), write)
         assert store.get_map("site-a").id == info.map_id
+
+
+def test_live_recording_grows_in_steps(tmp_path: Path, robot: RobotConfig) -> None:
+    from topomap.geometry.frames import quaternion_from_yaw
+    from topomap.graph import MapBuilder
+
+    cameras = [c.model() for c in robot.cameras]
+    builder = MapBuilder(robot.map, cameras, robot.frontiers)
+    with Store.open(tmp_path / "s.sqlite") as store:
+        recording_id = None
+        first = 0
+        for k in range(5):
+            builder.add_node(np.array([float(k), 0.0, 0.0]), quaternion_from_yaw(0.0), k)
+            builder.update_frontiers()
+            built = builder.snapshot()
+            write = dataclasses.replace(
+                recording_write(robot, built, "run-1", first), summary={"nodes": k + 1}
+            )
+            if recording_id is None:
+                info = store.get_or_create_map("gault", "explored", ORIGIN, robot)
+                recording_id = store.add_recording(info.id, write).id
+            else:
+                store.extend_recording(recording_id, write)
+            first = built.topo.num_nodes
+        [recording] = store.recordings(store.get_map("explored").id)
+        assert recording.summary == {"nodes": 5}
+        assert len(store.samples(recording.id)) == 50
+        loaded = store.load_built(recording.map_id)
+        assert loaded is not None
+        np.testing.assert_array_equal(loaded.topo.edges, built.topo.edges)
+        with pytest.raises(StoreError, match="no recording with id 99"):
+            store.extend_recording(99, write)
