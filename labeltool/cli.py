@@ -119,7 +119,7 @@ def export_labels(db: str, map: str, out: Path) -> None:
 
 
 def import_labels(db: str, map: str, path: Path) -> None:
-    """Add labels from a CSV or Parquet file written by ``labels-export`` (or by hand).
+    """Add labels from a CSV or Parquet file written by `topomap export labels` (or by hand).
 
     Examples:
         topomap labels-import --db runs/forest.sqlite --map site-a --path labels.csv
