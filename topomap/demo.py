@@ -74,4 +74,4 @@ def demo(
         logger.warning("the labeling app is not installed; stopping after the map summary")
         return
     print(f"opening the labeling app on http://{host}:{port} (Ctrl-C to stop)")
-    commands["label"].load()(db=db, map="sample", host=host, port=port)
+    commands["label"].load()(db=str(db), map="sample", host=host, port=port)
