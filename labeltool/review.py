@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 import numpy.typing as npt
 
+from topomap.consensus import latest_labels, majority
 from topomap.model import Traversability
 from topomap.store.records import StoredLabel
 from topomap.store.store import ORACLE_ANNOTATOR
@@ -126,19 +127,13 @@ def human_majority(labels: Sequence[StoredLabel]) -> dict[int, Traversability]:
 
     Matches the store's resolution; the oracle is left out.
     """
-    votes: dict[int, Counter[Traversability]] = {}
-    for annotator, per_edge in latest_by_annotator(labels).items():
-        if annotator == ORACLE_ANNOTATOR:
-            continue
-        for edge, state in per_edge.items():
-            if state is not Traversability.UNKNOWN:
-                votes.setdefault(edge, Counter())[state] += 1
-    return {
-        edge: Traversability.TRAVERSABLE
-        if c[Traversability.TRAVERSABLE] > c[Traversability.UNTRAVERSABLE]
-        else Traversability.UNTRAVERSABLE
-        for edge, c in votes.items()
-    }
+    return majority(
+        latest_labels(
+            (label.edge_index, label.annotator, label.state)
+            for label in labels
+            if label.annotator != ORACLE_ANNOTATOR
+        )
+    )
 
 
 def confusion_matrix(

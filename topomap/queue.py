@@ -9,6 +9,7 @@ from enum import Enum
 import numpy as np
 import numpy.typing as npt
 
+from topomap.consensus import latest_labels
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibility
 
 logger = logging.getLogger(__name__)
@@ -92,11 +93,8 @@ def vote_counts(
             edge counts, and UNKNOWN ("can't tell") abstains.
         num_edges: E.
     """
-    latest: dict[tuple[int, str], Traversability] = {}
-    for edge, annotator, state in labels:
-        latest[(edge, annotator)] = state
     votes = np.zeros((num_edges, 2), np.int64)
-    for (edge, _), state in latest.items():
+    for (edge, _), state in latest_labels(labels).items():
         if state is Traversability.TRAVERSABLE:
             votes[edge, _TRAVERSABLE] += 1
         elif state is Traversability.UNTRAVERSABLE:

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
-from collections import Counter, defaultdict
+from collections import Counter
 from collections.abc import Sequence
 
 from sqlalchemy import ColumnElement, and_, delete, func, or_, select, update
 from sqlalchemy.orm import Session
 
+from topomap.consensus import majority
 from topomap.errors import StoreError
 from topomap.model import EdgeKind, TopoMap, Traversability
 from topomap.store.engine import now_ns
@@ -120,17 +121,8 @@ class LabelStore(PredictionStore):
         map_id: int,
         annotators: Sequence[str] | None,
     ) -> dict[int, Traversability]:
-        votes: dict[int, Counter[Traversability]] = defaultdict(Counter)
-        for (idx, _), row in self._latest_labels(s, map_id, annotators).items():
-            state = Traversability(row.state)
-            if state is not Traversability.UNKNOWN:
-                votes[idx][state] += 1
-        out: dict[int, Traversability] = {}
-        for idx, counter in votes.items():
-            yes = counter[Traversability.TRAVERSABLE]
-            no = counter[Traversability.UNTRAVERSABLE]
-            out[idx] = Traversability.TRAVERSABLE if yes > no else Traversability.UNTRAVERSABLE
-        return out
+        latest = self._latest_labels(s, map_id, annotators)
+        return majority({key: Traversability(row.state) for key, row in latest.items()})
 
     def add_labels(self, map_id: int, labels: Sequence[LabelRecord]) -> list[int]:
         """Store labels for edges of a map (by edge index); returns their ids.
