@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 import json
 import logging
 from collections.abc import Sequence
@@ -10,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from sqlalchemy import func, insert, select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from topomap.errors import StoreError
@@ -39,14 +38,13 @@ from topomap.store.schema import (
     SiteRow,
     VisibilityRow,
 )
+from topomap.store.writes import camera_names, insert_graph, insert_samples
 
 if TYPE_CHECKING:
     from topomap.graph import BuiltMap
 
 
 logger = logging.getLogger(__name__)
-
-_CHUNK = 50_000
 
 
 class MapStore(StoreBase):
@@ -227,9 +225,9 @@ class MapStore(StoreBase):
                 f"map {map_row.name!r} has {existing} nodes but the write starts new nodes at "
                 f"{write.first_new_node}; reload the map and rebuild"
             )
-        self._insert_graph(s, map_row.id, rec.id, write.built, write.first_new_node, write.images)
+        insert_graph(s, map_row.id, rec.id, write.built, write.first_new_node, write.images)
         first_seq = s.scalar(select(func.count()).where(SampleRow.recording_id == rec.id)) or 0
-        self._insert_samples(s, rec.id, write.samples, first_seq)
+        insert_samples(s, rec.id, write.samples, first_seq)
         logger.debug(
             "stored %s: %d new nodes, %d images, %d samples",
             write.path,
@@ -249,167 +247,6 @@ class MapStore(StoreBase):
                 f"{[c['name'] for c in stored]} of other intrinsics or extrinsics than "
                 f"{[c.name for c in cameras]}; use another map"
             )
-
-    def _insert_graph(
-        self,
-        s: Session,
-        map_id: int,
-        recording_id: int | None,
-        built: BuiltMap,
-        first_new_node: int,
-        images: Sequence[ImageRecord],
-    ) -> None:
-        topo = built.topo
-        node_kind_names = [k.value for k in NodeKind]
-        new = range(first_new_node, topo.num_nodes)
-        pos, quat = topo.positions, topo.orientations
-        node_rows = [
-            {
-                "map_id": map_id,
-                "idx": i,
-                "kind": node_kind_names[topo.node_kinds[i]],
-                "x_m": float(pos[i, 0]),
-                "y_m": float(pos[i, 1]),
-                "z_m": float(pos[i, 2]),
-                "qx": float(quat[i, 0]),
-                "qy": float(quat[i, 1]),
-                "qz": float(quat[i, 2]),
-                "qw": float(quat[i, 3]),
-                "stamp_ns": int(topo.stamps_ns[i]),
-                "recording_id": recording_id
-                if topo.node_kinds[i] == NodeKind.VISITED.code
-                else None,
-            }
-            for i in new
-        ]
-        self._bulk(s, NodeRow, node_rows)
-        existing_edges = s.scalar(select(func.count()).where(EdgeRow.map_id == map_id)) or 0
-        is_new_edge = (
-            topo.edges.max(axis=1) >= first_new_node if topo.num_edges else np.zeros(0, bool)
-        )
-        new_edges = np.nonzero(is_new_edge)[0]
-        if len(new_edges) and new_edges[0] < existing_edges:
-            raise StoreError("new edges must come after the map's existing edges")
-        kinds = [k.value for k in EdgeKind]
-        states = [t.value for t in Traversability]
-        vis = [v.value for v in Visibility]
-        edge_rows = [
-            {
-                "map_id": map_id,
-                "idx": int(e),
-                "a_idx": int(topo.edges[e, 0]),
-                "b_idx": int(topo.edges[e, 1]),
-                "kind": kinds[topo.edge_kinds[e]],
-                "state": states[topo.edge_states[e]],
-                "visibility": vis[topo.edge_visibility[e]],
-            }
-            for e in new_edges
-        ]
-        self._bulk(s, EdgeRow, edge_rows)
-        digests = [_sha(image.data) for image in images]
-        digests = [_sha(image.data) for image in images]
-        blobs_present = set()
-        for start in range(0, len(digests), 500):
-            chunk = set(digests[start : start + 500])
-            blobs_present |= set(
-                s.scalars(select(ImageBlobRow.sha256).where(ImageBlobRow.sha256.in_(chunk)))
-            )
-        blob_rows: dict[str, dict[str, object]] = {}
-        image_rows = []
-        for image, digest in zip(images, digests, strict=True):
-            if digest not in blobs_present and digest not in blob_rows:
-                blob_rows[digest] = {"sha256": digest, "data": image.data}
-            image_rows.append(
-                {
-                    "map_id": map_id,
-                    "node_idx": image.node_index,
-                    "camera": image.camera,
-                    "stamp_ns": image.stamp_ns,
-                    "sha256": digest,
-                    "width": image.width,
-                    "height": image.height,
-                    "encoding": image.encoding,
-                    "blob_sha256": digest,
-                    "path": None,
-                }
-            )
-        self._bulk(s, ImageBlobRow, list(blob_rows.values()))
-        self._bulk(s, ImageRow, image_rows)
-        table = built.visibility
-        is_new_vis = (table.viewer >= first_new_node) | (table.target >= first_new_node)
-        rows_new = np.nonzero(is_new_vis)[0]
-        if len(rows_new):
-            camera_names = self._camera_names(s, map_id)
-            image_ids = {
-                (node_idx, camera): image_id
-                for image_id, node_idx, camera in s.execute(
-                    select(ImageRow.id, ImageRow.node_idx, ImageRow.camera).where(
-                        ImageRow.map_id == map_id
-                    )
-                )
-            }
-            vis_rows: list[dict[str, object]] = []
-            for k in rows_new:
-                viewer = int(table.viewer[k])
-                camera_idx = int(table.camera[k])
-                image_id = image_ids.get((viewer, camera_names[camera_idx]))
-                if image_id is None:
-                    raise StoreError(
-                        f"visibility row for node {viewer} camera {camera_names[camera_idx]!r} "
-                        "has no image"
-                    )
-                vis_rows.append(
-                    {
-                        "map_id": map_id,
-                        "image_id": image_id,
-                        "viewer_idx": viewer,
-                        "camera_idx": camera_idx,
-                        "target_idx": int(table.target[k]),
-                        "u_px": float(table.pixel[k, 0]),
-                        "v_px": float(table.pixel[k, 1]),
-                    }
-                )
-            self._bulk(s, VisibilityRow, vis_rows)
-
-    @staticmethod
-    def _camera_names(s: Session, map_id: int) -> list[str]:
-        cameras_json = s.scalar(select(MapRow.cameras_json).where(MapRow.id == map_id))
-        return [str(c["name"]) for c in json.loads(cameras_json or "[]")]
-
-    @staticmethod
-    def _bulk(s: Session, row_type: type[object], rows: Sequence[dict[str, object]]) -> None:
-        table = row_type.__table__  # type: ignore[attr-defined]
-        for start in range(0, len(rows), _CHUNK):
-            s.execute(insert(table), list(rows[start : start + _CHUNK]))
-
-    @staticmethod
-    def _insert_samples(
-        s: Session, recording_id: int, samples: Sequence[SampleRecord], first_seq: int = 0
-    ) -> None:
-        rows = [
-            {
-                "recording_id": recording_id,
-                "seq": seq,
-                "stamp_ns": sample.stamp_ns,
-                "x_m": float(sample.position[0]),
-                "y_m": float(sample.position[1]),
-                "z_m": float(sample.position[2]),
-                "qx": float(sample.orientation[0]),
-                "qy": float(sample.orientation[1]),
-                "qz": float(sample.orientation[2]),
-                "qw": float(sample.orientation[3]),
-                "cmd_v_mps": sample.cmd_v_mps,
-                "cmd_omega_radps": sample.cmd_omega_radps,
-                "meas_v_mps": sample.meas_v_mps,
-                "meas_omega_radps": sample.meas_omega_radps,
-                "image_stamps_json": json.dumps(sample.image_stamps_ns),
-                "episode": 0,
-                "is_intervention": False,
-                "is_collision": False,
-            }
-            for seq, sample in enumerate(samples, start=first_seq)
-        ]
-        MapStore._bulk(s, SampleRow, rows)
 
     def samples(self, recording_id: int) -> list[SampleRecord]:
         """The 5 Hz ticks of a recording, in time order."""
@@ -528,7 +365,7 @@ class MapStore(StoreBase):
     def node_images(self, map_id: int, node_index: int) -> list[ImageRecord]:
         """The images of a visited node, in the map's camera order."""
         with self._read() as s:
-            order = {name: i for i, name in enumerate(self._camera_names(s, map_id))}
+            order = {name: i for i, name in enumerate(camera_names(s, map_id))}
             out = self._images(s, map_id, node_index, None)
         return sorted(out, key=lambda r: order.get(r.camera, len(order)))
 
@@ -596,7 +433,3 @@ class MapStore(StoreBase):
             int(i): int(idx)
             for i, idx in s.execute(select(EdgeRow.id, EdgeRow.idx).where(EdgeRow.map_id == map_id))
         }
-
-
-def _sha(data: bytes) -> str:
-    return hashlib.sha256(data).hexdigest()

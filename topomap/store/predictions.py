@@ -19,6 +19,7 @@ from topomap.store.schema import (
     PredictionRow,
     RuntimeMarkRow,
 )
+from topomap.store.writes import bulk_insert
 
 MODEL_KINDS = ("trav", "bc")
 
@@ -147,7 +148,7 @@ class PredictionStore(MapStore):
                         "created_ns": now,
                     }
                 )
-            self._bulk(s, PredictionRow, rows)
+            bulk_insert(s, PredictionRow, rows)
 
     def edge_predictions(self, map_id: int, model: str) -> dict[int, float]:
         """Edge index -> ``model``'s probability that the edge is traversable."""
