@@ -29,14 +29,23 @@ def _annotators(text: str) -> list[str] | None:
     return _names(text) or None
 
 
-def _trav_config(backbone: BackboneKind, goal_encoding: GoalEncoding) -> object:
+def _trav_config(
+    backbone: BackboneKind, goal_encoding: GoalEncoding, freeze_backbone: bool | None = None
+) -> object:
     from models.trav.config import TravConfig
 
     if backbone is BackboneKind.SMALL:
         return TravConfig(
-            backbone=backbone, embed_dim=64, goal_encoding=goal_encoding, freeze_backbone=False
+            backbone=backbone,
+            embed_dim=64,
+            goal_encoding=goal_encoding,
+            freeze_backbone=bool(freeze_backbone),
         )
-    return TravConfig(backbone=backbone, goal_encoding=goal_encoding)
+    return TravConfig(
+        backbone=backbone,
+        goal_encoding=goal_encoding,
+        freeze_backbone=True if freeze_backbone is None else freeze_backbone,
+    )
 
 
 def train_trav_dataset(
@@ -53,6 +62,7 @@ def train_trav_dataset(
     precision: Literal["bf16", "fp32"] = "bf16",
     cache: Path | None = None,
     resume: bool = True,
+    freeze_backbone: bool | None = None,
 ) -> None:
     """Train Trav_θ on an exported dataset folder (no store needed).
 
@@ -73,6 +83,8 @@ def train_trav_dataset(
         precision: Backbone arithmetic for the token cache.
         cache: Token cache folder (default DATASET/features).
         resume: Continue an interrupted run in OUT.
+        freeze_backbone: Keep the backbone fixed and train the head on cached tokens (default:
+            frozen for dinov2-s14, trained end to end for small).
     """
     from tqdm import tqdm
 
@@ -82,7 +94,7 @@ def train_trav_dataset(
     from models.trav.train import train_trav as run_training
 
     rank, world, _ = distributed_context()
-    trav = _trav_config(BackboneKind(backbone), GoalEncoding(goal_encoding))
+    trav = _trav_config(BackboneKind(backbone), GoalEncoding(goal_encoding), freeze_backbone)
     assert isinstance(trav, TravConfig)
     config = TrainConfig(
         epochs=epochs,
@@ -139,6 +151,7 @@ def train_trav(
     learning_rate: float = 1e-3,
     seed: int = 0,
     resume: bool = True,
+    freeze_backbone: bool | None = None,
 ) -> None:
     """Train Trav_θ on the labelled edges of maps in the store.
 
@@ -162,6 +175,8 @@ def train_trav(
         learning_rate: AdamW learning rate.
         seed: Seed of every random choice.
         resume: Continue an interrupted run in OUT (its dataset export is reused).
+        freeze_backbone: Keep the backbone fixed and train the head on cached tokens (default:
+            frozen for dinov2-s14, trained end to end for small).
     """
     from torch import distributed as dist
 
@@ -198,6 +213,7 @@ def train_trav(
         learning_rate=learning_rate,
         seed=seed,
         resume=resume,
+        freeze_backbone=freeze_backbone,
     )
 
 

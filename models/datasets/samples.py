@@ -177,14 +177,26 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
             images (U, 3, 224, 224) of the U distinct images, image_of (B,) row of each sample
             in ``images``, goal (B, W), label (B,).
         """
-        images = list(dict.fromkeys(int(self._image_of[i]) for i in items))
-        row = {image: k for k, image in enumerate(images)}
+        images, image_of, encoded, labels = self.collate_goals(items)
         tensors = [
             self.image_tensor(
                 image, np.random.default_rng([self.config.seed, self.epoch, 1, image])
             )
-            for image in images
+            for image in images.tolist()
         ]
+        return torch.stack(tensors), image_of, encoded, labels
+
+    def collate_goals(
+        self, items: list[int]
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Like :meth:`collate_by_image` without decoding images (for cached tokens).
+
+        Returns:
+            images (U,) positions in :attr:`image_shas` of the U distinct images, image_of (B,)
+            row of each sample in ``images``, goal (B, W), label (B,).
+        """
+        images = list(dict.fromkeys(int(self._image_of[i]) for i in items))
+        row = {image: k for k, image in enumerate(images)}
         goals, pixels = [], []
         for item in items:
             goal, pixel = self._noisy_goal(
@@ -200,4 +212,9 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
             self.encoding,
         )
         image_of = torch.tensor([row[int(self._image_of[i])] for i in items], dtype=torch.int64)
-        return torch.stack(tensors), image_of, encoded, torch.from_numpy(labels.astype(np.int64))
+        return (
+            torch.tensor(images, dtype=torch.int64),
+            image_of,
+            encoded,
+            torch.from_numpy(labels.astype(np.int64)),
+        )

@@ -86,9 +86,18 @@ class TravHead(nn.Module):
         """(B, 2560) features and (B, W) goals -> (B, 2) logits."""
         return cast(torch.Tensor, self.mlp(torch.cat([reduced, goal], dim=1)))
 
-    def forward(self, tokens: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """(B, 256, C) tokens and (B, W) goals -> (B, 2) logits."""
-        return self.classify(self.reduce_tokens(tokens), goal)
+    def forward(
+        self, tokens: torch.Tensor, goal: torch.Tensor, image_of: torch.Tensor | None = None
+    ) -> torch.Tensor:
+        """(B, 256, C) tokens and (B, W) goals -> (B, 2) logits.
+
+        With ``image_of`` (B,), ``tokens`` holds U distinct images (U, 256, C) and goal b is in
+        image ``image_of[b]``: the 1x1 convs then run once per distinct image.
+        """
+        reduced = self.reduce_tokens(tokens)
+        if image_of is not None:
+            reduced = reduced[image_of]
+        return self.classify(reduced, goal)
 
     def project_images(self, reduced: torch.Tensor) -> torch.Tensor:
         """The image half of the MLP's first layer, once per image: (N, 2560) -> (N, H).
@@ -140,10 +149,7 @@ class TravModel(nn.Module):
         With ``image_of`` (B,), ``images`` holds U distinct images (U, 3, 224, 224) and goal b
         is in image ``image_of[b]``: the backbone then runs once per distinct image.
         """
-        tokens = self.encode(images)
-        if image_of is not None:
-            tokens = tokens[image_of]
-        return cast(torch.Tensor, self.head(tokens, goal))
+        return cast(torch.Tensor, self.head(self.encode(images), goal, image_of))
 
 
 def build_backbone(config: TravConfig, weights: Path | None) -> nn.Module:

@@ -25,7 +25,6 @@ from torch import distributed as dist
 from torch import nn
 from torch.nn import functional
 from torch.nn.parallel import DistributedDataParallel
-from torch.utils.data import DataLoader, DistributedSampler
 
 from models.backbones.base import PatchEncoder
 from models.checkpoint import model_state, save_trav_checkpoint
@@ -33,15 +32,22 @@ from models.datasets.samples import TravSamples
 from models.datasets.trav import DatasetError, Split, TravIndex, load_trav_index
 from models.features import FeatureCache, cached_tokens, tokens_namespace
 from models.trav.config import TrainConfig, TravConfig
-from models.trav.evaluate import BinaryMetrics, edge_level, evaluate_samples, threshold_for_fp_rate
+from models.trav.evaluate import (
+    BinaryMetrics,
+    binary_metrics,
+    edge_level,
+    evaluate_samples,
+    threshold_for_fp_rate,
+)
 from models.trav.network import TRAVERSABLE_CLASS, TravModel, build_backbone
 from topomap.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
 STATE_FILE = "train_state.pt"
-SELECTION = "val-edge-balanced-accuracy"
-"""How the checkpointed epoch is chosen (recorded in train_state.pt)."""
+SELECTION = "val-edge-accuracy-at-fp-threshold"
+"""How the checkpointed epoch is chosen (recorded in train_state.pt): the best accuracy on the
+validation edges at that epoch's FP-limited threshold (ties: the higher balanced accuracy)."""
 MAX_FP_RATE = 0.05
 """Each epoch records the threshold (>= 0.5) that keeps the validation edges' FP rate below."""
 
@@ -101,11 +107,6 @@ class _Batches:
         self.tokens = tokens
         self.device = device
 
-    def inputs(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        if self.tokens is not None:
-            return self.tokens[batch["image_index"]].to(self.device, torch.float32)
-        return batch["image"].to(self.device)
-
 
 def _probabilities(model: nn.Module, batches: _Batches, batch_size: int) -> np.ndarray:
     """(S,) probability traversable of every sample, in sample order, without augmentation."""
@@ -113,41 +114,37 @@ def _probabilities(model: nn.Module, batches: _Batches, batch_size: int) -> np.n
     out = np.zeros(len(samples))
     model.eval()
     with torch.no_grad():
-        if batches.tokens is None:
-            for items in samples.image_batches(batch_size):
-                images, image_of, goal, _ = samples.collate_by_image(items)
-                logits = model(
-                    images.to(batches.device), goal.to(batches.device), image_of.to(batches.device)
-                )
-                out[items] = torch.softmax(logits.float(), 1)[:, TRAVERSABLE_CLASS].cpu().numpy()
-        else:
-            loader = DataLoader(samples, batch_size=batch_size, shuffle=False)
-            done = 0
-            for batch in loader:
-                logits = model(batches.inputs(batch), batch["goal"].to(batches.device))
-                probs = torch.softmax(logits.float(), dim=1)[:, TRAVERSABLE_CLASS]
-                out[done : done + len(probs)] = probs.cpu().numpy()
-                done += len(probs)
+        for items in samples.image_batches(batch_size):
+            inputs, _ = _batch_inputs(batches, items)
+            logits = model(*inputs)
+            out[items] = torch.softmax(logits.float(), 1)[:, TRAVERSABLE_CLASS].cpu().numpy()
     model.train()
     return out
 
 
+def _batch_inputs(
+    batches: _Batches, items: list[int]
+) -> tuple[tuple[torch.Tensor, ...], torch.Tensor]:
+    """(model inputs, labels) of samples ``items``: each image's tokens or pixels once."""
+    device = batches.device
+    if batches.tokens is not None:
+        images, image_of, goal, labels = batches.samples.collate_goals(items)
+        tokens = batches.tokens[images].to(device, torch.float32)
+        return (tokens, goal.to(device), image_of.to(device)), labels.to(device)
+    pixels, image_of, goal, labels = batches.samples.collate_by_image(items)
+    return (pixels.to(device), goal.to(device), image_of.to(device)), labels.to(device)
+
+
 def _epoch_batches(
-    train: _Batches,
-    loader: DataLoader[dict[str, torch.Tensor]],
-    batch_size: int,
-    rank: int,
-    world: int,
+    train: _Batches, batch_size: int, rank: int, world: int
 ) -> Iterator[tuple[tuple[torch.Tensor, ...], torch.Tensor]]:
-    """(model inputs, labels) of one epoch: cached tokens per sample, or images grouped."""
-    device = train.device
-    if train.tokens is not None:
-        for batch in loader:
-            yield (train.inputs(batch), batch["goal"].to(device)), batch["label"].to(device)
-        return
+    """(model inputs, labels) of one epoch's batches, samples grouped by image.
+
+    Each image's tokens (cached, frozen backbone) or pixels (trained backbone) enter once per
+    batch, with every goal in it, so the backbone and the 1x1 convs run once per image.
+    """
     for items in train.samples.image_batches(batch_size, rank, world):
-        images, image_of, goal, labels = train.samples.collate_by_image(items)
-        yield (images.to(device), goal.to(device), image_of.to(device)), labels.to(device)
+        yield _batch_inputs(train, items)
 
 
 def _tokens_for(
@@ -273,10 +270,6 @@ def train_trav(
             trained, device_ids=[device.index] if device.type == "cuda" else None
         )
     weights = _class_weights(train_samples.labels, config.balance_classes).to(device)
-    sampler: DistributedSampler[dict[str, torch.Tensor]] = DistributedSampler(
-        train_samples, num_replicas=world, rank=rank, shuffle=True, seed=config.seed
-    )
-    loader = DataLoader(train_samples, batch_size=config.batch_size, sampler=sampler)
     if rank == 0:
         logger.info(
             "training on %d samples (%d images), validating on %d; world size %d",
@@ -287,13 +280,12 @@ def train_trav(
         )
     for epoch in range(start_epoch, config.epochs):
         began = time.perf_counter()
-        sampler.set_epoch(epoch)
         train_samples.set_epoch(epoch)
         ddp.train()
         if frozen:
             model.backbone.eval()
         total, count = 0.0, 0
-        for inputs, labels in _epoch_batches(train, loader, config.batch_size, rank, world):
+        for inputs, labels in _epoch_batches(train, config.batch_size, rank, world):
             logits = ddp(*inputs)
             loss = functional.cross_entropy(logits, labels, weight=weights)
             optimiser.zero_grad(set_to_none=True)
@@ -307,7 +299,7 @@ def train_trav(
         if world > 1:
             dist.all_reduce(summed)
         train_loss = float(summed[0]) / max(float(summed[1]), 1.0)
-        val_image = val_edge = None
+        val_image = val_edge = val_at_threshold = None
         threshold = 0.5
         if val_index.size:
             probs = _probabilities(trained, val, config.batch_size)
@@ -319,6 +311,7 @@ def train_trav(
                 val_index.columns["edge_index"].astype(np.int64), val_samples.labels, probs
             )
             threshold = threshold_for_fp_rate(edge_labels, edge_probs, MAX_FP_RATE)
+            val_at_threshold = binary_metrics(edge_labels, (edge_probs >= threshold).astype(int))
         report = EpochReport(epoch, train_loss, val_image, val_edge, time.perf_counter() - began)
         history.append(
             {
@@ -327,11 +320,17 @@ def train_trav(
                 "val_image": val_image.to_dict() if val_image else None,
                 "val_edge": val_edge.to_dict() if val_edge else None,
                 "threshold": threshold,
+                "val_edge_at_threshold": val_at_threshold.to_dict() if val_at_threshold else None,
                 "seconds": report.seconds,
             }
         )
-        # Labels are mostly traversable, so plain accuracy would crown a constant "traversable".
-        score = val_edge.balanced_accuracy if val_edge is not None else float(epoch)
+        # Labels are mostly traversable, so plain accuracy at 0.5 would crown a constant
+        # "traversable"; at the FP-limited threshold it weighs what the robot will run with.
+        score = (
+            val_at_threshold.accuracy + 1e-3 * val_at_threshold.balanced_accuracy
+            if val_at_threshold is not None
+            else float(epoch)
+        )
         if rank == 0:
             if score > best_score:
                 best_score, best_epoch = score, epoch

@@ -260,3 +260,15 @@ def test_bf16_pair_scoring_matches_fp32() -> None:
     assert float((bf16 - fp32).abs().max()) < 0.01
     clear = (fp32 - 0.5).abs() > 0.01
     assert torch.equal((bf16 >= 0.5)[clear], (fp32 >= 0.5)[clear])
+
+
+def test_head_reduces_each_image_once_with_the_same_logits() -> None:
+    head = TravHead(small_config()).eval()
+    g = torch.Generator().manual_seed(2)
+    tokens = torch.randn((3, 256, 64), generator=g)
+    goal = torch.rand((7, 256), generator=g)
+    image_of = torch.tensor([0, 0, 2, 1, 2, 2, 0])
+    with torch.no_grad():
+        grouped = head(tokens, goal, image_of)
+        per_sample = head(tokens[image_of], goal)
+    torch.testing.assert_close(grouped, per_sample, atol=1e-5, rtol=1e-5)

@@ -7,16 +7,19 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pytest
+import torch
 from trav_factories import add_map, label_map, sim_robot
 
 from models.cli import eval_trav, export_trav_dataset, predict_trav
 from models.cli import train_trav as train_trav_cmd
+from models.datasets.samples import TravSamples
 from models.datasets.trav import Split, assign_splits, load_trav_index
 from models.datasets.trav import export_trav_dataset as export
-from models.trav.config import BackboneKind, TrainConfig, TravConfig
+from models.trav.config import BackboneKind, GoalEncoding, TrainConfig, TravConfig
 from models.trav.evaluate import binary_metrics, edge_level, threshold_for_fp_rate
 from models.trav.train import train_trav
 from topomap.errors import ConfigError
@@ -209,3 +212,40 @@ def test_threshold_keeps_the_fp_rate_under_the_limit() -> None:
     assert binary_metrics(labels, (probs >= 0.85).astype(np.int64)).fp_rate > 0.05
     assert threshold_for_fp_rate(labels, np.zeros(25), 0.05) == 0.5
     assert threshold_for_fp_rate(np.ones(3, np.int64), np.ones(3), 0.05) == 0.5
+
+
+def test_goals_collate_like_images_without_decoding(dataset: Path) -> None:
+    index = load_trav_index(dataset).select(Split.TRAIN)
+    samples = TravSamples(
+        index, GoalEncoding.PATCH_DEPTH, with_images=True, augment=True, config=TrainConfig()
+    )
+    items = samples.image_batches(8)[0]
+    pixels, image_of, goal, labels = samples.collate_by_image(items)
+    images, image_of_2, goal_2, labels_2 = samples.collate_goals(items)
+    assert pixels.shape[0] == len(images) == len(set(images.tolist()))
+    assert torch.equal(image_of, image_of_2) and torch.equal(goal, goal_2)
+    assert torch.equal(labels, labels_2)
+    assert [samples.image_shas[i] for i in images[image_of].tolist()] == [
+        index.columns["image_sha256"][i] for i in items
+    ]
+
+
+def test_checkpoint_keeps_the_best_accuracy_at_the_fp_threshold(
+    dataset: Path, tmp_path: Path
+) -> None:
+    result = train_trav(
+        dataset,
+        tmp_path / "run",
+        FROZEN_SMALL,
+        TrainConfig(epochs=3, batch_size=8, learning_rate=3e-3),
+        cache_root=tmp_path / "cache",
+    )
+    scores = [
+        cast(dict[str, float], h["val_edge_at_threshold"])["accuracy"] for h in result.history
+    ]
+    assert scores[result.best_epoch] == max(scores)
+    stats = json.loads((tmp_path / "run" / "stats.json").read_text())
+    best = result.history[result.best_epoch]
+    assert stats["threshold"] == best["threshold"]
+    at_threshold = cast(dict[str, float], best["val_edge_at_threshold"])
+    assert at_threshold["fp_rate"] <= 0.05

@@ -1,0 +1,212 @@
+"""Trav_θ on simulated sites: record, ingest, oracle-label, train, evaluate on unseen sites.
+
+Run by hand (the numbers of issue 6's "must show")::
+
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/travsim \\
+        --train 31-40 --val 41,42 --test 43-46 --size 30x30 --minutes 3
+
+Every site is recorded with ``topomap sim record`` (expert drive, three cameras), ingested into
+one store, labelled by the simulator's oracle (``topomap sim label``, annotator ``oracle``), then
+``topomap train trav`` fits Trav_θ with the small backbone on the training sites (the threshold
+that keeps the validation sites' FP rate at or below 5 % is recorded in the checkpoint) and
+``topomap eval trav`` scores the test sites, which share no site with training or validation.
+Prints edge-level accuracy, F1 and FP rate per test site and pooled over them. Steps already
+done in WORK (a recording, a map in the store, a checkpoint) are reused, so a rerun only
+repeats what is missing; ``--fresh-model`` retrains.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+REPO = Path(__file__).resolve().parent.parent
+TOPOMAP = [sys.executable, "-m", "topomap.cli"]
+
+
+def _sites(text: str) -> list[int]:
+    """'31-35,40' -> [31, 32, 33, 34, 35, 40]."""
+    out: list[int] = []
+    for part in text.split(","):
+        if "-" in part:
+            first, last = (int(x) for x in part.split("-"))
+            out.extend(range(first, last + 1))
+        elif part.strip():
+            out.append(int(part))
+    return out
+
+
+def _run(args: list[str], log: Path) -> str:
+    began = time.perf_counter()
+    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, check=False)
+    log.write_text(done.stdout + done.stderr)
+    if done.returncode != 0:
+        sys.exit(f"failed ({done.returncode}): {' '.join(args)}\n{done.stderr[-2000:]}")
+    print(f"  {' '.join(args[3:6])} ... {time.perf_counter() - began:.0f} s", flush=True)
+    return done.stdout
+
+
+def prepare_site(work: Path, db: Path, site: int, size: str, minutes: float, robot: Path) -> None:
+    """Record, ingest and oracle-label one site (skipping the steps already done)."""
+    name = f"s{site}"
+    bag = work / f"{name}.mcap"
+    labelled = work / f"{name}.labels.json"
+    if labelled.is_file():
+        return
+    print(f"site {site} ({size} m, {minutes} min)", flush=True)
+    if not (work / f"{name}.mcap.sim.json").is_file():
+        shutil.rmtree(bag, ignore_errors=True)
+        _run(
+            [
+                *TOPOMAP,
+                "-q",
+                "sim",
+                "record",
+                "--site",
+                str(site),
+                "--size",
+                size,
+                "--minutes",
+                str(minutes),
+                "--out",
+                str(bag),
+                "--seed",
+                str(site),
+                "--robot",
+                str(robot),
+                "--no-picture",
+            ],
+            work / f"{name}.record.log",
+        )
+    ingested = work / f"{name}.ingest.log"
+    if not ingested.is_file():
+        _run(
+            [
+                *TOPOMAP,
+                "-q",
+                "ingest",
+                str(bag),
+                "--db",
+                str(db),
+                "--robot",
+                str(robot),
+                "--site",
+                f"sim-{site}-{size}",
+                "--map",
+                name,
+            ],
+            work / f"{name}.ingest.tmp",
+        )
+        (work / f"{name}.ingest.tmp").replace(ingested)
+    out = _run(
+        [*TOPOMAP, "-q", "sim", "label", "--db", str(db), "--map", name, "--json"],
+        work / f"{name}.label.log",
+    )
+    labelled.write_text(out)
+
+
+def _pooled(per_map: list[dict[str, Any]]) -> dict[str, float]:
+    """Edge-level metrics over all test sites: their confusion matrices summed."""
+    tn = fp = fn = tp = 0
+    for result in per_map:
+        (a, b), (c, d) = result["confusion"]
+        tn, fp, fn, tp = tn + int(a), fp + int(b), fn + int(c), tp + int(d)
+    n = tn + fp + fn + tp
+    return {
+        "n": n,
+        "accuracy": (tp + tn) / n if n else 0.0,
+        "f1": 2 * tp / (2 * tp + fp + fn) if tp + fp + fn else 0.0,
+        "fp_rate": fp / (fp + tn) if fp + tn else 0.0,
+        "negatives": tn + fp,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path, default=Path("/tmp/travsim"))
+    parser.add_argument("--train", default="31-40", help="training sites, e.g. 31-40")
+    parser.add_argument("--val", default="41,42", help="validation sites (threshold, epoch)")
+    parser.add_argument("--test", default="43-46", help="unseen test sites")
+    parser.add_argument("--size", default="30x30", help="site size in metres")
+    parser.add_argument("--minutes", type=float, default=3.0, help="simulated drive per site")
+    parser.add_argument("--robot", type=Path, default=REPO / "data/robots/sim-husky.yaml")
+    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--freeze-backbone", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--fresh-model", action="store_true", help="retrain from scratch")
+    args = parser.parse_args()
+    work: Path = args.work
+    work.mkdir(parents=True, exist_ok=True)
+    db = work / "sim.sqlite"
+    train, val, test = _sites(args.train), _sites(args.val), _sites(args.test)
+    overlap = (set(train) | set(val)) & set(test)
+    if overlap:
+        sys.exit(f"test sites {sorted(overlap)} are also training or validation sites")
+    began = time.perf_counter()
+    for site in train + val + test:
+        prepare_site(work, db, site, args.size, args.minutes, args.robot)
+    run = work / "run"
+    if args.fresh_model:
+        shutil.rmtree(run, ignore_errors=True)
+    train_args = [
+        *TOPOMAP, "train", "trav", "--db", str(db), "--out", str(run),
+        "--maps", ",".join(f"s{s}" for s in train),
+        "--val-maps", ",".join(f"s{s}" for s in val),
+        "--annotators", "oracle", "--backbone", "small", "--epochs", str(args.epochs),
+        "--freeze-backbone", str(bool(args.freeze_backbone)),
+    ]  # fmt: skip
+    print("training", flush=True)
+    _run(train_args, work / "train.log")
+    stats = json.loads((run / "stats.json").read_text())
+    balance = stats["data"]["balance"]
+    out = _run(
+        [
+            *TOPOMAP,
+            "eval",
+            "trav",
+            "--db",
+            str(db),
+            "--model",
+            str(run),
+            "--maps",
+            ",".join(f"s{s}" for s in test),
+            "--annotators",
+            "oracle",
+            "--json",
+        ],
+        work / "eval.log",
+    )
+    per_map = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+    print(f"\nsamples (images x goals): {json.dumps(balance)}")
+    best = stats.get("best") or {}
+    print(
+        f"best epoch {stats['best_epoch']}, threshold {stats['threshold']:.4f} (FP <= 5 % on "
+        f"validation sites {args.val}: {json.dumps(best.get('val_edge_at_threshold'))})"
+    )
+    print(f"\n{'site':>8} {'edges':>6} {'untrav':>6} {'acc':>7} {'F1':>7} {'FP rate':>8}")
+    for result in per_map:
+        (tn, fp), _ = result["confusion"]
+        print(
+            f"{result['map']:>8} {result['n']:>6} {tn + fp:>6} {result['accuracy']:>7.1%} "
+            f"{result['f1']:>7.1%} {result['fp_rate']:>8.1%}"
+        )
+    pooled = _pooled(per_map)
+    print(
+        f"{'pooled':>8} {pooled['n']:>6} {pooled['negatives']:>6} {pooled['accuracy']:>7.1%} "
+        f"{pooled['f1']:>7.1%} {pooled['fp_rate']:>8.1%}"
+    )
+    met = pooled["accuracy"] >= 0.90 and pooled["fp_rate"] <= 0.05
+    print(f"targets (accuracy >= 90 %, FP rate <= 5 %): {'met' if met else 'NOT met'}")
+    print(f"total {time.perf_counter() - began:.0f} s")
+    (work / "result.json").write_text(
+        json.dumps({"per_map": per_map, "pooled": pooled, "stats_best": best}, indent=2)
+    )
+
+
+if __name__ == "__main__":
+    main()
