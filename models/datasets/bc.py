@@ -535,7 +535,9 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     :meth:`set_epoch` for fresh goals.
 
     With ``tokens`` (camera -> (N, P, C) patch tokens of a frozen backbone, one row per frame),
-    items carry ``tokens`` (h, M, P, C) float32 instead of ``images``.
+    items carry ``tokens`` (h, M, P, C) float32 instead of ``images``. With
+    ``past_action_dropout`` p, a share p of the items (drawn with the goal offset) hide their past
+    actions: zeroed and marked as padding, an augmentation against copying the last command.
 
     Items (h = history_len, ℓ = action_horizon, S = image side, M = cameras):
         images (h, M, 3, S, S) uint8; obs_is_pad (h,) bool; delta_poses (h, 12) float32;
@@ -552,6 +554,7 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         include_flagged: bool = False,
         seed: int = 0,
         tokens: Mapping[str, npt.NDArray[np.float16]] | None = None,
+        past_action_dropout: float = 0.0,
     ) -> None:
         missing = [c for c in config.cameras if c not in files.images]
         if missing:
@@ -561,6 +564,7 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         self.files = files
         self.config = config
         self.tokens = tokens
+        self.past_action_dropout = past_action_dropout
         self.seed = seed
         self.epoch = 0
         chosen = range(files.num_episodes) if episodes is None else episodes
@@ -583,8 +587,13 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return len(self._times)
 
-    def window(self, index: int, k: int) -> dict[str, torch.Tensor]:
-        """The item of time ``index`` with goal offset ``k`` (clipped to the episode's end)."""
+    def window(
+        self, index: int, k: int, *, hide_past_actions: bool = False
+    ) -> dict[str, torch.Tensor]:
+        """The item of time ``index`` with goal offset ``k`` (clipped to the episode's end).
+
+        With ``hide_past_actions`` every past action is zeroed and marked as padding.
+        """
         cfg = self.config
         frames = self.files.frames
         t = int(self._times[index])
@@ -594,7 +603,7 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         obs_is_pad = history < start
         history = np.maximum(history, start)
         past = np.arange(t - h + 1, t)
-        past_is_pad = past < start
+        past_is_pad = (past < start) | hide_past_actions
         past = np.maximum(past, start)
         future = np.arange(t, t + horizon)
         action_is_pad = future >= stop
@@ -640,7 +649,8 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, self.epoch, index])
         k = int(rng.integers(1, self.config.goal_horizon_steps + 1))
-        return self.window(index, k)
+        hide = self.past_action_dropout > 0 and bool(rng.random() < self.past_action_dropout)
+        return self.window(index, k, hide_past_actions=hide)
 
 
 def split_episodes_for_validation(

@@ -62,6 +62,8 @@ class BCConfig:
     """Width of the fusion MLP's hidden layers."""
     hidden_layers: int = 2
     """Hidden layers of the fusion MLP."""
+    dropout: float = 0.0
+    """Dropout probability on the fusion MLP's input and hidden layers (training only)."""
     precision: str = "fp32"
     """'bf16' runs the image encoder under CPU bfloat16 autocast at inference."""
     seed: int = 0
@@ -95,6 +97,8 @@ class BCConfig:
             )
         if not self.reduce_dims or min(self.reduce_dims) < 1:
             raise ConfigError(f"BCConfig.reduce_dims={self.reduce_dims!r} must be positive")
+        if not 0.0 <= self.dropout < 1.0:
+            raise ConfigError(f"BCConfig.dropout={self.dropout} must be in [0, 1)")
         if min(self.code_dim, self.hidden_dim) < 1 or self.hidden_layers < 0:
             raise ConfigError(
                 f"code_dim={self.code_dim}, hidden_dim={self.hidden_dim} must be >= 1 and "
@@ -181,6 +185,9 @@ class TrainConfig:
     """Train on episodes marked with an intervention or a collision too."""
     num_workers: int = 0
     """DataLoader worker processes."""
+    past_action_dropout: float = 0.0
+    """Augmentation: share of training windows whose past actions are hidden (marked as padding),
+    so the policy cannot just repeat its last command (the copycat problem of BC with history)."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
@@ -194,6 +201,10 @@ class TrainConfig:
             )
         if not 0.0 <= self.val_fraction < 1.0:
             raise ConfigError(f"TrainConfig.val_fraction={self.val_fraction} must be in [0, 1)")
+        if not 0.0 <= self.past_action_dropout <= 1.0:
+            raise ConfigError(
+                f"TrainConfig.past_action_dropout={self.past_action_dropout} must be in [0, 1]"
+            )
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready dictionary."""

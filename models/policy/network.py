@@ -128,9 +128,15 @@ class PolicyNetwork(nn.Module):
             + (h - 1)
             + GOAL_DIM
         )
-        layers: list[nn.Module] = [nn.Linear(width, config.hidden_dim), nn.ReLU()]
+
+        # Dropout layers only when asked for, so that checkpoints without dropout keep their keys.
+        def dense(width_in: int) -> list[nn.Module]:
+            drop = [nn.Dropout(config.dropout)] if config.dropout > 0 else []
+            return [*drop, nn.Linear(width_in, config.hidden_dim), nn.ReLU()]
+
+        layers = dense(width)
         for _ in range(config.hidden_layers):
-            layers += [nn.Linear(config.hidden_dim, config.hidden_dim), nn.ReLU()]
+            layers += dense(config.hidden_dim)
         layers.append(nn.Linear(config.hidden_dim, config.action_horizon * ACTION_DIM))
         self.mlp = nn.Sequential(*layers)
         self.register_buffer("action_low", torch.tensor([config.v_min_mps, config.omega_min_radps]))

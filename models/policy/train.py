@@ -176,7 +176,7 @@ def train_bc_policy(
     tokens = cache_tokens(files, policy, out_dir / "tokens") if config.is_backbone_frozen else None
     train_set = BCWindows(
         files, config, train_eps, include_flagged=train.include_flagged, seed=train.seed,
-        tokens=tokens,
+        tokens=tokens, past_action_dropout=train.past_action_dropout,
     )  # fmt: skip
     val_set = BCWindows(
         files, config, val_eps, include_flagged=False, seed=train.seed + 1, tokens=tokens

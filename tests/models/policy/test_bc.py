@@ -169,3 +169,16 @@ def test_export_fails_when_recording_lost_frames(tmp_path: Path) -> None:
         write_drive(path, robot, Drive(ticks=15, gap_after_tick=3))
         with pytest.raises(RecordingError, match=r"camera 'left' .*found 5 of the 15 indexed"):
             export_bc_dataset(store, ["m"], tmp_path / "ds", image_size_px=56)
+
+
+def test_past_action_dropout_hides_past_actions_of_some_windows(exported: Exported) -> None:
+    files = load_bc_dataset(exported[0])
+    windows = BCWindows(files, tiny_config(), past_action_dropout=0.5)
+    hidden = [bool(windows[i]["past_action_is_pad"].all()) for i in range(10, 30)]
+    assert 0 < sum(hidden) < len(hidden)
+    for i, is_hidden in zip(range(10, 30), hidden, strict=True):
+        if is_hidden:
+            assert float(windows[i]["past_actions"].abs().max()) == 0.0
+    assert hidden == [bool(windows[i]["past_action_is_pad"].all()) for i in range(10, 30)]
+    item = windows.window(20, 3, hide_past_actions=True)
+    assert bool(item["past_action_is_pad"].all()) and not bool(item["obs_is_pad"].any())

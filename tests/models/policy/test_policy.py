@@ -51,6 +51,20 @@ def test_tiny_policy_overfits_one_batch(exported: Exported) -> None:
     assert set(metrics) == {"loss", "mse_v", "mse_omega", "mse_first"}
 
 
+def test_dropout_is_active_in_training_only_and_keeps_checkpoint_keys(
+    exported: Exported,
+) -> None:
+    policy, windows = make_policy(exported, dropout=0.5)
+    batch = batch_of(windows, [3, 9])
+    plain, _ = make_policy(exported)
+    assert set(policy.state_dict()) != set(plain.state_dict())  # dropout shifts the indices
+    assert len(policy.state_dict()) == len(plain.state_dict())
+    policy.train()
+    assert not torch.equal(policy.predict_chunk(batch), policy.predict_chunk(batch))
+    policy.eval()
+    assert torch.equal(policy.predict_chunk(batch), policy.predict_chunk(batch))
+
+
 def test_padded_targets_do_not_count(exported: Exported) -> None:
     policy, windows = make_policy(exported)
     batch = batch_of(windows, [38, 37])  # the last windows of episode 0: padded targets
