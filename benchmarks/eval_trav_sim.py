@@ -138,6 +138,7 @@ def main() -> None:
     parser.add_argument("--robot", type=Path, default=REPO / "data/robots/sim-husky.yaml")
     parser.add_argument("--epochs", type=int, default=30)
     parser.add_argument("--freeze-backbone", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument("--run", default="run", help="checkpoint folder name inside WORK")
     parser.add_argument("--fresh-model", action="store_true", help="retrain from scratch")
     args = parser.parse_args()
     work: Path = args.work
@@ -150,7 +151,7 @@ def main() -> None:
     began = time.perf_counter()
     for site in train + val + test:
         prepare_site(work, db, site, args.size, args.minutes, args.robot)
-    run = work / "run"
+    run = work / args.run
     if args.fresh_model:
         shutil.rmtree(run, ignore_errors=True)
     train_args = [
@@ -179,7 +180,7 @@ def main() -> None:
             "oracle",
             "--json",
         ],
-        work / "eval.log",
+        work / f"{args.run}.eval.log",
     )
     per_map = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
     print(f"\nsamples (images x goals): {json.dumps(balance)}")
@@ -203,7 +204,7 @@ def main() -> None:
     met = pooled["accuracy"] >= 0.90 and pooled["fp_rate"] <= 0.05
     print(f"targets (accuracy >= 90 %, FP rate <= 5 %): {'met' if met else 'NOT met'}")
     print(f"total {time.perf_counter() - began:.0f} s")
-    (work / "result.json").write_text(
+    (run / "sim_result.json").write_text(
         json.dumps({"per_map": per_map, "pooled": pooled, "stats_best": best}, indent=2)
     )
 

@@ -401,7 +401,13 @@ def _save(
         model,
         backbone_weights=backbone_weights,
         meta={"train": run_config["train"], "data": _provenance(index)} | (meta or {}),
-        stats={"history": history, "world_size": world, "best_epoch": best_epoch},
+        stats={
+            "history": history,
+            "world_size": world,
+            "best_epoch": best_epoch,
+            # eval's default threshold, already right should the run stop before its end
+            "threshold": next((h["threshold"] for h in history if h["epoch"] == best_epoch), 0.5),
+        },
     )
 
 
