@@ -17,7 +17,10 @@ held-out training episodes), ``topomap eval bc`` drives it on the validation sit
 between settings; never the test sites) and finally on the test sites, which share no site with
 training or validation. Prints success rate, collisions and mean time to goal per site and pooled.
 Steps already done in WORK (a recording, a map, the dataset, a checkpoint) are reused.
-Training and evaluation run with one CPU thread (``OMP_NUM_THREADS=1``) unless told otherwise.
+The default training trains the small backbone end to end at 112 px for 2 epochs (about 15 min
+on one thread; the lowest validation loss of the settings tried, though on validation site 500 a
+frozen random backbone with a token cache reached a higher success rate, 0.85 vs 0.70). Training
+and evaluation run with one CPU thread (``OMP_NUM_THREADS=1``) unless told otherwise.
 """
 
 from __future__ import annotations
@@ -151,9 +154,8 @@ def main() -> None:
     parser.add_argument(
         "--train-args",
         default=(
-            "--policy.goal-horizon-steps 40 --policy.freeze-backbone --policy.reduce-dims 64 16 "
-            "--policy.dropout 0.2 --train.past-action-dropout 0.5 --train.epochs 4 "
-            "--train.batch-size 64 --train.learning-rate 0.0005"
+            "--policy.goal-horizon-steps 40 --policy.no-freeze-backbone --policy.reduce-dims 64 16 "
+            "--train.epochs 2 --train.batch-size 32 --train.learning-rate 0.0005"
         ),
         help="extra options of topomap train bc",
     )
