@@ -3,7 +3,7 @@
 Run by hand (the numbers of issue 6's "must show")::
 
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/travsim \\
-        --train 31-40 --val 41,42 --test 43-46 --size 30x30 --minutes 3
+        --train 31-38 --val 39,40,45,46 --test 41-44 --size 30x30 --minutes 3 --epochs 10
 
 Every site is recorded with ``topomap sim record`` (expert drive, three cameras), ingested into
 one store, labelled by the simulator's oracle (``topomap sim label``, annotator ``oracle``), then
@@ -130,13 +130,13 @@ def _pooled(per_map: list[dict[str, Any]]) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path, default=Path("/tmp/travsim"))
-    parser.add_argument("--train", default="31-40", help="training sites, e.g. 31-40")
-    parser.add_argument("--val", default="41,42", help="validation sites (threshold, epoch)")
-    parser.add_argument("--test", default="43-46", help="unseen test sites")
+    parser.add_argument("--train", default="31-38", help="training sites, e.g. 31-40")
+    parser.add_argument("--val", default="39,40,45,46", help="validation sites (threshold, epoch)")
+    parser.add_argument("--test", default="41-44", help="unseen test sites")
     parser.add_argument("--size", default="30x30", help="site size in metres")
     parser.add_argument("--minutes", type=float, default=3.0, help="simulated drive per site")
     parser.add_argument("--robot", type=Path, default=REPO / "data/robots/sim-husky.yaml")
-    parser.add_argument("--epochs", type=int, default=30)
+    parser.add_argument("--epochs", type=int, default=10)
     parser.add_argument("--freeze-backbone", action=argparse.BooleanOptionalAction, default=True)
     parser.add_argument("--run", default="run", help="checkpoint folder name inside WORK")
     parser.add_argument("--fresh-model", action="store_true", help="retrain from scratch")
@@ -162,51 +162,43 @@ def main() -> None:
         "--freeze-backbone", str(bool(args.freeze_backbone)),
     ]  # fmt: skip
     print("training", flush=True)
-    _run(train_args, work / "train.log")
+    _run(train_args, work / f"{args.run}.train.log")
     stats = json.loads((run / "stats.json").read_text())
     balance = stats["data"]["balance"]
-    out = _run(
-        [
-            *TOPOMAP,
-            "eval",
-            "trav",
-            "--db",
-            str(db),
-            "--model",
-            str(run),
-            "--maps",
-            ",".join(f"s{s}" for s in test),
-            "--annotators",
-            "oracle",
-            "--json",
-        ],
-        work / f"{args.run}.eval.log",
-    )
-    per_map = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
-    print(f"\nsamples (images x goals): {json.dumps(balance)}")
     best = stats.get("best") or {}
+    print(f"\nsamples (images x goals): {json.dumps(balance)}")
     print(
         f"best epoch {stats['best_epoch']}, threshold {stats['threshold']:.4f} (FP <= 5 % on "
         f"validation sites {args.val}: {json.dumps(best.get('val_edge_at_threshold'))})"
     )
-    print(f"\n{'site':>8} {'edges':>6} {'untrav':>6} {'acc':>7} {'F1':>7} {'FP rate':>8}")
-    for result in per_map:
-        (tn, fp), _ = result["confusion"]
+    results: dict[str, object] = {"stats_best": best}
+    for name, threshold in (("validation FP<=5 % threshold", None), ("threshold 0.5", 0.5)):
+        eval_args = [
+            *TOPOMAP, "eval", "trav", "--db", str(db), "--model", str(run),
+            "--maps", ",".join(f"s{s}" for s in test), "--annotators", "oracle", "--json",
+        ]  # fmt: skip
+        if threshold is not None:
+            eval_args += ["--threshold", str(threshold), "--out", str(run / "eval-0.5")]
+        out = _run(eval_args, work / f"{args.run}.eval.log")
+        per_map = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+        print(f"\nat the {name}:")
+        print(f"{'site':>8} {'edges':>6} {'untrav':>6} {'acc':>7} {'F1':>7} {'FP rate':>8}")
+        for result in per_map:
+            (tn, fp), _ = result["confusion"]
+            print(
+                f"{result['map']:>8} {result['n']:>6} {tn + fp:>6} {result['accuracy']:>7.1%} "
+                f"{result['f1']:>7.1%} {result['fp_rate']:>8.1%}"
+            )
+        pooled = _pooled(per_map)
         print(
-            f"{result['map']:>8} {result['n']:>6} {tn + fp:>6} {result['accuracy']:>7.1%} "
-            f"{result['f1']:>7.1%} {result['fp_rate']:>8.1%}"
+            f"{'pooled':>8} {pooled['n']:>6} {pooled['negatives']:>6} "
+            f"{pooled['accuracy']:>7.1%} {pooled['f1']:>7.1%} {pooled['fp_rate']:>8.1%}"
         )
-    pooled = _pooled(per_map)
-    print(
-        f"{'pooled':>8} {pooled['n']:>6} {pooled['negatives']:>6} {pooled['accuracy']:>7.1%} "
-        f"{pooled['f1']:>7.1%} {pooled['fp_rate']:>8.1%}"
-    )
-    met = pooled["accuracy"] >= 0.90 and pooled["fp_rate"] <= 0.05
-    print(f"targets (accuracy >= 90 %, FP rate <= 5 %): {'met' if met else 'NOT met'}")
+        met = pooled["accuracy"] >= 0.90 and pooled["fp_rate"] <= 0.05
+        print(f"targets (accuracy >= 90 %, FP rate <= 5 %): {'met' if met else 'NOT met'}")
+        results[name] = {"per_map": per_map, "pooled": pooled}
+    (run / "sim_result.json").write_text(json.dumps(results, indent=2))
     print(f"total {time.perf_counter() - began:.0f} s")
-    (run / "sim_result.json").write_text(
-        json.dumps({"per_map": per_map, "pooled": pooled, "stats_best": best}, indent=2)
-    )
 
 
 if __name__ == "__main__":
