@@ -16,7 +16,10 @@ record``, ``--minutes`` each, three cameras), ingested into one store as map ``s
 held-out training episodes), ``topomap eval bc`` drives it on the validation sites (for choices
 between settings; never the test sites) and finally on the test sites, which share no site with
 training or validation. Prints success rate, collisions and mean time to goal per site and pooled.
-Steps already done in WORK (a recording, a map, the dataset, a checkpoint) are reused.
+Measured on 2026-12-15 (13 training sites x 4 drives of 60 s, 20 goals per site), end to end for
+2 epochs: sites 1000 / 1001 / 1002 success 0.70 / 0.85 / 0.65 (pooled 44/60 = 0.73, 9 collisions,
+9.3 s mean time to goal), the same pooled rate as a frozen random backbone; the 85 % target is not
+met. Steps already done in WORK (a recording, a map, the dataset, a checkpoint) are reused.
 The default training trains the small backbone end to end at 112 px for 2 epochs (about 15 min
 on one thread; the lowest validation loss of the settings tried, though on validation site 500 a
 frozen random backbone with a token cache reached a higher success rate, 0.85 vs 0.70). Training
