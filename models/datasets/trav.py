@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import logging
-from collections import Counter
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from enum import Enum
@@ -24,12 +23,13 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from topomap.consensus import latest_labels, majority
 from topomap.errors import ConfigError, StoreError, TopomapError
 from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import transform_from_pose
 from topomap.graph import VisibilityTable
 from topomap.model import TopoMap, Traversability
-from topomap.store import ImageRecord, Store, StoredLabel
+from topomap.store import ORACLE_ANNOTATOR, ImageRecord, Store, StoredLabel
 from topomap.store.camera_json import camera_from_dict, camera_to_dict
 
 logger = logging.getLogger(__name__)
@@ -96,23 +96,17 @@ def resolve_labels(
     The latest label of each annotator counts; "unknown" abstains; the majority wins and a tie
     is untraversable. ``annotators=None`` means every human (all but ``oracle``).
     """
-    latest: dict[tuple[int, str], Traversability] = {}
-    for label in sorted(labels, key=lambda lab: lab.id):
-        if annotators is None and label.annotator == "oracle":
-            continue
-        if annotators is not None and label.annotator not in annotators:
-            continue
-        latest[(label.edge_index, label.annotator)] = label.state
-    votes: dict[int, Counter[Traversability]] = {}
-    for (edge, _), state in latest.items():
-        if state is not Traversability.UNKNOWN:
-            votes.setdefault(edge, Counter())[state] += 1
-    return {
-        edge: Traversability.TRAVERSABLE
-        if c[Traversability.TRAVERSABLE] > c[Traversability.UNTRAVERSABLE]
-        else Traversability.UNTRAVERSABLE
-        for edge, c in votes.items()
-    }
+    return majority(
+        latest_labels(
+            (label.edge_index, label.annotator, label.state)
+            for label in sorted(labels, key=lambda lab: lab.id)
+            if (
+                label.annotator != ORACLE_ANNOTATOR
+                if annotators is None
+                else label.annotator in annotators
+            )
+        )
+    )
 
 
 @dataclass(frozen=True, slots=True)
