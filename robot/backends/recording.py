@@ -1,0 +1,461 @@
+"""A backend wrapper that records what the explorer receives and sends as one MCAP file.
+
+:class:`RecordingBackend` implements :class:`~robot.backends.base.RobotBackend` over another
+backend (the simulator, a ROS robot) and writes, on the robot config's topics, every fix
+(sensor_msgs/NavSatFix), IMU orientation (sensor_msgs/Imu), odometry (nav_msgs/Odometry),
+camera image (sensor_msgs/CompressedImage, JPEG) the explorer is handed and every command
+(geometry_msgs/Twist) it sends, as ROS 2 CDR messages. ``/tf_static`` (camera and antenna
+mounts) goes out once and CameraInfo once a second, so ``topomap ingest RUN.mcap --robot ...``
+reads the run like any robot recording.
+
+The file is a bare ``.mcap`` written through :class:`McapStreamWriter`: the chunk in progress is
+flushed to disk every ``flush_every_s`` of backend time, so a process killed mid-run leaves a
+file whose complete chunks a streaming reader reads; :func:`recover_recording` turns such a
+file into a complete one (index and summary) that ``topomap ingest`` accepts.
+
+What the :class:`~robot.backends.base.Observation` does not carry is not invented: the IMU's
+angular velocity and acceleration are written as zeros and gravity (the writer's defaults), the
+fix's covariance as unknown, and the odometry pose is dead-reckoned from the measured velocities
+(the twist is the measured one).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import BinaryIO, Self
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType
+from mcap.writer import Writer as McapWriter
+
+from robot.backends.base import FloatArray, GpsReading, Observation, RobotBackend
+from robot.sim.record import encode_jpeg
+from topomap.errors import ConfigError, RecordingError
+from topomap.geometry.frames import make_transform
+from topomap.ingest.messages import StaticTransform
+from topomap.ingest.recording import RecordingFormat
+from topomap.ingest.writer import RecordingWriter
+from topomap.robot_config import RobotConfig
+
+logger = logging.getLogger(__name__)
+
+PROFILE = "ros2"
+"""MCAP profile of the files written: ROS 2 messages, CDR encoded, ``ros2msg`` schemas."""
+
+
+class McapStreamWriter(RecordingWriter):
+    """A new bare ``.mcap`` file of ROS 2 messages, made durable chunk by chunk.
+
+    The message builders (``write_gps_fix``, ``write_imu``, ...) are
+    :class:`~topomap.ingest.writer.RecordingWriter`'s; this class only puts their CDR bytes into
+    an MCAP stream (``mcap.writer.Writer``) instead of a rosbag2 folder. The chunk in progress is
+    written out and the file flushed whenever ``flush_every_s`` of log time have passed since the
+    last flush, so a killed process loses at most that much. Unlike ``RecordingWriter``, an
+    exception inside the context still finishes the file: a run's recording is kept up to its
+    failure.
+    """
+
+    def __init__(
+        self, path: Path, *, flush_every_s: float = 1.0, chunk_size_bytes: int = 1 << 20
+    ) -> None:
+        """Prepare a writer; the file is created when the context is entered.
+
+        Args:
+            path: The ``.mcap`` file to create.
+            flush_every_s: Log time between flushes to disk.
+            chunk_size_bytes: A chunk larger than this is written out at once.
+
+        Raises:
+            RecordingError: ``path`` exists already or does not end in ``.mcap``.
+            ConfigError: ``flush_every_s`` or ``chunk_size_bytes`` is not positive.
+        """
+        if path.suffix != ".mcap":
+            raise RecordingError(path, "a run recording must be a file ending in '.mcap'")
+        if not (math.isfinite(flush_every_s) and flush_every_s > 0):
+            raise ConfigError(f"flush_every_s={flush_every_s!r} must be a positive number")
+        if chunk_size_bytes <= 0:
+            raise ConfigError(f"chunk_size_bytes={chunk_size_bytes!r} must be > 0")
+        super().__init__(path, RecordingFormat.ROS2_MCAP)
+        self.flush_every_ns = round(flush_every_s * 1e9)
+        self.chunk_size_bytes = chunk_size_bytes
+        self.message_count = 0
+        self.topic_counts: dict[str, int] = {}
+        """Topic -> messages written."""
+        self._stream: BinaryIO | None = None
+        self._mcap: McapWriter | None = None
+        self._schemas: dict[str, int] = {}
+        self._topic_types: dict[str, str] = {}
+        self._channels: dict[str, int] = {}
+        self._flushed_ns: int | None = None
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        traceback: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Create the file and write the MCAP header."""
+        try:
+            self._stream = self.path.open("xb")
+        except OSError as err:
+            raise RecordingError(self.path, f"cannot be created: {err.strerror}") from err
+        self._mcap = McapWriter(
+            self._stream, chunk_size=self.chunk_size_bytes, compression=CompressionType.ZSTD
+        )
+        self._mcap.start(profile=PROFILE, library="topomap")
+
+    def close(self) -> None:
+        """Write the index and summary; the file is complete. Safe to call twice."""
+        if self._mcap is None or self._stream is None:
+            return
+        mcap, stream = self._mcap, self._stream
+        self._mcap = self._stream = None
+        try:
+            mcap.finish()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
+        finally:
+            stream.close()
+        logger.info("recorded %d messages into %s", self.message_count, self.path)
+
+    def abort(self) -> None:
+        """Finish the file as it is (a run's recording is never thrown away)."""
+        self.close()
+
+    def flush(self) -> None:
+        """Write out the chunk in progress and flush the file to the operating system."""
+        if self._mcap is not None:
+            self._mcap.flush()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
+
+    def write_message(self, topic: str, msgtype: str, message: object, log_time_ns: int) -> None:
+        """Serialise ``message`` (built with :attr:`typestore`'s types) as CDR and write it.
+
+        Raises:
+            RecordingError: The writer is not open, or ``topic`` already carries another type.
+        """
+        if self._mcap is None:
+            raise RecordingError(self.path, "is not open for writing")
+        channel = self._channel(topic, msgtype)
+        data = self.typestore.serialize_cdr(message, msgtype)
+        count = self.topic_counts.get(topic, 0)
+        self._mcap.add_message(
+            channel, log_time=log_time_ns, data=bytes(data), publish_time=log_time_ns,
+            sequence=count,
+        )  # fmt: skip
+        self.topic_counts[topic] = count + 1
+        self.message_count += 1
+        if self._flushed_ns is None:
+            self._flushed_ns = log_time_ns
+        elif log_time_ns - self._flushed_ns >= self.flush_every_ns:
+            self._mcap.flush()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
+            self._flushed_ns = log_time_ns
+
+    def _channel(self, topic: str, msgtype: str) -> int:
+        assert self._mcap is not None
+        known = self._topic_types.get(topic)
+        if known is not None:
+            if known != msgtype:
+                raise RecordingError(
+                    self.path, f"topic {topic!r} already carries {known!r}, not {msgtype!r}"
+                )
+            return self._channels[topic]
+        schema = self._schemas.get(msgtype)
+        if schema is None:
+            text, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
+            schema = self._mcap.register_schema(msgtype, "ros2msg", text.encode())
+            self._schemas[msgtype] = schema
+        channel = self._mcap.register_channel(topic, "cdr", schema)
+        self._channels[topic] = channel
+        self._topic_types[topic] = msgtype
+        return channel
+
+
+def recover_recording(source: Path, target: Path) -> int:
+    """Copy the readable part of a truncated ``.mcap`` (a killed run) into a complete file.
+
+    Reads ``source`` record by record up to its last complete chunk and writes the schemas,
+    channels and messages found into ``target`` with an index and summary, which
+    ``topomap ingest`` reads. A complete source is copied whole.
+
+    Returns:
+        The number of messages recovered.
+
+    Raises:
+        RecordingError: ``target`` exists, or ``source`` is not an MCAP file.
+    """
+    if target.exists():
+        raise RecordingError(target, "exists already; recover into a new file")
+    schemas: dict[int, int] = {}
+    channels: dict[int, int] = {}
+    count = 0
+    problem = ""
+    with source.open("rb") as stream, target.open("xb") as out:
+        writer = McapWriter(out, compression=CompressionType.ZSTD)
+        writer.start(profile=PROFILE, library="topomap recover")
+        try:
+            for record in StreamReader(stream).records:
+                if isinstance(record, Schema) and record.id not in schemas:
+                    schemas[record.id] = writer.register_schema(
+                        record.name, record.encoding, record.data
+                    )
+                elif isinstance(record, Channel) and record.id not in channels:
+                    channels[record.id] = writer.register_channel(
+                        record.topic, record.message_encoding, schemas.get(record.schema_id, 0),
+                        dict(record.metadata),
+                    )  # fmt: skip
+                elif isinstance(record, Message) and record.channel_id in channels:
+                    writer.add_message(
+                        channels[record.channel_id], record.log_time, record.data,
+                        record.publish_time, record.sequence,
+                    )  # fmt: skip
+                    count += 1
+        except (McapError, EOFError, ValueError) as err:
+            # The expected end of a killed run: the chunk being written is cut off.
+            problem = f" ({type(err).__name__}: {err})"
+        finally:
+            writer.finish()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
+    if not channels:
+        target.unlink()
+        raise RecordingError(source, f"holds no readable MCAP channel{problem}")
+    logger.info("recovered %d messages from %s into %s%s", count, source, target, problem)
+    return count
+
+
+def is_complete_mcap(path: Path) -> bool:
+    """Whether ``path`` is an MCAP file with its summary (closed properly, not cut off)."""
+    try:
+        with path.open("rb") as stream:
+            return make_reader(stream).get_summary() is not None
+    except (McapError, EOFError, ValueError, OSError):
+        return False
+
+
+@dataclass(frozen=True, slots=True)
+class RobotState:
+    """The latest readings the wrapper passed on, and the latest command (for a live view)."""
+
+    stamp_ns: int
+    gps: GpsReading | None
+    imu_orientation_xyzw: FloatArray | None
+    """(4,) base_link in ENU."""
+    v_mps: float
+    """Measured."""
+    omega_radps: float
+    """Measured."""
+    cmd_v_mps: float = 0.0
+    cmd_omega_radps: float = 0.0
+
+
+class RecordingBackend:
+    """A :class:`~robot.backends.base.RobotBackend` that records its inner backend's traffic.
+
+    Every observation returned and every command passed on is written to ``path`` (see the
+    module docstring). Closing the wrapper finishes the file and closes the inner backend.
+    """
+
+    def __init__(
+        self,
+        inner: RobotBackend,
+        robot: RobotConfig,
+        path: Path,
+        *,
+        flush_every_s: float = 1.0,
+        jpeg_quality: int = 90,
+        camera_info_every_s: float = 1.0,
+    ) -> None:
+        """Wrap ``inner`` and create the recording at ``path``.
+
+        Args:
+            inner: The robot.
+            robot: Topics, cameras, GPS antenna, base frame.
+            path: The ``.mcap`` file to create.
+            flush_every_s: Backend time between flushes to disk (what a kill may lose).
+            jpeg_quality: JPEG quality of the camera images.
+            camera_info_every_s: Backend time between CameraInfo messages.
+
+        Raises:
+            RecordingError: ``path`` exists or is not a ``.mcap`` file.
+            ConfigError: ``jpeg_quality`` is outside 1..100.
+        """
+        if not 1 <= jpeg_quality <= 100:
+            raise ConfigError(f"jpeg_quality={jpeg_quality!r} must be within 1..100")
+        self.inner = inner
+        self.robot = robot
+        self.path = path
+        self.jpeg_quality = jpeg_quality
+        self._info_every_ns = round(camera_info_every_s * 1e9)
+        self.writer = McapStreamWriter(path, flush_every_s=flush_every_s)
+        self.frames: dict[str, int] = dict.fromkeys(robot.camera_names, 0)
+        """Camera name -> images recorded (each image the explorer was handed, once)."""
+        self.commands = 0
+        """Commands recorded."""
+        self._cameras = {spec.name: spec for spec in robot.cameras}
+        self._models = {spec.name: spec.model() for spec in robot.cameras}
+        self._last_gps_ns = -1
+        self._last_imu_ns = -1
+        self._last_odom_ns = -1
+        self._last_image_ns: dict[str, int] = dict.fromkeys(robot.camera_names, -1)
+        self._last_info_ns: int | None = None
+        self._odom_xy_yaw = np.zeros(3)
+        self._state: RobotState | None = None
+        self.writer.open()
+        self._is_open = True
+
+    @property
+    def camera_names(self) -> tuple[str, ...]:
+        """The cameras, in the robot config's order."""
+        return self.inner.camera_names
+
+    @property
+    def state(self) -> RobotState | None:
+        """The latest readings and command; None before the first observation. Thread-safe."""
+        return self._state
+
+    def observe(self, with_images: bool = False) -> Observation:
+        """The inner backend's observation, recorded."""
+        obs = self.inner.observe(with_images)
+        if self._is_open:
+            self._record(obs)
+        last = self._state
+        self._state = RobotState(
+            obs.stamp_ns, obs.gps, obs.imu_orientation_xyzw, obs.v_mps, obs.omega_radps,
+            last.cmd_v_mps if last else 0.0, last.cmd_omega_radps if last else 0.0,
+        )  # fmt: skip
+        return obs
+
+    def command(self, v_mps: float, omega_radps: float) -> None:
+        """Record the command (at the latest observation's time) and pass it on."""
+        state = self._state
+        topic = self.robot.topics.cmd
+        if self._is_open and state is not None and topic is not None:
+            self.writer.write_twist(topic, state.stamp_ns, v_mps, omega_radps)
+            self.commands += 1
+        if state is not None:
+            self._state = RobotState(
+                state.stamp_ns, state.gps, state.imu_orientation_xyzw, state.v_mps,
+                state.omega_radps, v_mps, omega_radps,
+            )  # fmt: skip
+        self.inner.command(v_mps, omega_radps)
+
+    def close(self) -> None:
+        """Finish the recording and close the inner backend; safe to call twice."""
+        try:
+            if self._is_open:
+                self._is_open = False
+                self.writer.close()
+                logger.info(
+                    "run recording %s: %d camera frames %s, %d commands",
+                    self.path, sum(self.frames.values()), self.frames, self.commands,
+                )  # fmt: skip
+        finally:
+            self.inner.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- recording ------------------------------------------------------------------------
+
+    def _record(self, obs: Observation) -> None:
+        writer, topics, stamp = self.writer, self.robot.topics, obs.stamp_ns
+        if self._last_info_ns is None:
+            writer.write_tf_static(stamp, static_transforms(self.robot))
+        if self._last_info_ns is None or stamp - self._last_info_ns >= self._info_every_ns:
+            self._last_info_ns = stamp
+            for name, spec in self._cameras.items():
+                if spec.info_topic is not None:
+                    writer.write_camera_info(
+                        spec.info_topic, stamp, self._models[name], frame_id=f"{name}_optical"
+                    )
+        gps = obs.gps
+        if topics.gps is not None and gps is not None and gps.stamp_ns != self._last_gps_ns:
+            self._last_gps_ns = gps.stamp_ns
+            writer.write_gps_fix(
+                topics.gps, gps.stamp_ns, lat_deg=gps.lat_deg, lon_deg=gps.lon_deg,
+                alt_m=gps.alt_m, variance_m2=None,
+            )  # fmt: skip
+        q = obs.imu_orientation_xyzw
+        if topics.imu is not None and q is not None and obs.imu_stamp_ns != self._last_imu_ns:
+            self._last_imu_ns = obs.imu_stamp_ns
+            writer.write_imu(topics.imu, obs.imu_stamp_ns, q, frame_id=self.robot.base_frame)
+        if topics.odom is not None and stamp != self._last_odom_ns:
+            self._write_odometry(topics.odom, obs)
+        for name, image in obs.images.items():
+            image_ns = obs.image_stamps_ns.get(name, stamp)
+            camera = self._cameras.get(name)
+            if camera is None or image_ns <= self._last_image_ns[name]:
+                continue  # the same frame handed out again (a second look in one tick)
+            self._last_image_ns[name] = image_ns
+            writer.write_compressed_image(
+                camera.topic, image_ns, encode_jpeg(image, self.jpeg_quality), "jpeg",
+                frame_id=f"{name}_optical",
+            )  # fmt: skip
+            self.frames[name] += 1
+
+    def _write_odometry(self, topic: str, obs: Observation) -> None:
+        """Dead-reckon the odometry pose from the measured velocities (unicycle model)."""
+        if self._last_odom_ns >= 0:
+            dt_s = (obs.stamp_ns - self._last_odom_ns) * 1e-9
+            x, y, yaw = self._odom_xy_yaw
+            self._odom_xy_yaw = np.array(
+                [
+                    x + obs.v_mps * dt_s * math.cos(yaw),
+                    y + obs.v_mps * dt_s * math.sin(yaw),
+                    yaw + obs.omega_radps * dt_s,
+                ]
+            )
+        self._last_odom_ns = obs.stamp_ns
+        x, y, yaw = self._odom_xy_yaw
+        half = 0.5 * float(yaw)
+        self.writer.write_odometry(
+            topic, obs.stamp_ns, (float(x), float(y), 0.0),
+            (0.0, 0.0, math.sin(half), math.cos(half)),
+            v_mps=obs.v_mps, omega_radps=obs.omega_radps, child_frame_id=self.robot.base_frame,
+        )  # fmt: skip
+
+
+def static_transforms(robot: RobotConfig) -> list[StaticTransform]:
+    """``T_base_camera`` of each camera's optical frame and the GPS antenna's mount."""
+    transforms = [
+        StaticTransform(robot.base_frame, f"{spec.name}_optical", spec.T_base_camera)
+        for spec in robot.cameras
+    ]
+    antenna = make_transform(np.eye(3), robot.gps_antenna_m)
+    transforms.append(StaticTransform(robot.base_frame, "gps", antenna))
+    return transforms
+
+
+def default_recording_path(db: str | Path, run_name: str) -> Path:
+    """``RUN.mcap`` next to the SQLite store ``db`` (the working folder for a database URL)."""
+    text = str(db).removeprefix("sqlite:///")
+    folder = Path(text).parent if "://" not in text else Path()
+    safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in run_name)
+    return folder / f"{safe}.mcap"
+
+
+__all__ = [
+    "PROFILE",
+    "McapStreamWriter",
+    "RecordingBackend",
+    "RobotState",
+    "default_recording_path",
+    "is_complete_mcap",
+    "recover_recording",
+    "static_transforms",
+]
