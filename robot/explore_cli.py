@@ -11,6 +11,7 @@ import json
 import logging
 import math
 import os
+from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -18,14 +19,20 @@ from typing import TYPE_CHECKING, Literal
 from topomap.planning.heuristic import Selection
 
 if TYPE_CHECKING:
-    from robot.explorer import EdgeScorer, GoalController, RunResult
+    from robot.backends.base import RobotBackend
+    from robot.explorer import EdgeScorer, ExplorerConfig, GoalController, RunResult
+    from robot.live_view import LiveViewConfig
     from robot.report import RunReport
+    from topomap.robot_config import RobotConfig
 
 logger = logging.getLogger(__name__)
 
 SIM_ROBOT = Path(__file__).resolve().parents[1] / "data" / "robots" / "sim-husky.yaml"
 
 SelectionName = Literal["kinematic", "euclidean"]
+
+RecordTarget = Path | Literal["auto"] | None
+"""Where a run's MCAP goes: a path, ``"auto"`` (``MAP.mcap`` next to the store) or nowhere."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -34,6 +41,8 @@ class SimRun:
 
     result: RunResult
     report: RunReport
+    recording: Path | None = None
+    """The run's MCAP recording, if one was written."""
 
 
 def run_sim(
@@ -51,6 +60,8 @@ def run_sim(
     trav: Path | None = None,
     bc: Path | None = None,
     backbone_weights: Path | None = None,
+    record: RecordTarget = None,
+    live: LiveViewConfig | None = None,
 ) -> SimRun:
     """Explore simulated site ``seed`` with Trav_θ and π_θ, or their oracle stand-ins.
 
@@ -58,7 +69,9 @@ def run_sim(
     simulator's ground-truth oracle takes its place (an upper bound, reported as such).
 
     Writes into ``out``: ``report.json``, ``map.png`` and ``config.json`` (the resolved run
-    settings). The map goes into the store at ``db`` node by node.
+    settings). The map goes into the store at ``db`` node by node. With ``record`` the run is
+    also recorded as MCAP (:class:`~robot.backends.recording.RecordingBackend`; ``"auto"``:
+    ``MAP.mcap`` next to the store); with ``live`` a viser view shows the map as it grows.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     import dataclasses
@@ -104,14 +117,21 @@ def run_sim(
         max_duration_s=max_minutes * 60.0,
     )
     out.mkdir(parents=True, exist_ok=True)
+    recording = _recording_path(record, db, name)
     settings = {
         "site_seed": seed, "size": size, "robot": str(robot_path), "map": name, "db": str(db),
         "selection": selection.value, "sensor_seed": sensor_seed,
         "trav": str(trav) if trav else "oracle", "bc": str(bc) if bc else "oracle",
         "zone_cells": cells, "explorer": _jsonable(asdict(config)),
+        "record": str(recording) if recording else None,
+        "live": _jsonable(asdict(live)) if live else None,
     }  # fmt: skip
     (out / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
-    with SimBackend(site, robot, sensor_seed) as backend, Store.open(db, create=True) as store:
+    with (
+        SimBackend(site, robot, sensor_seed) as backend,
+        Store.open(db, create=True) as store,
+        ExitStack() as stack,
+    ):
         cameras = tuple(c.model() for c in robot.cameras)
         oracle = OracleEdgeScorer(site, backend.truth, cameras, site.origin)
         scorer: EdgeScorer = oracle
@@ -131,11 +151,13 @@ def run_sim(
 
             policy = load_policy(bc, backbone_weights)
             controller = BCGoalController(BCController(policy), f"bc:{bc.name}")
+        driven = _attach(stack, backend, robot, db, name, recording, live, scorer.name, config)
         explorer = Explorer(
-            backend, store, robot, scorer, controller, site=site.name, map_name=name,
+            driven, store, robot, scorer, controller, site=site.name, map_name=name,
             origin=site.origin, config=config, trav_path=str(trav) if trav else "oracle",
         )  # fmt: skip
         result = explorer.run()
+        stack.close()  # the recording is complete before the report is written
         topo = store.load_map(result.map_id, model=scorer.name)
         built = store.load_built(result.map_id)
         positions = site_positions(topo, result, site)
@@ -146,11 +168,13 @@ def run_sim(
             truth_states = oracle.score_edges(
                 built, np.array(edges, dtype=np.int64), lambda _: {}
             ).edges
-        driven = set()
+        driven_edges = set()
         if built is not None:
-            driven = set(np.flatnonzero(built.topo.edge_kinds == EdgeKind.DRIVEN.code).tolist())
+            driven_edges = set(
+                np.flatnonzero(built.topo.edge_kinds == EdgeKind.DRIVEN.code).tolist()
+            )
         causes = classify_interventions(
-            result, lambda e: e in driven or truth_states.get(e, 0.0) >= 0.5
+            result, lambda e: e in driven_edges or truth_states.get(e, 0.0) >= 0.5
         )
         report = make_report(
             result, coverage, frontiers, selection.value, causes,
@@ -161,7 +185,50 @@ def run_sim(
             topo, out / "map.png", result.trajectory[:, :2], frontiers,
             title=f"{name}: coverage {100 * report.coverage:.0f} %",
         )  # fmt: skip
-    return SimRun(result, report)
+    return SimRun(result, report, recording)
+
+
+def _recording_path(record: RecordTarget, db: str | Path, map_name: str) -> Path | None:
+    from robot.backends.recording import default_recording_path
+
+    if record == "auto":
+        return default_recording_path(db, map_name)
+    return record if isinstance(record, Path) else None
+
+
+def _attach(
+    stack: ExitStack,
+    backend: RobotBackend,
+    robot: RobotConfig,
+    db: str | Path,
+    map_name: str,
+    recording: Path | None,
+    live: LiveViewConfig | None,
+    model: str,
+    config: ExplorerConfig,
+) -> RobotBackend:
+    """Wrap ``backend`` in the MCAP recorder and start the live view, as asked; closed by ``stack``.
+
+    Returns:
+        The backend the explorer drives.
+    """
+    from robot.backends.recording import RecordingBackend
+
+    driven = backend
+    recorder: RecordingBackend | None = None
+    if recording is not None:
+        recorder = stack.enter_context(RecordingBackend(backend, robot, recording))
+        driven = recorder
+        logger.info("recording the run into %s", recording)
+    if live is not None:
+        from robot.live_view import LiveView
+
+        state = recorder.latest_state if recorder is not None else None
+        view = LiveView(
+            db, map_name, config=live, model=model, explore=config.explore, robot_state=state
+        )
+        stack.enter_context(view)
+    return driven
 
 
 def run_ros1(
@@ -178,11 +245,13 @@ def run_ros1(
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
     backbone_weights: Path | None = None,
+    record: RecordTarget = None,
+    live: LiveViewConfig | None = None,
 ) -> RunReport:
     """Explore with a ROS 1 robot (Trav_θ and π_θ required), in real time; write the report.
 
     Without ground truth every cell of the zone counts as reachable, so the coverage reported
-    is a lower bound.
+    is a lower bound. ``record`` and ``live`` are as for :func:`run_sim`.
     """
     import numpy as np
 
@@ -216,10 +285,13 @@ def run_ros1(
         is_realtime=True,
     )
     out.mkdir(parents=True, exist_ok=True)
+    recording = _recording_path(record, db, map_name)
     settings = {
         "ros1": master_uri, "robot": str(robot_path), "map": map_name, "site": site,
         "db": str(db), "selection": selection.value, "trav": str(trav), "bc": str(bc),
         "explorer": _jsonable(asdict(config)),
+        "record": str(recording) if recording else None,
+        "live": _jsonable(asdict(live)) if live else None,
     }  # fmt: skip
     (out / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
     cameras = tuple(c.model() for c in robot.cameras)
@@ -229,12 +301,18 @@ def run_ros1(
         f"trav:{trav.name}",
     )
     controller = BCGoalController(BCController(load_policy(bc, backbone_weights)), f"bc:{bc.name}")
-    with Ros1Backend(robot, master_uri) as backend, Store.open(db, create=True) as store:
+    with (
+        Ros1Backend(robot, master_uri) as backend,
+        Store.open(db, create=True) as store,
+        ExitStack() as stack,
+    ):
+        driven = _attach(stack, backend, robot, db, map_name, recording, live, scorer.name, config)
         explorer = Explorer(
-            backend, store, robot, scorer, controller, site=site, map_name=map_name,
+            driven, store, robot, scorer, controller, site=site, map_name=map_name,
             config=config, trav_path=str(trav),
         )  # fmt: skip
         result = explorer.run()
+        stack.close()
         topo = store.load_map(result.map_id, model=scorer.name)
     grid = map_grid(topo, robot.frontiers, GridExtent.ZONE)
     zone = robot.frontiers.zone_cells**2
@@ -278,6 +356,10 @@ def explore(
     bc: Path | None = None,
     backbone_weights: Path | None = None,
     json: bool = False,
+    record: Path | None = None,
+    mcap: bool = True,
+    live: bool = False,
+    port: int = 8081,
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
 
@@ -287,11 +369,20 @@ def explore(
     ``OUT/report.json``, ``OUT/map.png`` and ``OUT/config.json``; ``--json`` prints the report as
     one JSON object instead of text.
 
+    The run is recorded as one MCAP file of ROS 2 messages on the robot config's topics (three
+    cameras, GPS, IMU, odometry and cmd_vel): ``MAP.mcap`` next to the store unless ``--record``
+    names another file; ``topomap ingest MAP.mcap --robot ROBOT.yaml`` reads it back. The file
+    is flushed every second, so a killed run leaves every complete chunk readable.
+    ``--live`` serves a viser view at http://127.0.0.1:PORT that shows the map growing (nodes by
+    height, edges by state, frontiers), the robot with its command and the planned path.
+
     Examples:
         topomap explore --sim 11 --db runs/explore.sqlite --out runs/explore-11
         topomap explore --sim 11 --trav runs/A --bc runs/B --db runs/x.sqlite --out runs/x11
         topomap explore --sim 12 --selection euclidean --db runs/explore.sqlite --out runs/e12
         topomap explore --sim 3 --size 30x30 --json --db runs/x.sqlite --out runs/x
+        topomap explore --sim 11 --live --port 8081 --db runs/x.sqlite --out runs/x11
+        topomap explore --sim 11 --record runs/x11.mcap --db runs/x.sqlite --out runs/x11
         topomap explore --ros1 http://husky:11311 --robot data/robots/husky-oakd.yaml
             --trav runs/A --bc runs/B --map gault-1 --db runs/field.sqlite --out runs/g1
 
@@ -312,26 +403,37 @@ def explore(
         bc: π_θ checkpoint folder; the ground-truth oracle controller when omitted.
         backbone_weights: DINOv2 weights for checkpoints built on it.
         json: Print the report as one JSON object instead of text.
+        record: The run's MCAP file (default: MAP.mcap next to the store; must not exist).
+        mcap: Record the run as MCAP (``--no-mcap``: don't).
+        live: Serve a live viser view of the run while it goes on.
+        port: Port of the live view (the next free one if taken).
     """
+    from robot.live_view import LiveViewConfig
     from topomap.errors import ConfigError
 
     if (sim is None) == (ros1 is None):
         raise ConfigError("give exactly one of --sim SEED and --ros1 MASTER_URI")
+    if not mcap and record is not None:
+        raise ConfigError(f"--record {record} and --no-mcap contradict each other; give one")
+    if record is not None and record.suffix != ".mcap":
+        raise ConfigError(f"--record {record}: the recording must be a file ending in '.mcap'")
     chosen = Selection(selection)
+    target: RecordTarget = (record or "auto") if mcap else None
+    view = LiveViewConfig(port=port) if live else None
     if ros1 is not None:
         if trav is None or bc is None:
             raise ConfigError("--ros1 needs trained models: --trav FOLDER and --bc FOLDER")
         report = run_ros1(
             ros1, db, out, robot_path=robot, trav=trav, bc=bc, map_name=map or f"explore-{site}",
             site=site, selection=chosen, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            backbone_weights=backbone_weights,
+            backbone_weights=backbone_weights, record=target, live=view,
         )  # fmt: skip
     else:
         assert sim is not None
         report = run_sim(
             sim, db, out, size=size, robot_path=robot, map_name=map, selection=chosen,
             max_minutes=max_minutes, sensor_seed=seed, goal_timeout_s=goal_timeout_s, trav=trav,
-            bc=bc, backbone_weights=backbone_weights,
+            bc=bc, backbone_weights=backbone_weights, record=target, live=view,
         ).report  # fmt: skip
     if json:
         import json as json_module

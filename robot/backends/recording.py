@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import logging
 import math
+import struct
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
@@ -194,6 +195,8 @@ def recover_recording(source: Path, target: Path) -> int:
     """
     if target.exists():
         raise RecordingError(target, "exists already; recover into a new file")
+    if not source.is_file():
+        raise RecordingError(source, "does not exist or is not a file")
     schemas: dict[int, int] = {}
     channels: dict[int, int] = {}
     count = 0
@@ -218,7 +221,7 @@ def recover_recording(source: Path, target: Path) -> int:
                         record.publish_time, record.sequence,
                     )  # fmt: skip
                     count += 1
-        except (McapError, EOFError, ValueError) as err:
+        except (McapError, EOFError, ValueError, struct.error) as err:
             # The expected end of a killed run: the chunk being written is cut off.
             problem = f" ({type(err).__name__}: {err})"
         finally:
@@ -315,8 +318,7 @@ class RecordingBackend:
         """The cameras, in the robot config's order."""
         return self.inner.camera_names
 
-    @property
-    def state(self) -> RobotState | None:
+    def latest_state(self) -> RobotState | None:
         """The latest readings and command; None before the first observation. Thread-safe."""
         return self._state
 

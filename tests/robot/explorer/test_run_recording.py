@@ -1,0 +1,206 @@
+"""The explorer's MCAP run recording: what ingest reads back, and what a SIGKILL leaves."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import struct
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.exceptions import McapError
+from mcap.records import Message
+from mcap.stream_reader import StreamReader
+
+from robot.backends.recording import (
+    McapStreamWriter,
+    default_recording_path,
+    is_complete_mcap,
+    recover_recording,
+)
+from robot.explore_cli import explore
+from topomap.cli import main
+from topomap.errors import ConfigError, RecordingError, StoreError
+from topomap.ingest import Recording
+from topomap.model import NodeKind
+from topomap.robot_config import RobotConfig
+from topomap.store import Store
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parents[2]
+ROBOT_YAML = REPO / "data" / "robots" / "sim-husky.yaml"
+MAP = "explore-sim-5-10x10-kinematic"
+
+
+def _ingest(recording: Path, db: Path, capsys: pytest.CaptureFixture[str]) -> dict[str, object]:
+    capsys.readouterr()
+    status = main(["ingest", str(recording), "--db", str(db), "--robot", str(ROBOT_YAML), "--json"])
+    assert status == 0
+    report = json.loads(capsys.readouterr().out)
+    summary: dict[str, object] = report["recordings"][0]
+    return summary
+
+
+def _stored_nodes(db: Path, map_name: str) -> tuple[int, set[int]]:
+    """Visited nodes of the map and their stamps (a node's stamp is its images' stamp)."""
+    with Store.open(db, create=False) as store:
+        info = store.get_map(map_name)
+        built = store.load_built(info.id)
+        assert built is not None
+        visited = np.flatnonzero(built.topo.node_kinds == NodeKind.VISITED.code)
+        for node in visited:
+            assert len(store.node_images(info.id, int(node))) == 3
+        return len(visited), {int(s) for s in built.topo.stamps_ns[visited]}
+
+
+def test_explore_record_writes_an_mcap_that_topomap_ingest_reads(
+    tmp_path: Path, sim_robot: RobotConfig, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db, out, mcap = tmp_path / "explore.sqlite", tmp_path / "run", tmp_path / "runs" / "r.mcap"
+    mcap.parent.mkdir()
+    status = main(
+        ["explore", "--sim", "5", "--size", "10x10", "--max-minutes", "0.4", "--db", str(db),
+         "--out", str(out), "--record", str(mcap), "--json"]
+    )  # fmt: skip
+    assert status == 0
+    assert is_complete_mcap(mcap)
+    assert json.loads((out / "config.json").read_text())["record"] == str(mcap)
+    nodes, stamps = _stored_nodes(db, MAP)
+    assert nodes >= 5
+    with Recording.open(mcap) as recording:
+        topics = recording.topics
+        # The oracle controller needs no images, so the explorer is handed one frame per camera
+        # for each node it takes: exactly what the store holds.
+        for spec in sim_robot.cameras:
+            assert topics[spec.topic].count == nodes, spec.name
+            assert topics[spec.topic].msgtype == "sensor_msgs/msg/CompressedImage"
+        front = sim_robot.cameras[1].topic
+        frame_stamps = {recording.header_stamp_ns(m) for m in recording.iter_raw([front])}
+        assert frame_stamps == stamps
+        duration_ticks = 0.4 * 60 * sim_robot.control_hz
+        assert sim_robot.topics.cmd is not None and sim_robot.topics.gps is not None
+        assert topics[sim_robot.topics.cmd].count >= duration_ticks
+        assert topics[sim_robot.topics.gps].count >= duration_ticks
+        assert topics["/tf_static"].count == 1
+    summary = _ingest(mcap, tmp_path / "ingested.sqlite", capsys)
+    assert summary["format"] == "ros2-mcap"
+    assert summary["heading_source"] == "imu"
+    assert int(summary["nodes"]) >= 3  # type: ignore[call-overload]
+    assert int(summary["images"]) == 3 * int(summary["nodes"])  # type: ignore[call-overload]
+    assert int(summary["samples"]) >= duration_ticks  # type: ignore[call-overload]
+    assert float(summary["distance_m"]) > 5.0  # type: ignore[arg-type]
+
+
+def test_recording_path_defaults_next_to_the_store_named_after_the_run(tmp_path: Path) -> None:
+    assert default_recording_path(tmp_path / "a.sqlite", MAP) == tmp_path / f"{MAP}.mcap"
+    assert default_recording_path(f"sqlite:///{tmp_path}/b.sqlite", "x/y") == tmp_path / "x_y.mcap"
+    assert default_recording_path("postgresql://h/db", "m") == Path("m.mcap")
+
+
+def test_bad_record_options_name_the_value(tmp_path: Path) -> None:
+    db, out = str(tmp_path / "x.sqlite"), tmp_path / "x"
+    with pytest.raises(ConfigError, match=r"--record .*run\.bag: the recording must be a file"):
+        explore(db=db, out=out, sim=5, record=tmp_path / "run.bag")
+    with pytest.raises(ConfigError, match=r"--no-mcap contradict"):
+        explore(db=db, out=out, sim=5, record=tmp_path / "run.mcap", mcap=False)
+    taken = tmp_path / "taken.mcap"
+    taken.write_bytes(b"")
+    with pytest.raises(RecordingError, match=r"taken\.mcap: exists already"):
+        McapStreamWriter(taken)
+    with pytest.raises(RecordingError, match=r"not-mcap\.bag: a run recording must be"):
+        McapStreamWriter(tmp_path / "not-mcap.bag")
+    with pytest.raises(ConfigError, match=r"flush_every_s=0"):
+        McapStreamWriter(tmp_path / "ok.mcap", flush_every_s=0)
+
+
+_CHILD = """
+import sys
+from robot.explore_cli import explore
+explore(db=sys.argv[1], out=__import__("pathlib").Path(sys.argv[2]), sim=5, size="10x10",
+        record=__import__("pathlib").Path(sys.argv[3]))
+"""
+
+
+def _streamed_messages(path: Path) -> tuple[int, str]:
+    """Messages a streaming reader gets from ``path`` before it ends or breaks off, and why."""
+    count = 0
+    with path.open("rb") as stream:
+        try:
+            for record in StreamReader(stream).records:
+                count += isinstance(record, Message)
+        except (McapError, EOFError, ValueError, struct.error) as err:
+            return count, type(err).__name__
+    return count, "complete"
+
+
+def test_sigkill_mid_run_leaves_an_mcap_readable_up_to_its_last_chunk(
+    tmp_path: Path, sim_robot: RobotConfig, capsys: pytest.CaptureFixture[str]
+) -> None:
+    db, mcap = tmp_path / "crash.sqlite", tmp_path / "crash.mcap"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env.setdefault("MUJOCO_GL", "egl")
+    child = subprocess.Popen(
+        [sys.executable, "-c", _CHILD, str(db), str(tmp_path / "out"), str(mcap)],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
+    try:
+        deadline = time.monotonic() + 300.0
+        while not db.exists() or _visited(db) < 8:
+            assert child.poll() is None, child.stderr.read().decode() if child.stderr else ""
+            assert time.monotonic() < deadline, "the explorer stored no 8 nodes in 300 s"
+            time.sleep(0.2)
+        child.send_signal(signal.SIGKILL)
+    finally:
+        child.kill()
+        child.wait()
+    assert child.returncode == -signal.SIGKILL
+    assert not is_complete_mcap(mcap)  # no summary: the writer never finished
+    streamed, ending = _streamed_messages(mcap)
+    assert streamed > 0 and ending != "complete"
+
+    fixed = tmp_path / "recovered.mcap"
+    recovered = recover_recording(mcap, fixed)
+    assert recovered == streamed
+    assert is_complete_mcap(fixed)
+    nodes, stamps = _stored_nodes(db, MAP)
+    with Recording.open(fixed) as recording:
+        front = sim_robot.cameras[1].topic
+        frame_stamps = {recording.header_stamp_ns(m) for m in recording.iter_raw([front])}
+        assert recording.topics["/tf_static"].count == 1
+    # Every frame that survived is a stored node's, and at most the last second is lost
+    # (flushes every second of simulated time: at 1 m/s and d = 1 m, two or three nodes).
+    assert frame_stamps <= stamps
+    assert len(frame_stamps) >= nodes - 3
+    summary = _ingest(fixed, tmp_path / "ingested.sqlite", capsys)
+    assert int(summary["nodes"]) >= 2  # type: ignore[call-overload]
+
+
+def _visited(db: Path) -> int:
+    try:
+        with Store.open(db, create=False) as store:
+            maps = store.list_maps()
+            built = store.load_built(maps[0].id) if maps else None
+    except StoreError:  # the child is still creating the schema
+        return 0
+    return 0 if built is None else int(built.topo.visited_mask.sum())
+
+
+def test_recover_refuses_an_existing_target_and_a_file_without_channels(tmp_path: Path) -> None:
+    target = tmp_path / "out.mcap"
+    target.write_bytes(b"")
+    with pytest.raises(RecordingError, match=r"out\.mcap: exists already"):
+        recover_recording(tmp_path / "in.mcap", target)
+    with pytest.raises(RecordingError, match=r"in\.mcap: does not exist"):
+        recover_recording(tmp_path / "in.mcap", tmp_path / "new.mcap")
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 5)
+    with pytest.raises(RecordingError, match=r"junk\.mcap: holds no readable MCAP channel"):
+        recover_recording(junk, tmp_path / "fixed.mcap")
+    assert not (tmp_path / "fixed.mcap").exists()
