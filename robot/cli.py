@@ -1,7 +1,8 @@
-"""``topomap sim record`` and ``topomap sim label``: simulated recordings and oracle labels.
+"""``topomap sim record``, ``sim label`` and ``sim backbone-data``: the simulator's commands.
 
-Registered in the ``topomap.commands`` entry-point group as ``sim.record`` and ``sim.label``.
-MuJoCo and the simulator are imported inside the functions, so ``topomap --help`` stays fast.
+Registered in the ``topomap.commands`` entry-point group as ``sim.record``, ``sim.label`` and
+``sim.backbone-data``. MuJoCo and the simulator are imported inside the functions, so
+``topomap --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -204,3 +205,64 @@ def sim_label(
             f"oracle labelled {len(labels)} edges of map {map!r} on site {sim_site.name}: "
             f"{counts['traversable']} traversable, {counts['untraversable']} untraversable"
         )
+
+
+def sim_backbone_data(
+    sites: str,
+    out: Path,
+    poses: int = 40,
+    size: str = "20x20",
+    robot: Path = SIM_ROBOT,
+    max_range_m: float = 30.0,
+    aim_fraction: float = 0.5,
+    seed: int = 0,
+) -> None:
+    """Render per-patch targets for pre-training the small backbone (``topomap train backbone``).
+
+    For POSES random poses on safe ground of each site, the three cameras are rendered and every
+    14 px patch gets its class fractions, solid-scene log depth and the share of its ground that
+    is safe for the robot. Writes ``OUT/site-SEED.npz`` shards and ``OUT/info.json``. Seeds start
+    at 5000: lower seeds are other experiments' training and evaluation sites.
+
+    Examples:
+        topomap sim backbone-data --sites 5000-5059 --poses 40 --out runs/backbone-data
+
+    Args:
+        sites: Site seeds, ``A-B`` (inclusive) or one seed, all >= 5000.
+        out: Folder to write.
+        poses: Robot poses per site (three images each).
+        size: Site size in metres, east x north.
+        robot: Robot config with the cameras.
+        max_range_m: Pixels farther than this get no depth or safety target.
+        aim_fraction: Share of poses facing an obstacle or pond 2-8 m away.
+        seed: Seed of the pose draws.
+    """
+    _headless()
+    from tqdm import tqdm
+
+    from robot.sim.patch_data import PatchDataConfig, parse_site_range, save_patch_data
+    from robot.sim.site import SiteConfig, parse_size
+    from topomap.robot_config import load_robot_config
+
+    seeds = parse_site_range(sites)
+    size_x, size_y = parse_size(size)
+    config = PatchDataConfig(
+        poses_per_site=poses, max_range_m=max_range_m, aim_fraction=aim_fraction, seed=seed
+    )
+    robot_config = load_robot_config(robot)
+    with tqdm(total=len(seeds) * poses, unit="pose", desc="backbone data") as bar:
+
+        def advance() -> None:
+            bar.update(1)
+
+        summary = save_patch_data(
+            out,
+            seeds,
+            robot_config,
+            config,
+            SiteConfig(size_x_m=size_x, size_y_m=size_y),
+            on_pose=advance,
+        )
+    print(
+        f"wrote {summary.images} images of {summary.sites} sites -> {out} (digest {summary.digest})"
+    )
