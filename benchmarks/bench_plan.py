@@ -11,10 +11,13 @@ every neighbour and frontier edge predicted traversable except a random 20 % (un
 The 400 m² map is the paper's 20 m x 20 m zone (10 x 10 cells of 2 m); the 1 km² map is a
 1000 m x 1000 m zone (500 x 500 cells). Target: replan < 10 ms on 400 m².
 
-``astar``: :func:`topomap.planning.astar.plan_path` against ``networkx.astar_path`` with the same
-Euclidean heuristic on the same random geometric graph (10^5 nodes, radius-3 m neighbours,
-density of a 1 m-spaced map), both timed in this run over the same start/goal pairs. Target:
->= 10x networkx. Building the CSR adjacency (once per map change) is timed separately.
+``astar``: :func:`topomap.planning.astar.plan_path` (the compiled numba loop) and
+:func:`~topomap.planning.astar.plan_path_reference` (pure Python, heapq) against
+``networkx.astar_path`` with the same Euclidean heuristic on the same random geometric graph
+(10^5 nodes at 1 per m², radius-1.6 m neighbours), all timed in this run over the same
+start/goal pairs, every path length checked against networkx's. Target: compiled >= 10x
+networkx. Building the CSR adjacency (once per map change) and numba's compile or cache load
+(once per process) are timed separately.
 """
 
 from __future__ import annotations
@@ -32,7 +35,12 @@ from topomap.config import FrontierConfig, MapConfig
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.graph import build_map
 from topomap.model import EdgeKind, TopoMap, Traversability
-from topomap.planning.astar import build_adjacency, choose_landmarks, plan_path
+from topomap.planning.astar import (
+    build_adjacency,
+    choose_landmarks,
+    plan_path,
+    plan_path_reference,
+)
 from topomap.planning.explore import ExploreConfig, nearest_visited_node, plan_next
 
 
@@ -103,7 +111,7 @@ def time_replan(size_m: float, repeats: int) -> None:
 
 
 def geometric_graph(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    """n nodes at map density (1 per m²... a 1 m-spaced map) with radius-3 m edges."""
+    """n nodes uniformly at 1 per m² (a 1 m-spaced map) with edges up to 1.6 m long."""
     rng = np.random.default_rng(seed)
     side = math.sqrt(n) * 1.0
     xy = rng.uniform(0, side, (n, 2))
@@ -136,28 +144,38 @@ def time_astar(n: int, queries: int) -> None:
     biggest = np.bincount(labels).argmax()
     members = np.flatnonzero(labels == biggest)
     pairs = rng.choice(members, (queries, 2))
-    euclid = alt = theirs = 0.0
+    t0 = time.perf_counter()
+    plan_path(adjacency, int(pairs[0, 0]), int(pairs[0, 1]))  # compile, or load numba's cache
+    t_compile = time.perf_counter() - t0
+    times = dict.fromkeys(("networkx", "reference", "compiled", "compiled_alt"), 0.0)
     for s, g in pairs.tolist():
         t0 = time.perf_counter()
-        path = plan_path(adjacency, s, g)
-        euclid += time.perf_counter() - t0
-        t0 = time.perf_counter()
-        path_alt = plan_path(adjacency, s, g, landmarks)
-        alt += time.perf_counter() - t0
-        t0 = time.perf_counter()
         nodes = nx.astar_path(graph, s, g, heuristic=heuristic, weight="weight")
-        theirs += time.perf_counter() - t0
-        assert path is not None and path_alt is not None
+        times["networkx"] += time.perf_counter() - t0
+        found = {}
+        for name, plan, marks in (
+            ("reference", plan_path_reference, None),
+            ("compiled", plan_path, None),
+            ("compiled_alt", plan_path, landmarks),
+        ):
+            t0 = time.perf_counter()
+            found[name] = plan(adjacency, s, g, marks)
+            times[name] += time.perf_counter() - t0
         nx_len = sum(graph[u][v]["weight"] for u, v in itertools.pairwise(nodes))
-        for ours in (path, path_alt):
+        for ours in found.values():
+            assert ours is not None
             assert abs(nx_len - ours.length_m) < 1e-6 * max(1.0, nx_len), (nx_len, ours.length_m)
     per = 1e3 / queries
+    theirs = times["networkx"]
     print(
-        f"A* on {n:,} nodes / {len(edges):,} edges, {queries} random queries, ms per query: "
-        f"networkx {theirs * per:.1f}; ours, same Euclidean heuristic {euclid * per:.1f} "
-        f"({theirs / euclid:.1f}x); ours with 8 ALT landmarks {alt * per:.1f} "
-        f"({theirs / alt:.1f}x; target >= 10x). Once per graph: CSR {t_build * 1e3:.0f} ms, "
-        f"landmarks {t_landmarks * 1e3:.0f} ms"
+        f"A* on {n:,} nodes / {len(edges):,} edges, {queries} random queries, equal costs "
+        f"checked, ms per query: networkx {theirs * per:.1f}; ours, same Euclidean heuristic: "
+        f"pure-Python reference {times['reference'] * per:.1f} "
+        f"({theirs / times['reference']:.1f}x), compiled {times['compiled'] * per:.2f} "
+        f"({theirs / times['compiled']:.1f}x; target >= 10x); compiled with 8 ALT landmarks "
+        f"{times['compiled_alt'] * per:.2f} ({theirs / times['compiled_alt']:.1f}x). "
+        f"Once per graph: CSR {t_build * 1e3:.0f} ms, landmarks {t_landmarks * 1e3:.0f} ms; "
+        f"once per process: numba compile or cache load {t_compile * 1e3:.0f} ms"
     )
 
 

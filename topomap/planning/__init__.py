@@ -6,6 +6,7 @@ from topomap.planning.astar import (
     build_adjacency,
     map_adjacency,
     plan_path,
+    plan_path_reference,
     traversable_edges,
 )
 from topomap.planning.explore import (
@@ -44,6 +45,7 @@ __all__ = [
     "nearest_visited_node",
     "plan_next",
     "plan_path",
+    "plan_path_reference",
     "reachable_frontiers",
     "select_frontier",
     "selection_costs",

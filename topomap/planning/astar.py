@@ -20,6 +20,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.planning.astar_kernel import search
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -183,6 +184,12 @@ def _heuristic(adjacency: Adjacency, goal: int, landmarks: Landmarks | None) -> 
     return h
 
 
+def _check_ends(adjacency: Adjacency, start: int, goal: int) -> None:
+    n = adjacency.num_nodes
+    if not (0 <= start < n and 0 <= goal < n):
+        raise ValueError(f"start {start} and goal {goal} must be nodes 0..{n - 1}")
+
+
 def plan_path(
     adjacency: Adjacency, start: int, goal: int, landmarks: Landmarks | None = None
 ) -> Path | None:
@@ -192,10 +199,35 @@ def plan_path(
     admissible and consistent heuristic and the path is optimal. With ``landmarks`` the
     heuristic is the larger of that and the ALT bound, still consistent, and much tighter on
     large graphs with detours.
+
+    The search runs in the compiled loop of :mod:`topomap.planning.astar_kernel`; it gives the
+    same path length as :func:`plan_path_reference` (the tests check it).
     """
+    _check_ends(adjacency, start, goal)
     n = adjacency.num_nodes
-    if not (0 <= start < n and 0 <= goal < n):
-        raise ValueError(f"start {start} and goal {goal} must be nodes 0..{n - 1}")
+    distances = np.zeros((0, n)) if landmarks is None else landmarks.distances_m
+    cost, entries = search(
+        adjacency.indptr,
+        adjacency.indices,
+        adjacency.weights_m,
+        adjacency.positions_m,
+        distances,
+        start,
+        goal,
+    )
+    if cost < 0.0:
+        return None
+    nodes = np.empty(len(entries) + 1, dtype=np.int64)
+    nodes[0] = start
+    nodes[1:] = adjacency.indices[entries]
+    return Path(nodes=nodes, edges=adjacency.edge_ids[entries].astype(np.int64), length_m=cost)
+
+
+def plan_path_reference(
+    adjacency: Adjacency, start: int, goal: int, landmarks: Landmarks | None = None
+) -> Path | None:
+    """:func:`plan_path` in pure Python with ``heapq``: the reference the compiled loop matches."""
+    _check_ends(adjacency, start, goal)
     if start == goal:
         return Path(np.array([start], np.int64), np.zeros(0, np.int64), 0.0)
     h = _heuristic(adjacency, goal, landmarks).tolist()

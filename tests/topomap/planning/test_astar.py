@@ -6,15 +6,19 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibility
 from topomap.planning.astar import (
+    Path,
     build_adjacency,
     choose_landmarks,
     map_adjacency,
     plan_path,
+    plan_path_reference,
     traversable_edges,
 )
+from topomap.planning.astar_kernel import node_of_entry
 
 
 def _random_graph(seed: int, n: int, p: float) -> tuple[np.ndarray, np.ndarray]:
@@ -46,15 +50,22 @@ def test_astar_length_equals_dijkstra_on_random_graphs(
     start = data.draw(st.integers(0, n - 1))
     goal = data.draw(st.integers(0, n - 1))
     adjacency = build_adjacency(positions, edges)
-    path = plan_path(adjacency, start, goal)
     landmarks = choose_landmarks(adjacency, count=3, seed_node=start)
-    path_alt = plan_path(adjacency, start, goal, landmarks)
     expected = _dijkstra_lengths(positions, edges, start)[goal]
-    if not np.isfinite(expected):
-        assert path is None and path_alt is None
-        return
-    assert path is not None and path_alt is not None
-    assert path_alt.length_m == pytest.approx(expected, rel=1e-9, abs=1e-9)
+    # The compiled search and the pure-Python reference, each without and with ALT landmarks.
+    for plan in (plan_path, plan_path_reference):
+        for marks in (None, landmarks):
+            path = plan(adjacency, start, goal, marks)
+            if not np.isfinite(expected):
+                assert path is None
+                continue
+            assert path is not None
+            _check_path(positions, edges, path, start, goal, expected)
+
+
+def _check_path(
+    positions: np.ndarray, edges: np.ndarray, path: Path, start: int, goal: int, expected: float
+) -> None:
     assert path.length_m == pytest.approx(expected, rel=1e-9, abs=1e-9)
     assert path.nodes[0] == start and path.nodes[-1] == goal
     # The path walks real edges and its length is the sum of theirs.
@@ -65,6 +76,34 @@ def test_astar_length_equals_dijkstra_on_random_graphs(
         assert {int(u), int(v)} == {int(a), int(b)}
     lengths = np.linalg.norm(positions[walked[:, 0]] - positions[walked[:, 1]], axis=1)
     assert lengths.sum() == pytest.approx(path.length_m)
+
+
+def test_compiled_search_matches_reference_on_a_geometric_graph() -> None:
+    rng = np.random.default_rng(7)
+    xy = rng.uniform(0, 40, (1500, 2))
+    positions = np.column_stack([xy, rng.normal(0, 0.1, len(xy))])
+    edges = np.sort(cKDTree(xy).query_pairs(1.6, output_type="ndarray"), axis=1).astype(np.int64)
+    adjacency = build_adjacency(positions, edges)
+    landmarks = choose_landmarks(adjacency, count=4)
+    for start, goal in rng.integers(0, len(xy), (25, 2)).tolist():
+        expected = _dijkstra_lengths(positions, edges, start)[goal]
+        reference = plan_path_reference(adjacency, start, goal)
+        for marks in (None, landmarks):
+            fast = plan_path(adjacency, start, goal, marks)
+            if not np.isfinite(expected):
+                assert fast is None and reference is None
+                continue
+            assert fast is not None and reference is not None
+            assert fast.length_m == pytest.approx(reference.length_m, rel=1e-12)
+            _check_path(positions, edges, fast, start, goal, expected)
+
+
+def test_node_of_entry_finds_the_row_of_every_csr_entry() -> None:
+    positions, edges = _random_graph(3, 12, 0.4)
+    adjacency = build_adjacency(positions, edges)
+    rows = np.repeat(np.arange(adjacency.num_nodes), np.diff(adjacency.indptr))
+    found = [node_of_entry(adjacency.indptr, k) for k in range(len(adjacency.indices))]
+    assert found == rows.tolist()
 
 
 def _line_map(states: list[Traversability], kinds: list[EdgeKind]) -> TopoMap:
