@@ -121,6 +121,8 @@ class _Drawn:
     """What the scene shows now, to redraw only what changed (the poll thread's own state)."""
 
     map_key: bytes = b""
+    is_framed: bool = False
+    """The camera has been pointed at the zone (once, at the first map drawn)."""
     robot_key: tuple[int, float, float] | None = None
     frontier: int | None = None
     """The frontier the view's plan heads for, kept while reachable (as the explorer does)."""
@@ -283,16 +285,30 @@ class LiveView:
                 )  # fmt: skip
             server.scene.add_point_cloud(
                 "/map/frontiers", p[~visited].reshape(-1, 3), FRONTIER_RGB,
-                point_size=0.4, point_shape="diamond",
+                point_size=0.3, point_shape="diamond",
             )  # fmt: skip
             if topo.num_edges:
                 colours = edge_colours(topo)
                 server.scene.add_line_segments(
                     "/map/edges", p[topo.edges], np.repeat(colours[:, None, :], 2, axis=1),
-                    thickness=2.0, thickness_units="screen",
+                    thickness=3.0, thickness_units="screen",
                 )  # fmt: skip
             self._set_text(self._map_text, describe_map(topo))
+        if not self._drawn.is_framed and visited.any():
+            self._drawn.is_framed = True
+            self._frame_zone(topo.positions[np.flatnonzero(visited)[0]])
         return True
+
+    def _frame_zone(self, first_node_m: FloatArray) -> None:
+        """Look at the zone (centred on the first node) from above its south-west corner."""
+        server = self._viser()
+        zone_m = self._info.robot.frontiers.zone_size_m if self._info is not None else 20.0
+        position = first_node_m + np.array([-0.6, -0.6, 0.9]) * zone_m
+        server.initial_camera.look_at = first_node_m
+        server.initial_camera.position = position
+        for client in server.get_clients().values():
+            client.camera.look_at = first_node_m
+            client.camera.position = position
 
     def _draw_robot(self, topo: TopoMap, is_new_map: bool) -> None:
         """Draw the robot, its command and the plan from its pose, when either changed."""
