@@ -74,7 +74,9 @@ def train_trav_dataset(
         dataset: Folder from ``topomap export trav-dataset``.
         out: Checkpoint folder (resumed when it holds train_state.pt).
         backbone: ``dinov2-s14`` (needs --weights) or ``small``.
-        weights: DINOv2 ViT-S/14 weights: dinov2_vits14_pretrain.pth or a HF folder.
+        weights: DINOv2 ViT-S/14 weights: dinov2_vits14_pretrain.pth or a HF folder; for
+            ``small``, a file from ``topomap train backbone`` (default: the shipped
+            data/backbones/small-sim.safetensors, pre-trained on simulator renderings).
         goal_encoding: ``patch-depth`` (reference release) or ``camera-xyz`` (paper).
         epochs: Passes over the training split.
         batch_size: Samples per step and process.
@@ -168,7 +170,9 @@ def train_trav(
         annotators: Whose labels count, comma-separated (default every human; 'oracle' for the
             simulator's ground truth).
         backbone: ``dinov2-s14`` (needs --weights) or ``small``.
-        weights: DINOv2 ViT-S/14 weights file or folder.
+        weights: DINOv2 ViT-S/14 weights file or folder; for ``small``, a file from
+            ``topomap train backbone`` (default: the shipped
+            data/backbones/small-sim.safetensors, pre-trained on simulator renderings).
         goal_encoding: ``patch-depth`` or ``camera-xyz``.
         epochs: Passes over the training split.
         batch_size: Samples per step and process.
@@ -424,4 +428,67 @@ if __name__ == "__main__":
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     tyro.extras.subcommand_cli_from_dict(
         {k.replace(".", "-"): v for k, v in COMMANDS.items()}  # type: ignore[arg-type]  # tyro stub
+    )
+
+
+def train_backbone(
+    data: Path,
+    out: Path,
+    *,
+    epochs: int = 6,
+    batch_size: int = 32,
+    learning_rate: float = 2e-3,
+    embed_dim: int = 64,
+    val_sites: int = 8,
+    seed: int = 0,
+) -> None:
+    """Pre-train the small backbone on simulator renderings (``topomap sim backbone-data``).
+
+    A SmallEncoder with per-patch linear heads learns the scene classes, the solid-scene depth
+    and whether each patch's ground is safe; the encoder of the epoch best on the held-out
+    sites is saved as safetensors (OUT) with its metadata and metrics (OUT with ``.json``).
+    Example, the shipped weights: ``topomap sim backbone-data --sites 5000-5059 --poses 40
+    --out runs/bb`` then ``topomap train backbone --data runs/bb --out
+    data/backbones/small-sim.safetensors``.
+
+    Args:
+        data: Folder from ``topomap sim backbone-data``.
+        out: Weights file to write (.safetensors).
+        epochs: Passes over the training sites.
+        batch_size: Images per step.
+        learning_rate: Peak AdamW learning rate.
+        embed_dim: Token width C.
+        val_sites: The last sites (by seed) held out for validation.
+        seed: Seed of the initialisation, the order and the augmentation.
+    """
+    from tqdm import tqdm
+
+    from models.backbones.pretrain import EpochReport, PretrainConfig, pretrain_backbone
+
+    config = PretrainConfig(
+        embed_dim=embed_dim,
+        epochs=epochs,
+        batch_size=batch_size,
+        learning_rate=learning_rate,
+        val_sites=val_sites,
+        seed=seed,
+        init_seed=seed,
+    )
+    if out.suffix != ".safetensors":
+        raise ConfigError(f"--out {out} must end in .safetensors")
+    bar = tqdm(unit="image", desc="train backbone")
+
+    def report(r: EpochReport) -> None:
+        shown = ", ".join(f"{k} {v:.4f}" for k, v in r.metrics.items())
+        bar.write(f"epoch {r.epoch}: {shown} in {r.seconds:.0f} s")
+
+    def advance(n: int) -> None:
+        bar.update(n)
+
+    result = pretrain_backbone(data, out, config, on_batch=advance, on_epoch=report)
+    bar.close()
+    print(
+        f"small backbone {result.path} (best epoch {result.best_epoch}, version "
+        f"{result.encoder.version}): "
+        + ", ".join(f"{k} {v:.4f}" for k, v in result.metrics.items())
     )

@@ -36,16 +36,25 @@ Stats = Mapping[str, Mapping[str, list[float]]]
 """'delta_pose' / 'action' / 'goal' -> 'mean' / 'std' lists, as the dataset's stats.json."""
 
 
-def build_backbone(config: BCConfig, weights: Path | None = None) -> nn.Module:
+def build_backbone(
+    config: BCConfig, weights: Path | None = None, *, is_random_init: bool = False
+) -> nn.Module:
     """The PatchEncoder that ``config.backbone`` names.
 
     Args:
         config: the policy config.
-        weights: DINOv2 ViT-S/14 weights (file or Hugging Face folder); required for
-            ``dinov2-s14``, unused for ``small`` (its weights live in the policy checkpoint).
+        weights: DINOv2 ViT-S/14 weights (file or Hugging Face folder), required for
+            ``dinov2-s14``; for ``small``, a file from ``topomap train backbone`` (default: the
+            shipped ``data/backbones/small-sim.safetensors``, pre-trained on simulator
+            renderings, when its width is ``config.embed_dim``; for another width there are
+            no pre-trained weights and the seeded random initialisation is used, with a
+            warning).
+        is_random_init: ``small`` only: the random initialisation seeded by ``config.seed``
+            instead of any weights file (for tests; a policy checkpoint overwrites it anyway).
 
     Raises:
-        ConfigError: DINOv2 without weights.
+        ConfigError: DINOv2 without weights; a small-backbone weights file that is missing or
+            whose tensors or embed_dim do not fit.
         CheckpointError: unreadable or mismatched DINOv2 weights.
     """
     if config.backbone == "dinov2-s14":
@@ -57,9 +66,27 @@ def build_backbone(config: BCConfig, weights: Path | None = None) -> nn.Module:
         from models.backbones.dinov2 import load_dinov2
 
         return load_dinov2(weights)
-    from models.backbones.tiny import SmallEncoder
+    from models.backbones.tiny import (
+        SMALL_SIM_WEIGHTS,
+        SmallEncoder,
+        load_small_encoder,
+        read_small_metadata,
+    )
 
-    return SmallEncoder(config.embed_dim, seed=config.seed)
+    if weights is None and not is_random_init:
+        shipped = read_small_metadata(SMALL_SIM_WEIGHTS).get("embed_dim")
+        if shipped != config.embed_dim:
+            logger.warning(
+                "no pre-trained small backbone of width %d (%s has %s): using the seeded "
+                "random initialisation",
+                config.embed_dim,
+                SMALL_SIM_WEIGHTS,
+                shipped,
+            )
+            is_random_init = True
+    if is_random_init:
+        return SmallEncoder(config.embed_dim, seed=config.seed)
+    return load_small_encoder(weights or SMALL_SIM_WEIGHTS, config.embed_dim)
 
 
 class ImageEncoder(nn.Module):

@@ -29,7 +29,9 @@ class BackboneKind(Enum):
     DINOV2_S14 = "dinov2-s14"
     """DINOv2 ViT-S/14 from local weights (frozen, 384-d tokens)."""
     SMALL = "small"
-    """The small CNN of ``models/backbones/tiny.py``, trained with the head."""
+    """The small CNN of ``models/backbones/tiny.py``, from the weights pre-trained on simulator
+    renderings (``data/backbones/small-sim.safetensors``); trained further with the head unless
+    frozen."""
 
 
 class Precision(Enum):

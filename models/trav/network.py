@@ -152,16 +152,22 @@ class TravModel(nn.Module):
         return cast(torch.Tensor, self.head(self.encode(images), goal, image_of))
 
 
-def build_backbone(config: TravConfig, weights: Path | None) -> nn.Module:
+def build_backbone(
+    config: TravConfig, weights: Path | None, *, is_random_init: bool = False
+) -> nn.Module:
     """The PatchEncoder that ``config`` names.
 
     Args:
         config: architecture.
-        weights: DINOv2 weights (file or Hugging Face folder); required for ``dinov2-s14``,
-            ignored for ``small`` (whose weights live in the Trav_θ checkpoint).
+        weights: DINOv2 weights (file or Hugging Face folder), required for ``dinov2-s14``; for
+            ``small``, a file from ``topomap train backbone`` (default: the shipped
+            ``data/backbones/small-sim.safetensors``, pre-trained on simulator renderings).
+        is_random_init: ``small`` only: the seeded random initialisation instead of any weights
+            file (for tests; a Trav_θ checkpoint then overwrites them anyway).
 
     Raises:
-        ConfigError: DINOv2 without weights, or an embed_dim that does not fit the backbone.
+        ConfigError: DINOv2 without weights, an embed_dim that does not fit the backbone, or a
+            small-backbone weights file that is missing or whose tensors do not fit.
         CheckpointError: unreadable or mismatched DINOv2 weights.
     """
     if config.backbone is BackboneKind.DINOV2_S14:
@@ -174,11 +180,13 @@ def build_backbone(config: TravConfig, weights: Path | None) -> nn.Module:
         from models.backbones.dinov2 import load_dinov2
 
         return load_dinov2(weights)
-    from models.backbones.tiny import SmallEncoder
+    from models.backbones.tiny import SMALL_SIM_WEIGHTS, SmallEncoder, load_small_encoder
 
     if config.embed_dim != config.small_embed_dim:
         raise ConfigError(
             f"backbone 'small' gives {config.small_embed_dim}-wide tokens but embed_dim="
             f"{config.embed_dim}"
         )
-    return SmallEncoder(config.small_embed_dim)
+    if is_random_init:
+        return SmallEncoder(config.small_embed_dim)
+    return load_small_encoder(weights or SMALL_SIM_WEIGHTS, config.small_embed_dim)
