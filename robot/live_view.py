@@ -169,6 +169,7 @@ class LiveView:
         """Completed polls of the store."""
         self._store: Store | None = None
         self._info: MapInfo | None = None
+        self._has_nodes = False
         self._drawn = _Drawn()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -252,8 +253,10 @@ class LiveView:
             if self._info is None:
                 self._info = self._store.get_map(self.map_name)
                 logger.debug("live view found map %r (id %d)", self.map_name, self._info.id)
-            if self._store.load_built(self._info.id) is None:
-                return None
+            if not self._has_nodes:  # checked until the first node is stored, then trusted
+                if self._store.load_built(self._info.id) is None:
+                    return None
+                self._has_nodes = True
             return self._store.load_map(
                 self._info.id, model=self.model, threshold=self.config.threshold
             )

@@ -40,7 +40,7 @@ from mcap.writer import Writer as McapWriter
 from robot.backends.base import FloatArray, GpsReading, Observation, RobotBackend
 from robot.sim.record import encode_jpeg
 from topomap.errors import ConfigError, RecordingError
-from topomap.geometry.frames import make_transform
+from topomap.geometry.frames import make_transform, quaternion_from_yaw
 from topomap.ingest.messages import StaticTransform
 from topomap.ingest.recording import RecordingFormat
 from topomap.ingest.writer import RecordingWriter
@@ -335,7 +335,11 @@ class RecordingBackend:
         return obs
 
     def command(self, v_mps: float, omega_radps: float) -> None:
-        """Record the command (at the latest observation's time) and pass it on."""
+        """Record the command (at the latest observation's time) and pass it on.
+
+        A command before the first observation has no time on the backend's clock and is
+        passed on without being recorded.
+        """
         state = self._state
         topic = self.robot.topics.cmd
         if self._is_open and state is not None and topic is not None:
@@ -424,10 +428,8 @@ class RecordingBackend:
             )
         self._last_odom_ns = obs.stamp_ns
         x, y, yaw = self._odom_xy_yaw
-        half = 0.5 * float(yaw)
         self.writer.write_odometry(
-            topic, obs.stamp_ns, (float(x), float(y), 0.0),
-            (0.0, 0.0, math.sin(half), math.cos(half)),
+            topic, obs.stamp_ns, (float(x), float(y), 0.0), quaternion_from_yaw(float(yaw)),
             v_mps=obs.v_mps, omega_radps=obs.omega_radps, child_frame_id=self.robot.base_frame,
         )  # fmt: skip
 

@@ -87,6 +87,14 @@ def test_explore_record_writes_an_mcap_that_topomap_ingest_reads(
         assert topics[sim_robot.topics.cmd].count >= duration_ticks
         assert topics[sim_robot.topics.gps].count >= duration_ticks
         assert topics["/tf_static"].count == 1
+        # The odometry pose is dead-reckoned from the measured velocities: its path is about
+        # as long as the distance the GPS track gives.
+        assert sim_robot.topics.odom is not None
+        odom = [recording.deserialize(m) for m in recording.iter_raw([sim_robot.topics.odom])]
+        xy = np.array([(o.pose.pose.position.x, o.pose.pose.position.y) for o in odom])  # type: ignore[attr-defined]
+    report = json.loads((out / "report.json").read_text())
+    odom_m = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+    assert odom_m == pytest.approx(report["distance_m"], rel=0.15)
     summary = _ingest(mcap, tmp_path / "ingested.sqlite", capsys)
     assert summary["format"] == "ros2-mcap"
     assert summary["heading_source"] == "imu"
