@@ -221,8 +221,11 @@ def _attach(
         driven = recorder
         logger.info("recording the run into %s", recording)
     if live is not None:
+        import dataclasses
+
         from robot.live_view import LiveView
 
+        live = dataclasses.replace(live, threshold=config.threshold)  # draw as the run plans
         state = recorder.latest_state if recorder is not None else None
         view = LiveView(
             db, map_name, config=live, model=model, explore=config.explore, robot_state=state

@@ -212,3 +212,30 @@ def test_recover_refuses_an_existing_target_and_a_file_without_channels(tmp_path
     with pytest.raises(RecordingError, match=r"junk\.mcap: holds no readable MCAP channel"):
         recover_recording(junk, tmp_path / "fixed.mcap")
     assert not (tmp_path / "fixed.mcap").exists()
+
+
+def _fix(writer: McapStreamWriter, stamp_ns: int) -> None:
+    writer.write_gps_fix("/gps/fix", stamp_ns, lat_deg=45.5, lon_deg=-73.6, alt_m=30.0)
+
+
+def test_the_writer_flushes_whole_chunks_every_second_of_log_time(tmp_path: Path) -> None:
+    path = tmp_path / "flush.mcap"
+    with McapStreamWriter(path, flush_every_s=1.0) as writer:
+        for k in range(12):  # 5 Hz for 2.2 s: flushed after the messages at 1.0 s and 2.0 s
+            _fix(writer, 1_000_000_000 + k * 200_000_000)
+        on_disk, ending = _streamed_messages(path)
+        assert (on_disk, ending) == (11, "EndOfFile")
+    assert _streamed_messages(path) == (12, "complete")
+    assert writer.topic_counts == {"/gps/fix": 12}
+
+
+def test_an_exception_inside_the_writer_still_finishes_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "failed.mcap"
+    with pytest.raises(RuntimeError, match="the run failed"), McapStreamWriter(path) as writer:
+        _fix(writer, 1_000_000_000)
+        raise RuntimeError("the run failed")
+    assert is_complete_mcap(path)
+    with Recording.open(path) as recording:
+        assert recording.topics["/gps/fix"].count == 1
+    with pytest.raises(RecordingError, match=r"failed\.mcap: is not open for writing"):
+        _fix(writer, 2_000_000_000)
