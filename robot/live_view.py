@@ -134,7 +134,7 @@ class LiveView:
 
     Use as a context manager, or call :meth:`start` and :meth:`stop`::
 
-        with LiveView(db, "explore-site-11", robot_state=lambda: backend.state) as view:
+        with LiveView(db, "explore-site-11", robot_state=backend.latest_state) as view:
             explorer.run()
     """
 
@@ -156,7 +156,7 @@ class LiveView:
             config: Host, port, refresh period, threshold.
             model: Trav_θ model whose predictions resolve edge states (as the explorer plans).
             explore: Frontier selection and robot speeds for the drawn plan.
-            robot_state: The latest readings and command, e.g. ``RecordingBackend.state``;
+            robot_state: The latest readings and command, e.g. ``RecordingBackend.latest_state``;
                 without it no robot or plan is drawn.
         """
         self.db = db

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import logging
 import re
 import shutil
 import socket
@@ -22,6 +24,7 @@ from robot.backends.base import Observation
 from robot.backends.oracle import OracleController, OracleEdgeScorer
 from robot.backends.recording import RecordingBackend, RobotState
 from robot.backends.sim import SimBackend
+from robot.explore_cli import explore
 from robot.explorer import Explorer, ExplorerConfig, RunResult
 from robot.live_view import (
     FRONTIER_RGB,
@@ -289,3 +292,22 @@ def test_live_view_config_rejects_bad_values() -> None:
         LiveViewConfig(refresh_s=0)
     with pytest.raises(ConfigError, match=r"threshold=1.5"):
         LiveViewConfig(threshold=1.5)
+
+
+def test_explore_live_starts_the_view_for_the_run_and_stops_it_after(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    caplog.set_level(logging.INFO, logger="robot.live_view")
+    port = free_port()
+    out = tmp_path / "run"
+    explore(
+        db=str(tmp_path / "x.sqlite"), out=out, sim=5, size="10x10", max_minutes=0.2,
+        live=True, port=port, mcap=False,
+    )  # fmt: skip
+    settings = json.loads((out / "config.json").read_text())
+    assert settings["live"]["port"] == port and settings["record"] is None
+    assert f"live view of map 'explore-sim-5-10x10-kinematic' at http://127.0.0.1:{port}" in (
+        caplog.text
+    )
+    with socket.socket() as s:  # the view's server is gone with the run: the port is free
+        s.bind(("127.0.0.1", port))
