@@ -40,6 +40,7 @@ def sim_record(
     jpeg_quality: int = 90,
     images: bool = True,
     picture: bool = True,
+    obstacle_scale: float = 1.0,
 ) -> None:
     """Drive the simulated Husky through procedural forest site SITE and record it.
 
@@ -66,6 +67,8 @@ def sim_record(
         jpeg_quality: JPEG quality of the camera images, 1..100.
         images: Render and write the cameras (--no-images: a pose-only recording).
         picture: Also write a top-down picture and a GeoJSON outline of the site.
+        obstacle_scale: Multiplies the density of trees, logs and rocks (2: twice as many);
+            a scale other than 1 is part of the site's name, e.g. sim-48-30x30-o2.
     """
     _headless()
     from tqdm import tqdm
@@ -87,7 +90,7 @@ def sim_record(
     if minutes <= 0:
         raise ConfigError(f"--minutes {minutes!r} must be positive")
     size_x, size_y = parse_size(size)
-    site_config = SiteConfig(size_x_m=size_x, size_y_m=size_y)
+    site_config = SiteConfig(size_x_m=size_x, size_y_m=size_y, obstacle_scale=obstacle_scale)
     config = RecordConfig(
         duration_s=60.0 * minutes,
         format=formats[format],

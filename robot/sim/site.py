@@ -93,6 +93,9 @@ class SiteConfig:
     """Mounds whose flanks are too steep to drive."""
     clear_radius_m: float = 1.5
     """Obstacle-free disc around the site centre, where recordings start."""
+    obstacle_scale: float = 1.0
+    """Multiplies the densities of trees, logs and rocks (2.0: twice as cluttered). Sites with
+    another scale than 1 carry it in their name (``sim-48-30x30-o2``), so they can be rebuilt."""
     origin: GeoOrigin = GAULT_ORIGIN
     """WGS84 position of the site frame's origin (its south-west corner)."""
 
@@ -107,29 +110,42 @@ class SiteConfig:
             )
         if self.cell_m > 0.5:
             raise ConfigError(f"SiteConfig.cell_m={self.cell_m} must be at most 0.5 m")
+        if not (math.isfinite(self.obstacle_scale) and self.obstacle_scale >= 0):
+            raise ConfigError(f"SiteConfig.obstacle_scale={self.obstacle_scale!r} must be >= 0")
 
 
-_SITE_NAME = re.compile(r"^sim-(?P<seed>-?\d+)-(?P<sx>[0-9.]+)x(?P<sy>[0-9.]+)$")
+_SITE_NAME = re.compile(
+    r"^sim-(?P<seed>-?\d+)-(?P<sx>[0-9.]+)x(?P<sy>[0-9.]+)(?:-o(?P<scale>[0-9.]+))?$"
+)
 
 
-def site_name(seed: int, size_x_m: float, size_y_m: float) -> str:
-    """Store site name of a procedural site, e.g. ``sim-7-20x20`` (see :func:`parse_site_name`)."""
-    return f"sim-{seed}-{size_x_m:g}x{size_y_m:g}"
+def site_name(seed: int, size_x_m: float, size_y_m: float, obstacle_scale: float = 1.0) -> str:
+    """Store site name of a procedural site, e.g. ``sim-7-20x20`` (see :func:`parse_site_name`).
+
+    An ``obstacle_scale`` other than 1 is appended: ``sim-48-30x30-o2``.
+    """
+    name = f"sim-{seed}-{size_x_m:g}x{size_y_m:g}"
+    return name if obstacle_scale == 1.0 else f"{name}-o{obstacle_scale:g}"
 
 
 def parse_site_name(name: str) -> tuple[int, SiteConfig]:
     """Seed and config of a site named by :func:`site_name`, so the site can be rebuilt.
 
     Raises:
-        ConfigError: ``name`` is not of the form ``sim-SEED-WxH``.
+        ConfigError: ``name`` is not of the form ``sim-SEED-WxH`` or ``sim-SEED-WxH-oSCALE``.
     """
     found = _SITE_NAME.match(name)
     if found is None:
         raise ConfigError(
-            f"site {name!r} is not a simulated site; names look like 'sim-7-20x20' "
-            f"(sim-SEED-WIDTHxHEIGHT, as printed by 'topomap sim record')"
+            f"site {name!r} is not a simulated site; names look like 'sim-7-20x20' or "
+            f"'sim-48-30x30-o2' (sim-SEED-WIDTHxHEIGHT[-oOBSTACLE_SCALE], as printed by "
+            f"'topomap sim record')"
         )
-    config = SiteConfig(size_x_m=float(found["sx"]), size_y_m=float(found["sy"]))
+    config = SiteConfig(
+        size_x_m=float(found["sx"]),
+        size_y_m=float(found["sy"]),
+        obstacle_scale=float(found["scale"]) if found["scale"] else 1.0,
+    )
     return int(found["seed"]), config
 
 
@@ -365,14 +381,15 @@ def generate_site(seed: int, config: SiteConfig | None = None) -> Site:
         return x, y
 
     trees: list[Tree] = []
-    for _ in range(_count(rng, config.trees_per_100m2, area, 100.0)):
+    scale = config.obstacle_scale
+    for _ in range(_count(rng, scale * config.trees_per_100m2, area, 100.0)):
         radius = float(rng.uniform(0.1, 0.35))
         height = float(rng.uniform(5.0, 12.0))
         where = spot(radius)
         if where is not None:
             trees.append(Tree(where[0], where[1], radius, height))
     logs: list[Log] = []
-    for _ in range(_count(rng, config.logs_per_100m2, area, 100.0)):
+    for _ in range(_count(rng, scale * config.logs_per_100m2, area, 100.0)):
         length = float(rng.uniform(3.0, 8.0))
         radius = float(rng.uniform(0.12, 0.3))
         heading = float(rng.uniform(0, math.pi))
@@ -383,7 +400,7 @@ def generate_site(seed: int, config: SiteConfig | None = None) -> Site:
         dy = 0.5 * length * math.sin(heading)
         logs.append(Log(where[0] - dx, where[1] - dy, where[0] + dx, where[1] + dy, radius))
     rocks: list[Rock] = []
-    for _ in range(_count(rng, config.rocks_per_100m2, area, 100.0)):
+    for _ in range(_count(rng, scale * config.rocks_per_100m2, area, 100.0)):
         radius = float(rng.uniform(0.3, 0.8))
         where = spot(radius)
         if where is not None:
@@ -405,7 +422,7 @@ def generate_site(seed: int, config: SiteConfig | None = None) -> Site:
         water=tuple(water),
         origin=config.origin,
         seed=seed,
-        name=site_name(seed, size_x, size_y),
+        name=site_name(seed, size_x, size_y, config.obstacle_scale),
     )
     logger.debug(
         "site %s: %d trees, %d logs, %d rocks, %d brush, %d water discs",
