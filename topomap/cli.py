@@ -72,6 +72,7 @@ _CORE_COMMANDS = {
     "export.geojson": "topomap.store.commands:export_geojson",
     "import-folder": "topomap.store.commands:import_folder",
     "db-upgrade": "topomap.store.commands:db_upgrade",
+    "repair-mcap": "topomap.ingest.repair:repair_mcap",
     "demo": "topomap.demo:demo",
 }
 """The core's subcommands, as ``module:function`` loaded only when needed."""

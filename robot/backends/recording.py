@@ -10,8 +10,9 @@ reads the run like any robot recording.
 
 The file is a bare ``.mcap`` written through :class:`McapStreamWriter`: the chunk in progress is
 flushed to disk every ``flush_every_s`` of backend time, so a process killed mid-run leaves a
-file whose complete chunks a streaming reader reads; :func:`recover_recording` turns such a
-file into a complete one (index and summary) that ``topomap ingest`` accepts.
+file whose complete chunks a streaming reader reads; ``topomap repair-mcap``
+(:func:`topomap.ingest.repair.recover_recording`) turns such a file into a complete one (index
+and summary) that ``topomap ingest`` accepts.
 
 What the :class:`~robot.backends.base.Observation` does not carry is not invented: the IMU's
 angular velocity and acceleration are written as zeros and gravity (the writer's defaults), the
@@ -23,17 +24,12 @@ from __future__ import annotations
 
 import logging
 import math
-import struct
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import BinaryIO, Self
 
 import numpy as np
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
-from mcap.records import Channel, Message, Schema
-from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
@@ -178,68 +174,6 @@ class McapStreamWriter(RecordingWriter):
         self._channels[topic] = channel
         self._topic_types[topic] = msgtype
         return channel
-
-
-def recover_recording(source: Path, target: Path) -> int:
-    """Copy the readable part of a truncated ``.mcap`` (a killed run) into a complete file.
-
-    Reads ``source`` record by record up to its last complete chunk and writes the schemas,
-    channels and messages found into ``target`` with an index and summary, which
-    ``topomap ingest`` reads. A complete source is copied whole.
-
-    Returns:
-        The number of messages recovered.
-
-    Raises:
-        RecordingError: ``target`` exists, or ``source`` is not an MCAP file.
-    """
-    if target.exists():
-        raise RecordingError(target, "exists already; recover into a new file")
-    if not source.is_file():
-        raise RecordingError(source, "does not exist or is not a file")
-    schemas: dict[int, int] = {}
-    channels: dict[int, int] = {}
-    count = 0
-    problem = ""
-    with source.open("rb") as stream, target.open("xb") as out:
-        writer = McapWriter(out, compression=CompressionType.ZSTD)
-        writer.start(profile=PROFILE, library="topomap recover")
-        try:
-            for record in StreamReader(stream).records:
-                if isinstance(record, Schema) and record.id not in schemas:
-                    schemas[record.id] = writer.register_schema(
-                        record.name, record.encoding, record.data
-                    )
-                elif isinstance(record, Channel) and record.id not in channels:
-                    channels[record.id] = writer.register_channel(
-                        record.topic, record.message_encoding, schemas.get(record.schema_id, 0),
-                        dict(record.metadata),
-                    )  # fmt: skip
-                elif isinstance(record, Message) and record.channel_id in channels:
-                    writer.add_message(
-                        channels[record.channel_id], record.log_time, record.data,
-                        record.publish_time, record.sequence,
-                    )  # fmt: skip
-                    count += 1
-        except (McapError, EOFError, ValueError, struct.error) as err:
-            # The expected end of a killed run: the chunk being written is cut off.
-            problem = f" ({type(err).__name__}: {err})"
-        finally:
-            writer.finish()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
-    if not channels:
-        target.unlink()
-        raise RecordingError(source, f"holds no readable MCAP channel{problem}")
-    logger.info("recovered %d messages from %s into %s%s", count, source, target, problem)
-    return count
-
-
-def is_complete_mcap(path: Path) -> bool:
-    """Whether ``path`` is an MCAP file with its summary (closed properly, not cut off)."""
-    try:
-        with path.open("rb") as stream:
-            return make_reader(stream).get_summary() is not None
-    except (McapError, EOFError, ValueError, OSError):
-        return False
 
 
 @dataclass(frozen=True, slots=True)
@@ -459,7 +393,5 @@ __all__ = [
     "RecordingBackend",
     "RobotState",
     "default_recording_path",
-    "is_complete_mcap",
-    "recover_recording",
     "static_transforms",
 ]

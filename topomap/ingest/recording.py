@@ -236,9 +236,15 @@ class Recording:
         for file in files:
             stream: BinaryIO = self._stack.enter_context(file.open("rb"))
             reader = make_reader(stream)
-            summary = reader.get_summary()
+            try:
+                summary = reader.get_summary()
+            except (McapError, EOFError, struct.error):  # a cut-off file has no valid footer
+                summary = None
             if summary is None:
-                raise McapError(f"{file.name} has no summary section (truncated or not closed)")
+                raise McapError(
+                    f"{file.name} has no summary section (truncated or not closed); "
+                    "`topomap repair-mcap` copies its complete chunks into a file ingest reads"
+                )
             for schema in summary.schemas.values():
                 text = schema.data.decode("utf-8")
                 if schema.encoding == "ros2msg" and text:

@@ -17,16 +17,12 @@ from mcap.exceptions import McapError
 from mcap.records import Message
 from mcap.stream_reader import StreamReader
 
-from robot.backends.recording import (
-    McapStreamWriter,
-    default_recording_path,
-    is_complete_mcap,
-    recover_recording,
-)
+from robot.backends.recording import McapStreamWriter, default_recording_path
 from robot.explore_cli import explore
 from topomap.cli import main
 from topomap.errors import ConfigError, RecordingError, StoreError
 from topomap.ingest import Recording
+from topomap.ingest.repair import is_complete_mcap, recover_recording
 from topomap.model import NodeKind
 from topomap.robot_config import RobotConfig
 from topomap.store import Store
@@ -173,10 +169,12 @@ def test_sigkill_mid_run_leaves_an_mcap_readable_up_to_its_last_chunk(
     streamed, ending = _streamed_messages(mcap)
     assert streamed > 0 and ending != "complete"
 
+    with pytest.raises(RecordingError, match="repair-mcap"):  # ingest names the way out
+        Recording.open(mcap)
     fixed = tmp_path / "recovered.mcap"
-    recovered = recover_recording(mcap, fixed)
-    assert recovered == streamed
+    assert main(["repair-mcap", str(mcap), str(fixed)]) == 0
     assert is_complete_mcap(fixed)
+    assert recover_recording(mcap, tmp_path / "again.mcap") == streamed
     nodes, stamps = _stored_nodes(db, MAP)
     with Recording.open(fixed) as recording:
         front = sim_robot.cameras[1].topic
