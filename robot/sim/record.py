@@ -66,6 +66,16 @@ class RecordConfig:
     start_ns: int = DEFAULT_START_NS
     has_images: bool = True
     """False writes no camera topics (a pose-only recording, faster)."""
+    action_noise_v_mps: float = 0.0
+    """DART-style noise injection: 1 sigma of the noise added to the forward speed the robot
+    executes, while cmd_vel keeps the expert's clean command (the label). 0 (the default) drives
+    the expert's command unchanged."""
+    action_noise_omega_radps: float = 0.0
+    """1 sigma of the noise added to the executed yaw rate (see ``action_noise_v_mps``)."""
+    action_noise_tau_s: float = 1.0
+    """Correlation time of the noise (a first-order autoregressive process at the control
+    rate), so that it pushes the robot off the expert's course for a while and the recording
+    shows the expert bringing it back."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration_s) and self.duration_s > 0):
@@ -74,6 +84,40 @@ class RecordConfig:
             raise ConfigError(f"jpeg_quality={self.jpeg_quality!r} must be within 1..100")
         if not (math.isfinite(self.gps_noise_m) and self.gps_noise_m >= 0):
             raise ConfigError(f"gps_noise_m={self.gps_noise_m!r} must be >= 0")
+        for name in ("action_noise_v_mps", "action_noise_omega_radps"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name}={value!r} must be >= 0")
+        if not (math.isfinite(self.action_noise_tau_s) and self.action_noise_tau_s > 0):
+            raise ConfigError(f"action_noise_tau_s={self.action_noise_tau_s!r} must be positive")
+
+    @property
+    def has_action_noise(self) -> bool:
+        """True when the executed command differs from the recorded one."""
+        return self.action_noise_v_mps > 0 or self.action_noise_omega_radps > 0
+
+
+class ActionNoise:
+    """Correlated (first-order autoregressive) noise on the executed (v, omega) command.
+
+    Each tick ``n <- a n + sqrt(1 - a^2) sigma e`` with ``a = exp(-period / tau)`` and ``e``
+    standard normal, so every step's noise has standard deviation ``sigma`` and stays
+    correlated for about ``tau`` seconds.
+    """
+
+    def __init__(self, config: RecordConfig, control_hz: float, rng: np.random.Generator) -> None:
+        self._sigma = np.array([config.action_noise_v_mps, config.action_noise_omega_radps])
+        self._decay = math.exp(-1.0 / (control_hz * config.action_noise_tau_s))
+        self._rng = rng
+        self._state = self._sigma * rng.standard_normal(2)  # (2,) stationary start
+
+    def perturb(self, v_mps: float, omega_radps: float) -> tuple[float, float]:
+        """The command to execute for the expert's (v, omega); advances the noise one tick."""
+        a = self._decay
+        self._state = a * self._state + math.sqrt(1 - a * a) * self._sigma * (
+            self._rng.standard_normal(2)
+        )
+        return v_mps + float(self._state[0]), omega_radps + float(self._state[1])
 
 
 @dataclass(frozen=True, slots=True)
@@ -158,6 +202,9 @@ def record_drive(
 ) -> RecordSummary:
     """Drive the expert through ``site`` for ``config.duration_s`` and record it at ``out``.
 
+    With action noise in ``config`` (DART), the robot executes the expert's command plus
+    correlated noise while cmd_vel records the expert's clean command.
+
     ``out`` is a ``.bag`` file (ROS 1) or a bag folder (ROS 2). Next to it go
     ``<out>.sim.json`` (the summary and the resolved config) and ``<out>.truth.npz``: the true
     ``stamps_ns`` (N,), ``positions_m`` (N, 3, site frame) and ``yaw_rad`` (N,) of base_link at
@@ -187,6 +234,11 @@ def record_drive(
     ticks = max(1, round(config.duration_s * robot.control_hz))
     info_every = max(1, round(robot.control_hz / config.camera_info_hz))
     cameras = [spec.model() for spec in robot.cameras]
+    noise = (
+        ActionNoise(config, robot.control_hz, np.random.default_rng([config.seed, 1]))
+        if config.has_action_noise
+        else None
+    )
     distance = 0.0
     collisions = unsafe = images = 0
     stamps: list[int] = []
@@ -215,7 +267,7 @@ def record_drive(
                         writer.write_camera_info(
                             spec.info_topic, husky.stamp_ns, model, frame_id=f"{spec.name}_optical"
                         )
-            report = husky.command(v, omega)
+            report = husky.command(*(noise.perturb(v, omega) if noise else (v, omega)))
             stamps.append(husky.stamp_ns)
             poses.append((*husky.xy_yaw[:2], float(husky.T_world_robot[2, 3]), husky.xy_yaw[2]))
             distance += math.hypot(husky.xy_yaw[0] - x, husky.xy_yaw[1] - y)
