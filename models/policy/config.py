@@ -188,6 +188,10 @@ class TrainConfig:
     past_action_dropout: float = 0.0
     """Augmentation: share of training windows whose past actions are hidden (marked as padding),
     so the policy cannot just repeat its last command (the copycat problem of BC with history)."""
+    backbone_lr_scale: float = 1.0
+    """The trained backbone's learning rate is ``learning_rate`` times this (e.g. 0.1 to
+    fine-tune a pre-trained backbone gently while the reduction and fusion layers learn at the
+    full rate); unused when the backbone is frozen."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
@@ -201,6 +205,10 @@ class TrainConfig:
             )
         if not 0.0 <= self.val_fraction < 1.0:
             raise ConfigError(f"TrainConfig.val_fraction={self.val_fraction} must be in [0, 1)")
+        if not (math.isfinite(self.backbone_lr_scale) and self.backbone_lr_scale > 0):
+            raise ConfigError(
+                f"TrainConfig.backbone_lr_scale={self.backbone_lr_scale!r} must be positive"
+            )
         if not 0.0 <= self.past_action_dropout <= 1.0:
             raise ConfigError(
                 f"TrainConfig.past_action_dropout={self.past_action_dropout} must be in [0, 1]"

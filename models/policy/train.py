@@ -91,8 +91,26 @@ def cache_tokens(
     return out
 
 
+def parameter_groups(policy: BCPolicy, train: TrainConfig) -> list[dict[str, object]]:
+    """The optimiser's parameter groups (frozen parameters are in neither).
+
+    The trained backbone learns at ``backbone_lr_scale`` times ``learning_rate``, the reduction
+    and fusion layers at ``learning_rate``.
+    """
+    backbone = {id(p) for p in policy.network.encoder.backbone.parameters()}
+    trained = [p for p in policy.parameters() if p.requires_grad]
+    rest = [p for p in trained if id(p) not in backbone]
+    tuned = [p for p in trained if id(p) in backbone]
+    groups: list[dict[str, object]] = [{"params": rest, "lr": train.learning_rate}]
+    if tuned:
+        groups.append({"params": tuned, "lr": train.learning_rate * train.backbone_lr_scale})
+    return groups
+
+
 def _without_epochs(train: dict[str, object]) -> dict[str, object]:
-    return {k: v for k, v in train.items() if k != "epochs"}
+    """The settings that must match to resume; fields newer than the run take their defaults."""
+    full = {**TrainConfig().to_dict(), **train}
+    return {k: v for k, v in full.items() if k != "epochs"}
 
 
 def _evaluate(policy: BCPolicy, loader: DataLoader[dict[str, torch.Tensor]]) -> dict[str, float]:
@@ -183,8 +201,9 @@ def train_bc_policy(
     )
     if len(train_set) == 0:
         raise ConfigError(f"{dataset_dir}: no training windows in episodes {train_eps}")
-    params = [p for p in policy.parameters() if p.requires_grad]
-    optimiser = torch.optim.AdamW(params, lr=train.learning_rate, weight_decay=train.weight_decay)
+    optimiser = torch.optim.AdamW(
+        parameter_groups(policy, train), lr=train.learning_rate, weight_decay=train.weight_decay
+    )
     if state is not None:
         optimiser.load_state_dict(state["optimiser"])
     train_loader = DataLoader(

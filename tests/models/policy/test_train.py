@@ -14,7 +14,7 @@ from models.datasets.bc import BCWindows, ExportSummary, load_bc_dataset
 from models.policy.config import TrainConfig
 from models.policy.network import build_backbone
 from models.policy.policy import BCPolicy, load_policy
-from models.policy.train import cache_tokens, train_bc_policy
+from models.policy.train import cache_tokens, parameter_groups, train_bc_policy
 from topomap.errors import ConfigError
 
 Exported = tuple[Path, ExportSummary, list[Path]]
@@ -90,3 +90,41 @@ def test_token_cache_needs_a_frozen_backbone(tmp_path: Path, exported: Exported)
     cfg = tiny_config()
     with pytest.raises(ConfigError, match=r"needs a frozen backbone"):
         cache_tokens(files, BCPolicy(cfg, build_backbone(cfg)), tmp_path)
+
+
+def test_parameter_groups_scale_only_the_trained_backbone(exported: Exported) -> None:
+    files = load_bc_dataset(exported[0])
+    train = TrainConfig(learning_rate=1e-3, backbone_lr_scale=0.1)
+    cfg = tiny_config()
+    policy = BCPolicy(cfg, build_backbone(cfg), files.stats)
+    head, backbone = parameter_groups(policy, train)
+    assert head["lr"] == pytest.approx(1e-3) and backbone["lr"] == pytest.approx(1e-4)
+    grouped = [id(p) for g in (head, backbone) for p in g["params"]]  # type: ignore[attr-defined]
+    assert sorted(grouped) == sorted(id(p) for p in policy.parameters() if p.requires_grad)
+    assert {id(p) for p in backbone["params"]} == {  # type: ignore[attr-defined]
+        id(p) for p in policy.network.encoder.backbone.parameters()
+    }
+    frozen_cfg = tiny_config(freeze_backbone=True)
+    frozen = BCPolicy(frozen_cfg, build_backbone(frozen_cfg), files.stats)
+    assert len(parameter_groups(frozen, train)) == 1
+
+
+def test_small_backbone_lr_scale_keeps_the_backbone_near_its_start(
+    tmp_path: Path, exported: Exported
+) -> None:
+    cfg = tiny_config()
+    start = build_backbone(cfg).state_dict()
+    moved = {}
+    for scale in (1.0, 1e-4):
+        out = tmp_path / f"run{scale}"
+        train = TrainConfig(epochs=1, batch_size=8, learning_rate=1e-3, backbone_lr_scale=scale)
+        train_bc_policy(exported[0], out, cfg, train)
+        trained = load_policy(out / "last").network.encoder.backbone.state_dict()
+        moved[scale] = max(float((trained[k] - start[k]).abs().max()) for k in start)
+    assert moved[1.0] > 1e-3
+    assert moved[1e-4] < 0.01 * moved[1.0]
+
+
+def test_bad_backbone_lr_scale_is_refused_by_name() -> None:
+    with pytest.raises(ConfigError, match=r"backbone_lr_scale=0"):
+        TrainConfig(backbone_lr_scale=0)
