@@ -52,14 +52,23 @@ def _run(args: list[str], log: Path) -> str:
     return done.stdout
 
 
-def prepare_site(work: Path, db: Path, site: int, size: str, minutes: float, robot: Path) -> None:
+def prepare_site(
+    work: Path,
+    db: Path,
+    site: int,
+    size: str,
+    minutes: float,
+    robot: Path,
+    obstacle_scale: float = 1.0,
+) -> None:
     """Record, ingest and oracle-label one site (skipping the steps already done)."""
     name = f"s{site}"
+    scale_suffix = "" if obstacle_scale == 1.0 else f"-o{obstacle_scale:g}"
     bag = work / f"{name}.mcap"
     labelled = work / f"{name}.labels.json"
     if labelled.is_file():
         return
-    print(f"site {site} ({size} m, {minutes} min)", flush=True)
+    print(f"site {site} ({size} m, {minutes} min, obstacles x{obstacle_scale:g})", flush=True)
     if not (work / f"{name}.mcap.sim.json").is_file():
         shutil.rmtree(bag, ignore_errors=True)
         _run(
@@ -81,6 +90,8 @@ def prepare_site(work: Path, db: Path, site: int, size: str, minutes: float, rob
                 "--robot",
                 str(robot),
                 "--no-picture",
+                "--obstacle-scale",
+                str(obstacle_scale),
             ],
             work / f"{name}.record.log",
         )
@@ -97,7 +108,7 @@ def prepare_site(work: Path, db: Path, site: int, size: str, minutes: float, rob
                 "--robot",
                 str(robot),
                 "--site",
-                f"sim-{site}-{size}",
+                f"sim-{site}-{size}{scale_suffix}",
                 "--map",
                 name,
             ],
@@ -133,6 +144,12 @@ def main() -> None:
     parser.add_argument("--train", default="31-38", help="training sites, e.g. 31-40")
     parser.add_argument("--val", default="39,40,45,46", help="validation sites (threshold, epoch)")
     parser.add_argument("--test", default="41-44", help="unseen test sites")
+    parser.add_argument(
+        "--dense-train", default="", help="extra training sites with --obstacle-scale, e.g. 48-55"
+    )
+    parser.add_argument(
+        "--obstacle-scale", type=float, default=2.5, help="obstacle density of --dense-train"
+    )
     parser.add_argument("--size", default="30x30", help="site size in metres")
     parser.add_argument("--minutes", type=float, default=3.0, help="simulated drive per site")
     parser.add_argument("--robot", type=Path, default=REPO / "data/robots/sim-husky.yaml")
@@ -145,12 +162,18 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     db = work / "sim.sqlite"
     train, val, test = _sites(args.train), _sites(args.val), _sites(args.test)
-    overlap = (set(train) | set(val)) & set(test)
+    dense = _sites(args.dense_train)
+    overlap = (set(train) | set(val) | set(dense)) & set(test)
     if overlap:
         sys.exit(f"test sites {sorted(overlap)} are also training or validation sites")
+    if set(dense) & (set(train) | set(val)):
+        sys.exit("--dense-train sites must differ from --train and --val sites")
     began = time.perf_counter()
     for site in train + val + test:
         prepare_site(work, db, site, args.size, args.minutes, args.robot)
+    for site in dense:
+        prepare_site(work, db, site, args.size, args.minutes, args.robot, args.obstacle_scale)
+    train = train + dense
     run = work / args.run
     if args.fresh_model:
         shutil.rmtree(run, ignore_errors=True)
