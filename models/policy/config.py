@@ -64,6 +64,11 @@ class BCConfig:
     """Hidden layers of the fusion MLP."""
     dropout: float = 0.0
     """Dropout probability on the fusion MLP's input and hidden layers (training only)."""
+    has_motion_history: bool = True
+    """Feed the h delta poses (measured velocities) and the h - 1 past actions to the fusion
+    MLP. False masks both out (zeroed, past actions flagged as padding), in training and at run
+    time alike, so that π_θ cannot copy its last command and must steer from the images and
+    the goal; the input width stays the same."""
     precision: str = "fp32"
     """'bf16' runs the image encoder under CPU bfloat16 autocast at inference."""
     seed: int = 0

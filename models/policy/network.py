@@ -219,10 +219,13 @@ class PolicyNetwork(nn.Module):
         """
         b = codes.shape[0]
         obs_keep = (~obs_is_pad).to(codes.dtype)
+        if not self.config.has_motion_history:
+            past_action_is_pad = torch.ones_like(past_action_is_pad)
         act_keep = (~past_action_is_pad).to(codes.dtype)
         codes = codes * obs_keep[:, :, None, None]
         deltas = (delta_poses - self._buffer("delta_pose_mean")) / self._buffer("delta_pose_std")
-        deltas = deltas * obs_keep[:, :, None]
+        motion_keep = obs_keep if self.config.has_motion_history else torch.zeros_like(obs_keep)
+        deltas = deltas * motion_keep[:, :, None]
         actions = (past_actions - self._buffer("action_mean")) / self._buffer("action_std")
         actions = actions * act_keep[:, :, None]
         goal = (goal_robot - self._buffer("goal_mean")) / self._buffer("goal_std")

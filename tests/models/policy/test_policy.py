@@ -133,3 +133,22 @@ def test_config_validation_names_the_field() -> None:
 def test_dinov2_without_weights_says_what_to_pass() -> None:
     with pytest.raises(ConfigError, match=r"needs --weights FILE"):
         build_backbone(BCConfig(backbone="dinov2-s14", embed_dim=384))
+
+
+@pytest.mark.parametrize("has_motion_history", [True, False])
+def test_motion_history_switch_decides_whether_velocities_and_past_actions_count(
+    exported: Exported, has_motion_history: bool
+) -> None:
+    policy, windows = make_policy(exported, has_motion_history=has_motion_history)
+    policy.eval()
+    batch = batch_of(windows, [6, 12])
+    assert not bool(batch["past_action_is_pad"].all())
+    moved = {
+        **batch,
+        "delta_poses": batch["delta_poses"] + 0.5,
+        "past_actions": batch["past_actions"].flip(-1) + 0.3,
+    }
+    same = torch.allclose(policy.predict_chunk(batch), policy.predict_chunk(moved))
+    assert same is not has_motion_history
+    other_goal = {**batch, "goal_robot": batch["goal_robot"] + torch.tensor([0.0, 2.0, 0.0])}
+    assert not torch.allclose(policy.predict_chunk(batch), policy.predict_chunk(other_goal))
