@@ -32,6 +32,7 @@ import numpy.typing as npt
 
 from robot.backends.base import ImageArray, Observation, RobotBackend
 from topomap.errors import ConfigError
+from topomap.frontiers import inset_bounds
 from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import (
     make_transform,
@@ -250,6 +251,8 @@ class _Run:
     """Heading the start-up scan is turning to; None when not scanning."""
     force_node: bool = False
     """Take a node at the next tick whatever the distance (end of a scan turn)."""
+    abandoned: list[int] = field(default_factory=list)
+    """Frontier nodes the robot failed to drive into (intervention or timeout on the last hop)."""
 
 
 def pose_from_observation(
@@ -468,15 +471,20 @@ class Explorer:
             for name in self.robot.camera_names
         ]
         self._images[node] = {r.camera: r for r in records}
-        built = builder.snapshot()
+        self._store_growth(state, records, elapsed_s)
+
+    def _store_growth(self, state: _Run, records: list[ImageRecord], elapsed_s: float) -> None:
+        """Write the nodes and edges added since the last write; predict the new edges."""
+        built = state.builder.snapshot()
         first = state.stored_nodes
+        visited = int(built.topo.visited_mask.sum())
         write = RecordingWrite(
             sha256=hashlib.sha256(
                 f"explore:{self.map_name}:{state.origin}:{state.start_ns}".encode()
             ).hexdigest(),
             path=f"explore:{self.map_name}",
             format="explore",
-            summary={"nodes": node + 1, "elapsed_s": round(elapsed_s, 3)},
+            summary={"nodes": visited, "elapsed_s": round(elapsed_s, 3)},
             built=built,
             first_new_node=first,
             images=records,
@@ -494,7 +502,10 @@ class Explorer:
         self.store.add_predictions(
             state.map_id, self.scorer.name, scores.edges, scores.images, is_update=True
         )
-        logger.debug("node %d: %d new edges, %d predicted", node, len(new_edges), len(scores.edges))
+        logger.debug(
+            "nodes %d..%d: %d new edges, %d predicted",
+            first, built.topo.num_nodes - 1, len(new_edges), len(scores.edges),
+        )  # fmt: skip
 
     def _intervened(self, state: _Run, obs: Observation) -> None:
         for intervention in obs.interventions:
@@ -513,15 +524,31 @@ class Explorer:
                 InterventionRecord(intervention.stamp_ns, intervention.cause, edge, is_driven)
             )
             logger.info("intervention (%s) on edge %s: replanning", intervention.cause, edge)
+        if goal is not None and goal.waypoint is not None and goal.waypoint == state.frontier:
+            self._abandon_frontier(state, goal.waypoint)
         state.goal = None
         state.connect_previous = False
         self.controller.reset()
 
+    def _abandon_frontier(self, state: _Run, frontier: int) -> None:
+        state.abandoned.append(frontier)
+        state.frontier = None
+        logger.info("frontier node %d abandoned: its cell may get another point", frontier)
+
     def _check_goal(self, state: _Run, xy: FloatArray, stamp_ns: int) -> None:
         goal = state.goal
         assert goal is not None
+        cell_bounds = None
+        occupancy = state.builder.occupancy
+        if goal.waypoint is not None and goal.waypoint == state.frontier and occupancy is not None:
+            grid = occupancy.grid
+            cell_bounds = inset_bounds(grid, grid.cells_of(goal.target_world[:2])[0], 0.0)
         event = check_waypoint(
-            xy, goal.target_world[:2], (stamp_ns - goal.started_ns) * 1e-9, self.config.explore
+            xy,
+            goal.target_world[:2],
+            (stamp_ns - goal.started_ns) * 1e-9,
+            self.config.explore,
+            cell_bounds,
         )
         if event is Event.GOAL_TIMEOUT and goal.edge is None:
             logger.info("start-up move timed out")
@@ -531,6 +558,8 @@ class Explorer:
             )
             state.timeouts.append(goal.edge)
             logger.info("goal timeout on edge %d: replanning", goal.edge)
+            if goal.waypoint is not None and goal.waypoint == state.frontier:
+                self._abandon_frontier(state, goal.waypoint)
         if event is Event.ARRIVED and goal.waypoint is not None and goal.waypoint == state.frontier:
             # Reaching a frontier visits its cell: take a node there even when the last one is
             # closer than d, or the frontier stays active and is chosen again and again.
@@ -548,7 +577,14 @@ class Explorer:
         if start is None:
             raise RuntimeError("replanning before the first node was stored")
         decision = plan_next(
-            topo, self.robot.frontiers, start, xy, yaw, self.config.explore, state.frontier
+            topo,
+            self.robot.frontiers,
+            start,
+            xy,
+            yaw,
+            self.config.explore,
+            state.frontier,
+            np.array(state.abandoned, dtype=np.int64),
         )
         state.replans += 1
         if decision.is_done:

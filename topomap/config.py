@@ -48,12 +48,36 @@ class FrontierConfig:
     """R: the zone to explore is R x R cells centred on the map's first node (10 x 2 m = 20 m)."""
     diagonal_neighbours: bool = True
     """Whether a free cell touching an occupied cell only at a corner is a frontier too."""
+    inset_m: float = 0.6
+    """A frontier node sits this far inside its cell's border, at the point of that inset square
+    nearest the visited nodes (likely drivable, and reaching it within the explorer's arrival
+    radius, 0.5 m, puts the robot in the cell). λ/2 or more puts every frontier node at its cell's
+    centre, the paper's placement."""
+    max_candidates: int = 4
+    """Frontier nodes a cell may get: when its node cannot be reached, the cell gets another one
+    at a different point (the old one is retired), until this many were tried; then the cell is
+    given up. 1: never retry."""
+    border_inset_m: float = 0.2
+    """The second candidate of a cell sits only this far inside the border, nearest the visited
+    nodes: for cells where just a strip along one side is drivable. The explorer counts a
+    frontier node as reached only with the robot inside its cell."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.cell_size_m) and self.cell_size_m > 0):
             raise ConfigError(f"cell_size_m={self.cell_size_m!r} must be a positive number")
         if self.zone_cells < 1:
             raise ConfigError(f"zone_cells={self.zone_cells!r} must be >= 1")
+        if not (math.isfinite(self.inset_m) and self.inset_m >= 0.0):
+            raise ConfigError(f"inset_m={self.inset_m!r} must be a number >= 0")
+        if not (math.isfinite(self.border_inset_m) and self.border_inset_m >= 0.0):
+            raise ConfigError(f"border_inset_m={self.border_inset_m!r} must be a number >= 0")
+        if self.max_candidates < 1:
+            raise ConfigError(f"max_candidates={self.max_candidates!r} must be >= 1")
+
+    @property
+    def effective_inset_m(self) -> float:
+        """:attr:`inset_m`, at most λ/2 (where the inset square shrinks to the centre)."""
+        return min(self.inset_m, self.cell_size_m / 2.0)
 
     @property
     def zone_size_m(self) -> float:

@@ -280,8 +280,10 @@ def active_frontier_nodes(
 ) -> IndexArray:
     """Indices (f,), ascending, of the frontier nodes of ``topo`` whose cell is a frontier now.
 
-    A frontier node whose cell has since become occupied (or that lies outside the grid) stays
-    in the map but is not active. Planners and stores use this to agree on the frontier set.
+    A cell's frontier node is its newest (highest index) one: an older node of the same cell was
+    retired for a new candidate point (:func:`next_frontier_point`). A frontier node whose cell
+    has since become occupied (or that lies outside the grid) stays in the map but is not
+    active. Planners and stores use this to agree on the frontier set.
     """
     grid = map_grid(topo, config, extent)
     if grid is None:
@@ -290,6 +292,121 @@ def active_frontier_nodes(
     frontier_nodes = np.flatnonzero(topo.frontier_mask)
     if len(cells) == 0 or len(frontier_nodes) == 0:
         return np.zeros(0, dtype=np.int64)
-    is_active = is_cell_in(grid.cells_of(topo.positions[frontier_nodes]), cells)
-    active: IndexArray = frontier_nodes[is_active].astype(np.int64)
+    node_cells = grid.cells_of(topo.positions[frontier_nodes])
+    is_active = is_cell_in(node_cells, cells)
+    is_newest = np.zeros(len(frontier_nodes), dtype=bool)
+    is_newest[newest_per_cell(node_cells)] = True
+    active: IndexArray = frontier_nodes[is_active & is_newest].astype(np.int64)
     return active
+
+
+def newest_per_cell(cells: IndexArray) -> IndexArray:
+    """Positions (u,), ascending, of the last row of each distinct cell in ``cells`` (m, 2)."""
+    if len(cells) == 0:
+        return np.zeros(0, dtype=np.int64)
+    reversed_cells = np.asarray(cells)[::-1]
+    _, first = np.unique(reversed_cells, axis=0, return_index=True)
+    last: IndexArray = np.sort(len(cells) - 1 - first).astype(np.int64)
+    return last
+
+
+def inset_bounds(grid: FrontierGrid, cell: IndexArray, inset_m: float) -> FloatArray:
+    """(2, 2) rows (low, high) of the square inset ``inset_m`` (at most λ/2) inside ``cell``.
+
+    The inset is at least a micrometre per metre of λ, so the square lies inside the half-open
+    cell.
+    """
+    inset = min(max(inset_m, 1e-6 * grid.cell_size_m), grid.cell_size_m / 2.0)
+    low = grid.origin_xy_m + np.asarray(cell, dtype=np.float64).reshape(2) * grid.cell_size_m
+    bounds: FloatArray = np.stack([low + inset, low + grid.cell_size_m - inset])
+    return bounds
+
+
+def frontier_points(
+    grid: FrontierGrid, cells: IndexArray, near_xy_m: FloatArray, inset_m: float
+) -> FloatArray:
+    """First frontier-node points (m, 2) of ``cells`` (m, 2): nearest the visited nodes, inset.
+
+    Each is the point of the cell's inset square (:func:`inset_bounds`) nearest to the visited
+    nodes: the side of the cell the robot comes from, where the ground is most likely drivable.
+    With ``inset_m >= λ/2`` every point is the cell's centre.
+
+    Args:
+        grid: the lattice.
+        cells: the frontier cells.
+        near_xy_m: (m, k, 2+) for each cell, k >= 1 visited nodes nearest its centre (for
+            instance the k = :data:`HEIGHT_NEIGHBOURS` its height comes from); the one nearest to
+            the inset square decides.
+        inset_m: distance of the square from the cell's border.
+    """
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    if len(cells) == 0:
+        return np.zeros((0, 2))
+    near = np.asarray(near_xy_m, dtype=np.float64).reshape(len(cells), -1, near_xy_m.shape[-1])
+    near = near[..., :2]
+    # At least a micrometre per metre of λ: a point on the upper border would be the next cell's.
+    inset = min(max(inset_m, 1e-6 * grid.cell_size_m), grid.cell_size_m / 2.0)
+    low = grid.origin_xy_m + cells * grid.cell_size_m + inset  # (m, 2)
+    high = grid.origin_xy_m + (cells + 1) * grid.cell_size_m - inset
+    clamped = np.clip(near, low[:, None, :], high[:, None, :])  # (m, k, 2)
+    gap = np.linalg.norm(clamped - near, axis=2)  # (m, k)
+    best = np.argmin(gap, axis=1)
+    points: FloatArray = clamped[np.arange(len(cells)), best]
+    return points
+
+
+def nearest_visited_xy(
+    visited_xy_m: FloatArray, cells: IndexArray, grid: FrontierGrid
+) -> FloatArray:
+    """(m, k, 2) the k = min(:data:`HEIGHT_NEIGHBOURS`, n) visited nodes nearest each cell's centre.
+
+    Args:
+        visited_xy_m: (n, 2+) visited node positions, n >= 1.
+        cells: (m, 2) cells.
+        grid: the lattice.
+    """
+    visited = np.atleast_2d(np.asarray(visited_xy_m, dtype=np.float64))[:, :2]
+    if len(visited) == 0:
+        raise ValueError("nearest_visited_xy needs at least one visited node")
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    k = min(HEIGHT_NEIGHBOURS, len(visited))
+    _, found = cKDTree(visited).query(grid.centres_of(cells), k=k)
+    near: FloatArray = visited[np.asarray(found, dtype=np.int64).reshape(len(cells), k)]
+    return near
+
+
+def next_frontier_point(
+    grid: FrontierGrid,
+    cell: IndexArray,
+    visited_xy_m: FloatArray,
+    tried_xy_m: FloatArray,
+    inset_m: float,
+    border_inset_m: float,
+) -> FloatArray | None:
+    """The next candidate point (2,) of ``cell`` after the points ``tried_xy_m`` (t, 2) failed.
+
+    Candidates, in order: the :func:`frontier_points` point; the same nearest point at only
+    ``border_inset_m`` from the border (where just a strip along the cell's side is drivable);
+    then the four corners and the centre of the cell's inset square, nearest to the visited
+    nodes (n, 2+) first. A candidate closer than a quarter of the square's side (at least 1 cm)
+    to a tried point is skipped. None when every candidate was tried.
+    """
+    cell = np.asarray(cell, dtype=np.int64).reshape(1, 2)
+    low, high = inset_bounds(grid, cell[0], inset_m)
+    corners = np.array([[low[0], low[1]], [low[0], high[1]], [high[0], low[1]], [high[0], high[1]]])
+    near = nearest_visited_xy(visited_xy_m, cell, grid)
+    first = frontier_points(grid, cell, near, inset_m)
+    edge = frontier_points(grid, cell, near, min(inset_m, border_inset_m))
+    candidates = np.concatenate([first, edge, corners, (low + high)[None, :] / 2.0])
+    visited = np.atleast_2d(np.asarray(visited_xy_m, dtype=np.float64))[:, :2]
+    distance, _ = cKDTree(visited).query(candidates)
+    order = np.argsort(np.asarray(distance), kind="stable")
+    order = np.concatenate([[0, 1], order[order > 1]])  # the nearest points lead
+    tried = np.asarray(tried_xy_m, dtype=np.float64).reshape(-1, 2)
+    separation_m = max(0.25 * float(high[0] - low[0]), 0.01)
+    for index in order.tolist():
+        point = candidates[index]
+        if len(tried) == 0 or np.min(np.linalg.norm(tried - point, axis=1)) >= separation_m:
+            out: FloatArray = point.copy()
+            return out
+    return None

@@ -1,11 +1,13 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial import cKDTree
 
 from topomap.config import FrontierConfig, MapConfig
+from topomap.errors import ConfigError
 from topomap.frontiers import (
     HEIGHT_NEIGHBOURS,
     FrontierGrid,
@@ -14,14 +16,20 @@ from topomap.frontiers import (
     active_frontier_nodes,
     find_frontiers,
     frontier_heights,
+    frontier_points,
+    inset_bounds,
     interpolate_height,
+    nearest_visited_xy,
+    newest_per_cell,
+    next_frontier_point,
 )
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.graph import BuiltMap, MapBuilder, build_map
-from topomap.model import EdgeKind, NodeKind, Visibility
+from topomap.model import EdgeKind, NodeKind, TopoMap, Visibility
 from topomap.spatial import IncrementalKDTree
 
 ZONE = FrontierConfig()  # λ = 2 m, R = 10 cells: the 20 m zone
+CENTRED = FrontierConfig(inset_m=1.0)  # the same, frontier nodes at cell centres (the paper's)
 
 
 def cells(*pairs: tuple[int, int]) -> list[list[int]]:
@@ -145,7 +153,7 @@ def frontier_map(xy: np.ndarray, frontiers: FrontierConfig = ZONE) -> BuiltMap:
 
 
 def test_frontier_nodes_sit_at_cell_centres_and_link_to_visited_nodes_within_r() -> None:
-    built = frontier_map(line_xy(3.0))
+    built = frontier_map(line_xy(3.0), CENTRED)
     topo = built.topo
     frontier = np.flatnonzero(topo.frontier_mask)
     # 4 visited nodes, then the 10 frontier cells of the Fig. 2 case, in (i, j) order.
@@ -185,7 +193,7 @@ def test_frontier_nodes_sit_at_cell_centres_and_link_to_visited_nodes_within_r()
 
 
 def test_frontier_node_outlives_its_cell_but_stops_being_active() -> None:
-    builder = MapBuilder(MapConfig(), [], ZONE)
+    builder = MapBuilder(MapConfig(), [], CENTRED)
     for x in range(4):  # Fig. 2: x = 0..3
         builder.add_node(np.array([float(x), 0.0, 0.0]), quaternion_from_yaw(0.0), x)
     first = builder.update_frontiers()
@@ -207,7 +215,7 @@ def test_frontier_node_outlives_its_cell_but_stops_being_active() -> None:
     assert topo.node_kinds[cell_7_5] == NodeKind.FRONTIER.code  # kept in the map
     # The new visited node at x = 5 (index 15) is joined to that frontier node, 1 m away.
     assert [cell_7_5, 15] in topo.edges[topo.edge_kinds == EdgeKind.FRONTIER.code].tolist()
-    np.testing.assert_array_equal(active_frontier_nodes(topo, ZONE), second.active)
+    np.testing.assert_array_equal(active_frontier_nodes(topo, CENTRED), second.active)
     # Calling again adds nothing.
     third = builder.update_frontiers()
     assert third.nodes.size == 0 and third.edges.size == 0
@@ -231,7 +239,7 @@ def test_incremental_frontier_nodes_match_scratch_cells(seed: int, n: int) -> No
         active_cells = grid.cells_of(topo.positions[update.active])
         np.testing.assert_array_equal(active_cells[np.lexsort(active_cells.T[::-1])], scratch)
         np.testing.assert_array_equal(active_frontier_nodes(topo, config), update.active)
-        # One frontier node per cell, ever.
+        # One frontier node per cell, ever (without retries).
         all_cells = grid.cells_of(topo.positions[topo.frontier_mask])
         assert len(np.unique(all_cells, axis=0)) == len(all_cells)
 
@@ -254,3 +262,110 @@ def test_height_ties_are_broken_by_lower_index_in_batch_and_incremental() -> Non
     nearest, distances = tree.query_nearest(np.zeros(2), HEIGHT_NEIGHBOURS)
     np.testing.assert_array_equal(nearest, [0, 1, 2, 3])
     assert interpolate_height(distances, visited[nearest, 2]) == heights[0]
+
+
+def test_frontier_point_is_the_inset_point_nearest_the_visited_nodes() -> None:
+    grid = FrontierGrid.around(np.zeros(2), ZONE)  # cell (5, 5) is [0, 2) x [0, 2)
+    visited = np.array([[-0.5, 0.3], [-3.0, 5.0]])
+    # Cell (5, 5), inset 0.6 m: the square [0.6, 1.4]^2; the node at (-0.5, 0.3) is nearest
+    # and clamps to (0.6, 0.6). Cell (6, 5) = [2, 4) x [0, 2): (2.6, 0.6).
+    cell_list = np.array([[5, 5], [6, 5]])
+    near = nearest_visited_xy(visited, cell_list, grid)
+    assert near.shape == (2, 2, 2)
+    points = frontier_points(grid, cell_list, near, 0.6)
+    np.testing.assert_allclose(points, [[0.6, 0.6], [2.6, 0.6]])
+    # Inside the inset square: a node within it is its own point.
+    inside = frontier_points(grid, np.array([[5, 5]]), np.array([[[1.2, 0.9]]]), 0.6)
+    np.testing.assert_allclose(inside, [[1.2, 0.9]])
+    # An inset of half a cell (or more) is the paper's placement: the centre.
+    for inset in (1.0, 5.0):
+        np.testing.assert_allclose(
+            frontier_points(grid, cell_list, near, inset), grid.centres_of(cell_list)
+        )
+    np.testing.assert_allclose(inset_bounds(grid, np.array([5, 5]), 0.6), [[0.6, 0.6], [1.4, 1.4]])
+    assert grid.cells_of(inset_bounds(grid, np.array([5, 5]), 0.0)).tolist() == [[5, 5], [5, 5]]
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 2**16),
+    n=st.integers(1, 30),
+    inset=st.floats(0.0, 1.5),
+)
+def test_frontier_points_stay_inset_inside_their_cells(seed: int, n: int, inset: float) -> None:
+    rng = np.random.default_rng(seed)
+    visited = rng.uniform(-6, 6, (n, 2))
+    grid = FrontierGrid.around(visited[0], ZONE)
+    found = find_frontiers(visited, grid)
+    if len(found) == 0:
+        return
+    points = frontier_points(grid, found, nearest_visited_xy(visited, found, grid), inset)
+    np.testing.assert_array_equal(grid.cells_of(points), found)
+    low = grid.origin_xy_m + found * 2.0
+    margin = min(inset, 1.0)
+    assert np.all(points - low >= margin - 1e-9)
+    assert np.all(low + 2.0 - points >= margin - 1e-9)
+
+
+def test_next_frontier_point_tries_the_border_then_the_square_then_gives_up() -> None:
+    grid = FrontierGrid.around(np.zeros(2), ZONE)
+    cell = np.array([5, 5])  # [0, 2) x [0, 2)
+    visited = np.array([[-0.5, 1.0]])  # west of the cell
+    tried: list[np.ndarray] = []
+    while (
+        point := next_frontier_point(grid, cell, visited, np.array(tried), 0.6, 0.2)
+    ) is not None:
+        tried.append(point)
+        assert len(tried) <= 7
+    np.testing.assert_allclose(
+        tried,
+        [
+            [0.6, 1.0],  # the nearest point, inset 0.6 m
+            [0.2, 1.0],  # the same side, 0.2 m from the border
+            [0.6, 0.6],  # the inset square's corners and centre, nearest first
+            [0.6, 1.4],
+            [1.0, 1.0],
+            [1.4, 0.6],
+            [1.4, 1.4],
+        ],
+    )
+    # A tried point that a candidate is close to rules that candidate out.
+    later = next_frontier_point(grid, cell, visited, np.array([[0.62, 1.0]]), 0.6, 0.2)
+    assert later is not None
+    np.testing.assert_allclose(later, [0.2, 1.0])
+    # Centred placement with no border strip: one candidate only.
+    centre = next_frontier_point(grid, cell, visited, np.zeros((0, 2)), 1.0, 1.0)
+    assert centre is not None
+    np.testing.assert_allclose(centre, [1.0, 1.0])
+    assert next_frontier_point(grid, cell, visited, np.array([centre]), 1.0, 1.0) is None
+
+
+def test_the_newest_frontier_node_of_a_cell_is_its_active_one() -> None:
+    # One visited node at (0.5, 0.5) in cell (5, 5); three frontier nodes in cell (6, 5), the
+    # newest last, and one in cell (4, 5).
+    xy = [(0.5, 0.5), (2.6, 0.6), (-0.6, 0.5), (2.2, 1.0), (3.4, 1.4)]
+    kinds = [NodeKind.VISITED.code] + [NodeKind.FRONTIER.code] * 4
+    n = len(xy)
+    topo = TopoMap(
+        positions=np.array([(x, y, 0.0) for x, y in xy]),
+        orientations=np.tile([0.0, 0, 0, 1], (n, 1)),
+        node_kinds=np.array(kinds, np.int8),
+        stamps_ns=np.array([0, -1, -1, -1, -1], np.int64),
+        edges=np.zeros((0, 2), np.int64),
+        edge_kinds=np.zeros(0, np.int8),
+        edge_states=np.zeros(0, np.int8),
+        edge_visibility=np.zeros(0, np.int8),
+    )
+    np.testing.assert_array_equal(active_frontier_nodes(topo, ZONE), [2, 4])
+    np.testing.assert_array_equal(newest_per_cell(np.array([[6, 5], [4, 5], [6, 5]])), [1, 2])
+    assert newest_per_cell(np.zeros((0, 2), np.int64)).size == 0
+
+
+def test_frontier_config_rejects_bad_insets_and_candidates() -> None:
+    with pytest.raises(ConfigError, match=r"inset_m=-0.1 must be a number >= 0"):
+        FrontierConfig(inset_m=-0.1)
+    with pytest.raises(ConfigError, match=r"border_inset_m=nan"):
+        FrontierConfig(border_inset_m=float("nan"))
+    with pytest.raises(ConfigError, match=r"max_candidates=0 must be >= 1"):
+        FrontierConfig(max_candidates=0)
+    assert FrontierConfig(cell_size_m=1.0, inset_m=0.6).effective_inset_m == 0.5

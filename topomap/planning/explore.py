@@ -8,11 +8,13 @@ state. One decision (paper Sec. III-D):
    without leaving the zone are the candidates;
 2. the candidate with the least turn-then-drive time from the robot's pose is selected
    (:class:`Selection.EUCLIDEAN` ranks by distance instead, for comparison);
-3. A* gives the path, and only its first waypoint (the first node beyond the arrival radius)
-   goes to the goal controller. On arrival the
-   explorer replans; on a goal timeout or an intervention the edge toward the waypoint is marked
-   untraversable (:func:`mark_untraversable`) and the explorer replans;
-4. when no candidate is left the run is done.
+3. A* gives the path, and only its first waypoint (the node after the last one within the
+   arrival radius) goes to the goal controller. On arrival the explorer replans; on a goal
+   timeout or an intervention the edge toward the waypoint is marked untraversable
+   (:func:`mark_untraversable`) and the explorer replans;
+4. when no candidate is left, cells whose frontier node could not be reached get another
+   candidate node (:func:`frontiers_to_retry`, up to ``FrontierConfig.max_candidates`` per
+   cell); when none is left either, the run is done.
 """
 
 from __future__ import annotations
@@ -85,7 +87,7 @@ class Decision:
     active: IndexArray
     """(f,) all active frontier nodes in the zone, reachable or not."""
     hop: int = 1
-    """Position on the path of the waypoint: the first node beyond the arrival radius."""
+    """Position on the path of the waypoint: the node after the last within the arrival radius."""
 
     @property
     def is_done(self) -> bool:
@@ -94,7 +96,7 @@ class Decision:
 
     @property
     def waypoint(self) -> int | None:
-        """The first node on the path farther than the arrival radius (the only one sent to π_θ)."""
+        """The path node after the last within the arrival radius (the only one sent to π_θ)."""
         if self.path is None or len(self.path.nodes) < 2:
             return None
         return int(self.path.nodes[self.hop])
@@ -175,10 +177,16 @@ def plan_next(
     yaw_rad: float,
     config: ExploreConfig,
     current_frontier: int | None = None,
+    abandoned: IndexArray | None = None,
 ) -> Decision:
     """Select the frontier and plan to it from node ``start`` with the robot at (xy, yaw).
 
     The path never leaves the zone: nodes outside it are dropped from the planning graph.
+
+    ``abandoned`` (a,) are frontier nodes the robot failed to drive into (an intervention or a
+    goal timeout on the last hop): they are not candidates, as if unreachable, so that one bad
+    point does not cost an intervention per edge into it; :func:`frontiers_to_retry` gives their
+    cells another point.
 
     ``current_frontier`` is the frontier the robot is already heading for. It is kept while it
     is still an active, reachable candidate, and only the path to it is replanned. Without this
@@ -190,6 +198,8 @@ def plan_next(
     allowed[start] = True
     adjacency = map_adjacency(topo, allowed)
     active, candidates = reachable_frontiers(topo, adjacency, start, frontiers)
+    if abandoned is not None and len(abandoned):
+        candidates = candidates[~np.isin(candidates, abandoned)]
     if current_frontier is not None and np.any(candidates == current_frontier):
         frontier: int | None = current_frontier
     else:
@@ -203,11 +213,38 @@ def plan_next(
     if path is None:  # connected components said reachable; A* must agree
         raise RuntimeError(f"A* found no path from {start} to connected frontier {frontier}")
     # Nodes already within the arrival radius would count as reached at once and trigger a
-    # replan every tick: the waypoint is the first node beyond it (the frontier at the latest).
+    # replan every tick: the waypoint is the node after the last one within it (the frontier at
+    # the latest). Not the first node beyond it: where the path doubles back past the robot,
+    # that one lies behind, and reaching it makes the node after it the next "first beyond",
+    # back and forth for ever.
     distances = np.hypot(*(topo.positions[path.nodes[1:], :2] - np.asarray(xy_m)[:2]).T)
-    beyond = np.flatnonzero(distances > config.arrival_radius_m)
-    hop = int(beyond[0]) + 1 if len(beyond) else len(path.nodes) - 1
+    within = np.flatnonzero(distances <= config.arrival_radius_m)
+    hop = min(int(within[-1]) + 2, len(path.nodes) - 1) if len(within) else 1
     return Decision(frontier, path, candidates, active, hop)
+
+
+def frontiers_to_retry(topo: TopoMap, decision: Decision, frontiers: FrontierConfig) -> IndexArray:
+    """Cells (c, 2), sorted, whose unreachable active frontier node may get another candidate.
+
+    A cell may while it has had fewer than ``frontiers.max_candidates`` frontier nodes. The
+    explorer calls this when nothing is reachable (``decision.is_done``): a frontier node whose
+    edges all came back untraversable (predicted, or marked after a goal timeout) or stayed
+    unseen may sit in an obstacle while part of its cell can be driven.
+    """
+    none = np.zeros((0, 2), dtype=np.int64)
+    unreachable = np.setdiff1d(decision.active, decision.candidates)
+    grid = map_grid(topo, frontiers, GridExtent.ZONE)
+    if grid is None or len(unreachable) == 0:
+        return none
+    cells = grid.cells_of(topo.positions[unreachable])
+    every = grid.cells_of(topo.positions[topo.frontier_mask])
+    keys, counts = np.unique(every, axis=0, return_counts=True)
+    tries = {(int(i), int(j)): int(c) for (i, j), c in zip(keys, counts, strict=True)}
+    is_left = np.array(
+        [tries.get((int(i), int(j)), 0) < frontiers.max_candidates for i, j in cells], dtype=bool
+    )
+    retry: IndexArray = np.unique(cells[is_left], axis=0).astype(np.int64).reshape(-1, 2)
+    return retry
 
 
 def check_waypoint(
@@ -215,10 +252,26 @@ def check_waypoint(
     waypoint_xy_m: FloatArray,
     elapsed_s: float,
     config: ExploreConfig,
+    cell_bounds_m: FloatArray | None = None,
 ) -> Event | None:
-    """ARRIVED within the arrival radius, GOAL_TIMEOUT past the timeout, else None (driving)."""
-    distance = float(np.hypot(*(np.asarray(waypoint_xy_m)[:2] - np.asarray(xy_m)[:2])))
-    if distance <= config.arrival_radius_m:
+    """ARRIVED within the arrival radius, GOAL_TIMEOUT past the timeout, else None (driving).
+
+    Args:
+        xy_m: (2,) robot position, map frame.
+        waypoint_xy_m: (2+,) the waypoint.
+        elapsed_s: time since the waypoint was given.
+        config: arrival radius and timeout.
+        cell_bounds_m: (2, 2) rows (low, high) of the frontier cell when the waypoint is a
+            frontier node: arriving needs the robot inside it too, so that the node taken on
+            arrival visits the cell (a frontier node may sit closer than the radius to the
+            cell's border).
+    """
+    xy = np.asarray(xy_m, dtype=np.float64)[:2]
+    distance = float(np.hypot(*(np.asarray(waypoint_xy_m)[:2] - xy)))
+    is_in_cell = cell_bounds_m is None or bool(
+        np.all(xy >= cell_bounds_m[0]) and np.all(xy < cell_bounds_m[1])
+    )
+    if distance <= config.arrival_radius_m and is_in_cell:
         return Event.ARRIVED
     if elapsed_s > config.goal_timeout_s:
         return Event.GOAL_TIMEOUT

@@ -5,12 +5,14 @@ import pytest
 
 from topomap.config import FrontierConfig, MapConfig
 from topomap.errors import ConfigError
+from topomap.frontiers import FrontierGrid
 from topomap.graph import MapBuilder
-from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibility
 from topomap.planning.explore import (
     Event,
     ExploreConfig,
     check_waypoint,
+    frontiers_to_retry,
     mark_untraversable,
     plan_next,
     select_frontier,
@@ -201,3 +203,88 @@ def test_waypoint_skips_nodes_already_within_the_arrival_radius() -> None:
     assert decision.edge == int(decision.path.edges[k - 1])
     for node in decision.path.nodes[1:k]:
         assert np.hypot(*topo.positions[node, :2]) <= 0.5
+
+
+def _hand_map(
+    xy: list[tuple[float, float]],
+    frontier: list[bool],
+    edges: list[tuple[int, int]],
+    kinds: list[EdgeKind],
+) -> TopoMap:
+    """Nodes at ``xy`` (frontier or visited) and traversable edges of the given kinds."""
+    n, e = len(xy), len(edges)
+    node_kinds = [NodeKind.FRONTIER.code if f else NodeKind.VISITED.code for f in frontier]
+    return TopoMap(
+        positions=np.array([(x, y, 0.0) for x, y in xy]),
+        orientations=np.tile([0.0, 0, 0, 1], (n, 1)),
+        node_kinds=np.array(node_kinds, np.int8),
+        stamps_ns=np.array([-1 if f else k for k, f in enumerate(frontier)], np.int64),
+        edges=np.array(edges, np.int64).reshape(-1, 2),
+        edge_kinds=np.array([k.code for k in kinds], np.int8),
+        edge_states=np.full(e, _T, np.int8),
+        edge_visibility=np.full(e, Visibility.NONE.code, np.int8),
+    )
+
+
+def test_waypoint_is_past_the_last_node_within_the_radius_where_the_path_doubles_back() -> None:
+    # The robot at node 0 (0, 0); the only way to the frontier node 3 goes back west to node 1,
+    # 0.56 m away, then east past the robot to node 2, 0.4 m away, then on. The first node
+    # beyond the radius is node 1 (behind); at node 1 it would be node 2, at node 2 node 1 again:
+    # back and forth for ever. The node after the last within the radius is the frontier.
+    d, f = EdgeKind.DRIVEN, EdgeKind.FRONTIER
+    xy = [(0.0, 0.0), (-0.56, 0.0), (0.4, 0.0), (2.6, 0.6)]
+    topo = _hand_map(xy, [False, False, False, True], [(0, 1), (1, 2), (2, 3)], [d, d, f])
+    config = ExploreConfig(arrival_radius_m=0.5)
+    decision = plan_next(topo, FRONTIERS, 0, np.zeros(2), 0.0, config)
+    assert decision.path is not None
+    assert decision.path.nodes.tolist() == [0, 1, 2, 3]
+    assert decision.waypoint == 3 and decision.edge == 2
+    # From node 1's place, node 2 is the next waypoint (node 0 and 1 are within the radius).
+    at_one = plan_next(topo, FRONTIERS, 0, np.array([-0.4, 0.0]), 0.0, config)
+    assert at_one.waypoint == 2 and at_one.edge == 1
+
+
+def test_abandoned_frontier_nodes_are_not_candidates() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)])
+    config = ExploreConfig()
+    first = plan_next(topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config)
+    assert first.frontier is not None
+    dropped = np.array([first.frontier])
+    second = plan_next(
+        topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config, first.frontier, dropped
+    )
+    assert second.frontier is not None and second.frontier != first.frontier
+    assert first.frontier not in second.candidates.tolist()
+    assert first.frontier in second.active.tolist()
+    everything = plan_next(topo, FRONTIERS, 1, np.array([1.0, 0]), 0.0, config, None, first.active)
+    assert everything.is_done and len(everything.candidates) == 0
+
+
+def test_unreachable_cells_are_retried_until_their_candidates_run_out() -> None:
+    # Visited node 0 at (0.5, 0.5): the lattice starts at -9.5, cell (5, 5) is [0.5, 2.5)^2.
+    # Frontier nodes 1 and 2 in cell (6, 5) (2 is the newer), 3 in cell (4, 5) and 4 in cell
+    # (5, 6). Only node 4 can be reached.
+    xy = [(0.5, 0.5), (3.1, 1.1), (2.7, 1.5), (-0.1, 1.0), (1.0, 3.1)]
+    f = EdgeKind.FRONTIER
+    topo = _hand_map(xy, [False, True, True, True, True], [(0, 4)], [f])
+    decision = plan_next(topo, FRONTIERS, 0, np.array([0.5, 0.5]), 0.0, ExploreConfig())
+    assert decision.frontier == 4
+    assert sorted(decision.active.tolist()) == [2, 3, 4]
+    grid = FrontierGrid.around(np.array([0.5, 0.5]), FRONTIERS)
+    assert grid.cells_of(topo.positions[[2, 3]]).tolist() == [[6, 5], [4, 5]]
+    retry = frontiers_to_retry(topo, decision, FrontierConfig(max_candidates=3))
+    assert retry.tolist() == [[4, 5], [6, 5]]
+    # Cell (6, 5) has had 2 frontier nodes: with 2 allowed, only cell (4, 5) is left.
+    only = frontiers_to_retry(topo, decision, FrontierConfig(max_candidates=2))
+    assert only.tolist() == [[4, 5]]
+    assert frontiers_to_retry(topo, decision, FrontierConfig(max_candidates=1)).size == 0
+
+
+def test_arrival_at_a_frontier_needs_the_robot_inside_its_cell() -> None:
+    config = ExploreConfig(arrival_radius_m=0.5)
+    cell = np.array([[0.0, 0.0], [2.0, 2.0]])
+    point = np.array([0.2, 1.0])  # 0.2 m inside the west border
+    assert check_waypoint(np.array([-0.1, 1.0]), point, 1.0, config) is Event.ARRIVED
+    assert check_waypoint(np.array([-0.1, 1.0]), point, 1.0, config, cell) is None
+    assert check_waypoint(np.array([0.1, 1.1]), point, 1.0, config, cell) is Event.ARRIVED
+    assert check_waypoint(np.array([-0.1, 1.0]), point, 31.0, config, cell) is Event.GOAL_TIMEOUT
