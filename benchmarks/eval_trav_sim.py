@@ -12,7 +12,38 @@ that keeps the validation sites' FP rate at or below 5 % is recorded in the chec
 ``topomap eval trav`` scores the test sites, which share no site with training or validation.
 Prints edge-level accuracy, F1 and FP rate per test site and pooled over them. Steps already
 done in WORK (a recording, a map in the store, a checkpoint) are reused, so a rerun only
-repeats what is missing; ``--fresh-model`` retrains.
+repeats what is missing; ``--fresh-model`` retrains. ``--dense-train`` adds training sites
+recorded with ``--obstacle-scale`` times the trees, logs and rocks (more untraversable edges);
+``--backbone-weights`` trains from another small-backbone file than the shipped one.
+
+Measured 2026-12-15 on the 2-core CPU (load 6-8 from other jobs), reusing /tmp/simeval2
+(sites 31-47 at 30x30 m, 3 min each; train 31-38, val 39,40,45,46, test 41-44; 10 epochs;
+test edges 1,954, of them 182 untraversable). "thr" is the validation threshold for FP <= 5 %,
+the target is accuracy >= 90 % and FP <= 5 % pooled over the test sites:
+
+===========================================  ===========  ===========  ==================
+run (``--run``; options)                     thr acc/FP   0.5 acc/FP   per site acc @0.5
+===========================================  ===========  ===========  ==================
+random frozen backbone (before, ``run3``)    16.2 / 1.1   90.2 / 42.3
+``pre1``: pre-trained, frozen                17.1 / 0.0   74.3 / 13.2  69, 77, 80, 69
+``pre1-ft``: pre-trained, fine-tuned         15.6 / 0.5   76.6 / 22.5  69, 81, 79, 75
+ (``--no-freeze-backbone``)
+``pre1-dense``: pre-trained, frozen,         22.9 / 2.7   89.4 / 23.1  89, 88, 95, 85
+ ``--dense-train 48-55 --obstacle-scale 2.5``
+===========================================  ===========  ===========  ==================
+
+Per-site F1 at 0.5 for ``pre1-dense``: 93.8, 92.9, 97.3, 90.1 % (s41-s44); FP 42.1, 29.0,
+20.0, 15.1 %. At its threshold (0.9987): accuracy 18.0, 25.0, 20.4, 27.7 %, FP 5.3, 0.0, 0.0,
+4.7 %. The dense sites add 397 untraversable edges (590 untraversable of 10,523 training
+samples, against 166 of 5,230). The target is still missed: the validation sites hold only
+44 untraversable edges, so the FP <= 5 % threshold sits where almost every edge is called
+untraversable. Commands::
+
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-ft \
+        --no-freeze-backbone
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-dense \
+        --dense-train 48-55 --obstacle-scale 2.5
 """
 
 from __future__ import annotations
@@ -155,6 +186,12 @@ def main() -> None:
     parser.add_argument("--robot", type=Path, default=REPO / "data/robots/sim-husky.yaml")
     parser.add_argument("--epochs", type=int, default=10)
     parser.add_argument("--freeze-backbone", action=argparse.BooleanOptionalAction, default=True)
+    parser.add_argument(
+        "--backbone-weights",
+        type=Path,
+        default=None,
+        help="small-backbone weights file (default: the shipped data/backbones/small-sim)",
+    )
     parser.add_argument("--run", default="run", help="checkpoint folder name inside WORK")
     parser.add_argument("--fresh-model", action="store_true", help="retrain from scratch")
     args = parser.parse_args()
@@ -184,6 +221,8 @@ def main() -> None:
         "--annotators", "oracle", "--backbone", "small", "--epochs", str(args.epochs),
         "--freeze-backbone", str(bool(args.freeze_backbone)),
     ]  # fmt: skip
+    if args.backbone_weights is not None:
+        train_args += ["--weights", str(args.backbone_weights)]
     print("training", flush=True)
     _run(train_args, work / f"{args.run}.train.log")
     stats = json.loads((run / "stats.json").read_text())
