@@ -143,8 +143,8 @@ def sim_label(
 
     For every non-driven edge whose ends see each other, the oracle checks each image of
     either end (Definition 1: a safe path to the other end that stays in the image) and
-    combines them (Definition 2). Labels go into the store under annotator 'oracle', apart
-    from human labels.
+    combines them (Definition 2). Edge labels and each image's own verdict (image labels, used
+    as training targets) go into the store under annotator 'oracle', apart from human labels.
 
     Examples:
         topomap sim label --db runs/sim-7-20x20.sqlite --map sample
@@ -166,7 +166,7 @@ def sim_label(
     from robot.sim.world import build_world
     from topomap.errors import StoreError
     from topomap.model import Traversability
-    from topomap.store import ORACLE_ANNOTATOR, LabelRecord, Store
+    from topomap.store import ORACLE_ANNOTATOR, ImageLabelRecord, LabelRecord, Store
 
     with Store.open(db, create=False) as store:
         info = store.get_map(map)
@@ -195,6 +195,14 @@ def sim_label(
                     lab.edge_index, lab.state, ORACLE_ANNOTATOR, f"oracle over {lab.images} images"
                 )
                 for lab in labels
+            ],
+        )
+        store.add_image_labels(
+            info.id,
+            [
+                ImageLabelRecord(lab.edge_index, viewer, camera, state, ORACLE_ANNOTATOR)
+                for lab in labels
+                for viewer, camera, state in lab.views
             ],
         )
     counts = {

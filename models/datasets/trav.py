@@ -1,7 +1,9 @@
 """Trav_θ training sets: exported from the store to a self-contained folder, and read back.
 
 For each labelled edge (A, B) and each image of either end in which the other end is visible,
-one sample: (image, goal = the other end in that camera's optical frame, label). The folder::
+one sample: (image, goal = the other end in that camera's optical frame, label). The label is
+the image's own (image-level, Definition 1) label where the store has one, else the edge's. The
+folder::
 
     info.json        format version, maps (site, split, cameras), label snapshot, class balance
     index.parquet    one row per sample (columns in ``INDEX_COLUMNS``)
@@ -29,7 +31,7 @@ from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import transform_from_pose
 from topomap.graph import VisibilityTable
 from topomap.model import TopoMap, Traversability
-from topomap.store import ORACLE_ANNOTATOR, ImageRecord, Store, StoredLabel
+from topomap.store import ORACLE_ANNOTATOR, ImageRecord, Store, StoredImageLabel, StoredLabel
 from topomap.store.camera_json import camera_from_dict, camera_to_dict
 
 logger = logging.getLogger(__name__)
@@ -100,11 +102,7 @@ def resolve_labels(
         latest_labels(
             (label.edge_index, label.annotator, label.state)
             for label in sorted(labels, key=lambda lab: lab.id)
-            if (
-                label.annotator != ORACLE_ANNOTATOR
-                if annotators is None
-                else label.annotator in annotators
-            )
+            if _counts(label.annotator, annotators)
         )
     )
 
@@ -119,6 +117,30 @@ class ExportSummary:
     balance: dict[str, dict[str, int]]
     """Split -> {'traversable': n, 'untraversable': n} (samples)."""
     label_snapshot_id: int | None
+
+
+def _counts(annotator: str, annotators: Sequence[str] | None) -> bool:
+    """Whether ``annotator``'s labels count (None: every human, all but the oracle)."""
+    return annotator != ORACLE_ANNOTATOR if annotators is None else annotator in annotators
+
+
+def resolve_image_labels(
+    labels: Sequence[StoredImageLabel], annotators: Sequence[str] | None
+) -> dict[tuple[int, int, str], Traversability]:
+    """(edge index, viewer node, camera) -> the standing image-level label.
+
+    The same rule as :func:`resolve_labels` (latest per annotator, majority, tie untraversable),
+    applied to each image of each edge.
+    """
+    keys: dict[tuple[int, int, str], int] = {}
+    votes = latest_labels(
+        (keys.setdefault((lab.edge_index, lab.viewer_index, lab.camera), len(keys)),
+         lab.annotator, lab.state)
+        for lab in sorted(labels, key=lambda lab: lab.id)
+        if _counts(lab.annotator, annotators)
+    )  # fmt: skip
+    decided = majority(votes)
+    return {key: decided[i] for key, i in keys.items() if i in decided}
 
 
 def goals_in_camera(
@@ -151,16 +173,23 @@ def _map_rows(
     annotators: Sequence[str] | None,
     snapshot_id: int | None,
     images_dir: Path,
+    use_image_labels: bool,
 ) -> tuple[list[dict[str, object]], dict[str, object]]:
     info = store.get_map(map_name)
     built = store.load_built(info.id)
     labels = resolve_labels(store.labels(info.id, snapshot_id=snapshot_id), annotators)
+    image_labels = (
+        resolve_image_labels(store.image_labels(info.id, snapshot_id=snapshot_id), annotators)
+        if use_image_labels
+        else {}
+    )
     meta: dict[str, object] = {
         "site": info.site,
         "split": split.value,
         "cameras": [camera_to_dict(c) for c in info.cameras],
         "labelled_edges": len(labels),
     }
+    own_labels = 0
     if built is None or not labels:
         return [], meta
     topo, vis = built.topo, built.visibility
@@ -185,6 +214,11 @@ def _map_rows(
             skipped += 1
             continue
         sha = _write_image(images_dir, record.data, record.encoding)
+        state = image_labels.get((edge, viewer, camera.name))
+        if state is None:
+            state = labels[edge]
+        else:
+            own_labels += 1
         rows.append(
             {
                 "map": map_name,
@@ -202,9 +236,10 @@ def _map_rows(
                 "v_px": float(vis.pixel[k, 1]),
                 "camera_width_px": camera.width,
                 "camera_height_px": camera.height,
-                "label": int(labels[edge] is Traversability.TRAVERSABLE),
+                "label": int(state is Traversability.TRAVERSABLE),
             }
         )
+    meta["image_labelled_samples"] = own_labels
     if skipped:
         logger.warning(
             "%s: skipped %d sightings whose image is not in the store", map_name, skipped
@@ -229,6 +264,7 @@ def export_trav_dataset(
     *,
     annotators: Sequence[str] | None = None,
     label_snapshot_id: int | None = None,
+    use_image_labels: bool = True,
 ) -> ExportSummary:
     """Write the Trav_θ samples of the named maps to ``out``.
 
@@ -239,6 +275,8 @@ def export_trav_dataset(
         annotators: Whose labels count (None: every human; ``["oracle"]`` for simulator truth).
         label_snapshot_id: Use the labels of this snapshot; None takes a new snapshot now, so the
             export records exactly which labels it used.
+        use_image_labels: A sample whose image has its own (image-level) label takes it;
+            every other sample, or all with False, takes its edge's label.
 
     Raises:
         StoreError: a map is not in the store.
@@ -257,15 +295,18 @@ def export_trav_dataset(
     rows: list[dict[str, object]] = []
     maps_meta: dict[str, object] = {}
     for name, split in splits.items():
-        map_rows, meta = _map_rows(store, name, split, annotators, label_snapshot_id, images_dir)
+        map_rows, meta = _map_rows(
+            store, name, split, annotators, label_snapshot_id, images_dir, use_image_labels
+        )
         rows.extend(map_rows)
         maps_meta[name] = meta | {"samples": len(map_rows)}
         logger.info(
-            "%s (%s): %d samples from %s labelled edges",
+            "%s (%s): %d samples from %s labelled edges (%s with their image's own label)",
             name,
             split.value,
             len(map_rows),
             meta["labelled_edges"],
+            meta.get("image_labelled_samples", 0),
         )
     balance = _balance(rows)
     table = pa.table({c: [r[c] for r in rows] for c in INDEX_COLUMNS})

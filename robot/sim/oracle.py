@@ -53,6 +53,8 @@ class OracleLabel:
     state: Traversability
     images: int
     """Images (of either end) in which the other end is visible."""
+    views: tuple[tuple[int, str, Traversability], ...] = ()
+    """(viewer node, camera name, Definition 1 verdict) for each of those images."""
 
 
 def view_mask(
@@ -175,7 +177,7 @@ def label_edges(
         (int(a), int(b)): k for k, (a, b) in enumerate(topo.edges) if
         EdgeKind.from_code(int(topo.edge_kinds[k])) is not EdgeKind.DRIVEN
     }  # fmt: skip
-    results: dict[int, list[Traversability]] = {}
+    results: dict[int, list[tuple[int, str, Traversability]]] = {}
     poses: dict[int, FloatArray] = {}
     depths: dict[int, Mapping[str, npt.NDArray[np.float32]]] = {}
     for viewer, cam, target in zip(vis.viewer, vis.camera, vis.target, strict=True):
@@ -192,10 +194,12 @@ def label_edges(
         depth = depths[v].get(camera.name) if depth_at is not None else None
         ok = image_traversable(site, truth, poses[v], camera, positions[int(target)], config, depth)
         results.setdefault(edge, []).append(
-            Traversability.TRAVERSABLE if ok else Traversability.UNTRAVERSABLE
+            (v, camera.name, Traversability.TRAVERSABLE if ok else Traversability.UNTRAVERSABLE)
         )
     labels = [
-        OracleLabel(edge, combine_image_level(found), len(found))
+        OracleLabel(
+            edge, combine_image_level(state for _, _, state in found), len(found), tuple(found)
+        )
         for edge, found in sorted(results.items())
     ]
     logger.info(

@@ -22,10 +22,10 @@ from models.datasets.trav import (
     resolve_labels,
 )
 from models.trav.config import GoalEncoding, TrainConfig
-from topomap.errors import ConfigError
+from topomap.errors import ConfigError, StoreError
 from topomap.geometry.camera import project_camera
 from topomap.model import Traversability
-from topomap.store import LabelRecord, Store, StoredLabel
+from topomap.store import ImageLabelRecord, LabelRecord, Store, StoredLabel
 
 
 @pytest.fixture
@@ -231,3 +231,68 @@ def test_image_batches_group_samples_by_image_and_split_across_processes(
     first, second = samples.image_batches(8, 0, 2), samples.image_batches(8, 1, 2)
     assert len(first) == len(second) > 0
     assert not {i for x in first for i in x} & {i for x in second for i in x}
+
+
+def test_an_image_label_overrides_its_edge_label_for_that_image_only(
+    store: Store, tmp_path: Path
+) -> None:
+    info = store.get_map("n1")
+    built = store.load_built(info.id)
+    assert built is not None
+    edge_label = resolve_labels(store.labels(info.id), None)
+    topo, vis = built.topo, built.visibility
+    # The first sighting of a traversable labelled edge: mark that one view blocked.
+    ends = {tuple(sorted(map(int, topo.edges[e]))): e for e in edge_label}
+    k, edge = next(
+        (k, ends[key])
+        for k in range(len(vis.viewer))
+        if (key := tuple(sorted((int(vis.viewer[k]), int(vis.target[k]))))) in ends
+        and edge_label[ends[key]] is Traversability.TRAVERSABLE
+    )
+    viewer, camera = int(vis.viewer[k]), info.cameras[int(vis.camera[k])].name
+    store.add_image_labels(
+        info.id,
+        [ImageLabelRecord(edge, viewer, camera, Traversability.UNTRAVERSABLE, "alice")],
+    )
+    for use, out in ((True, "img"), (False, "edge")):
+        export_trav_dataset(store, {"n1": Split.TRAIN}, tmp_path / out, use_image_labels=use)
+    for out, blocked in (("img", 0), ("edge", 1)):
+        cols = load_trav_index(tmp_path / out).columns
+        rows = np.nonzero(cols["edge_index"] == edge)[0]
+        assert len(rows) >= 1
+        for i in rows:
+            own = int(cols["viewer"][i]) == viewer and cols["camera"][i] == camera
+            assert cols["label"][i] == (blocked if own else 1)
+    info_json = json.loads((tmp_path / "img" / "info.json").read_text())
+    assert info_json["maps"]["n1"]["image_labelled_samples"] == 1
+
+
+def test_image_labels_round_trip_snapshot_and_errors(store: Store) -> None:
+    info = store.get_map("n1")
+    built = store.load_built(info.id)
+    assert built is not None
+    a, b = (int(x) for x in built.topo.edges[0])
+    first = store.snapshot_labels("before")
+    ids = store.add_image_labels(
+        info.id, [ImageLabelRecord(0, a, "front", Traversability.TRAVERSABLE, "oracle")]
+    )
+    stored = store.image_labels(info.id)
+    assert [(s.id, s.edge_index, s.viewer_index, s.camera, s.state) for s in stored] == [
+        (ids[0], 0, a, "front", Traversability.TRAVERSABLE)
+    ]
+    assert store.image_labels(info.id, snapshot_id=first) == []
+    assert len(store.image_labels(info.id, snapshot_id=store.snapshot_labels())) == 1
+    outsider = next(n for n in range(built.topo.num_nodes) if n not in (a, b))
+    with pytest.raises(StoreError, match=rf"node {outsider} is not an end of edge 0"):
+        store.add_image_labels(
+            info.id, [ImageLabelRecord(0, outsider, "front", Traversability.TRAVERSABLE, "x")]
+        )
+    with pytest.raises(StoreError, match=r"no image of node \d+ from camera 'rear'"):
+        store.add_image_labels(
+            info.id, [ImageLabelRecord(0, a, "rear", Traversability.TRAVERSABLE, "x")]
+        )
+    with pytest.raises(StoreError, match="has no edge 99999"):
+        store.add_image_labels(
+            info.id, [ImageLabelRecord(99999, a, "front", Traversability.TRAVERSABLE, "x")]
+        )
+    assert len(store.image_labels(info.id)) == 1  # the failed writes added nothing

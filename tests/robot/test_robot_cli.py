@@ -8,6 +8,7 @@ import pytest
 from robot.cli import SIM_ROBOT, sim_label, sim_record
 from topomap.errors import ConfigError, StoreError
 from topomap.ingest.pipeline import ingest_recording
+from topomap.model import Traversability, combine_image_level
 from topomap.robot_config import load_robot_config
 from topomap.store import ORACLE_ANNOTATOR, Store
 
@@ -35,11 +36,19 @@ def test_sim_record_then_ingest_then_oracle_labels(
     with Store.open(db, create=False) as store:
         info = store.get_map("m")
         labels = store.labels(info.id)
+        image_labels = store.image_labels(info.id)
         topo = store.load_map(info.id)
     assert labels, "a 24 s drive has neighbour edges that see each other"
     assert {lab.annotator for lab in labels} == {ORACLE_ANNOTATOR}
     assert len(labels) == sum(result["labels"].values())
     assert all(0 <= lab.edge_index < topo.num_edges for lab in labels)
+    # Every edge label comes with its images' own verdicts, and combines them (Definition 2).
+    by_edge: dict[int, list[Traversability]] = {}
+    for view in image_labels:
+        by_edge.setdefault(view.edge_index, []).append(view.state)
+    assert {lab.edge_index: lab.state for lab in labels} == {
+        edge: combine_image_level(states) for edge, states in by_edge.items()
+    }
 
 
 def test_sim_record_rejects_bad_arguments(tmp_path: Path) -> None:

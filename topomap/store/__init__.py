@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from topomap.store.records import (
+    ImageLabelRecord,
     ImageRecord,
     LabelRecord,
     MapInfo,
@@ -10,12 +11,14 @@ from topomap.store.records import (
     RecordingInfo,
     RecordingWrite,
     SampleRecord,
+    StoredImageLabel,
     StoredLabel,
 )
 from topomap.store.store import ORACLE_ANNOTATOR, MapStats, Store
 
 __all__ = [
     "ORACLE_ANNOTATOR",
+    "ImageLabelRecord",
     "ImageRecord",
     "LabelRecord",
     "MapInfo",
@@ -25,5 +28,6 @@ __all__ = [
     "RecordingWrite",
     "SampleRecord",
     "Store",
+    "StoredImageLabel",
     "StoredLabel",
 ]

@@ -115,6 +115,34 @@ class LabelRecord:
 
 
 @dataclass(frozen=True, slots=True)
+class ImageLabelRecord:
+    """An image-level label (paper Definition 1) of one image of an edge's end.
+
+    From camera ``camera`` of node ``viewer_index``, is the other end of edge ``edge_index``
+    reachable along a path that stays inside that image?
+    """
+
+    edge_index: int
+    viewer_index: int
+    camera: str
+    state: Traversability
+    annotator: str
+
+
+@dataclass(frozen=True, slots=True)
+class StoredImageLabel:
+    """An image-level label as stored, with its id and time."""
+
+    id: int
+    edge_index: int
+    viewer_index: int
+    camera: str
+    state: Traversability
+    annotator: str
+    created_ns: int
+
+
+@dataclass(frozen=True, slots=True)
 class StoredLabel:
     """A label as stored, with its id and time."""
 

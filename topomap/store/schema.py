@@ -22,7 +22,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_REVISION = "0001"
+SCHEMA_REVISION = "0002"
 """The Alembic revision this code reads and writes."""
 
 
@@ -190,6 +190,22 @@ class LabelRow(Base):
     created_ns: Mapped[int] = mapped_column(BigInteger)
     retracted_ns: Mapped[int | None] = mapped_column(BigInteger, nullable=True)
     """Set by undo: the label stays on record but no longer counts after this time."""
+
+
+class ImageLabelRow(Base):
+    """An image-level label (Definition 1): can the robot reach the edge's other end in this view?
+
+    Kept apart from edge labels (:class:`LabelRow`), which alone decide an edge's state; image
+    labels refine training data, where each image otherwise inherits its edge's label.
+    """
+
+    __tablename__ = "image_labels"
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    edge_id: Mapped[int] = mapped_column(ForeignKey("edges.id"), index=True)
+    image_id: Mapped[int] = mapped_column(ForeignKey("images.id"))
+    state: Mapped[str] = mapped_column(String(16))
+    annotator: Mapped[str] = mapped_column(String(100))
+    created_ns: Mapped[int] = mapped_column(BigInteger)
 
 
 class LabelSnapshotRow(Base):

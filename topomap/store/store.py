@@ -8,7 +8,8 @@ from dataclasses import dataclass
 from sqlalchemy import func, select
 
 from topomap.errors import StoreError
-from topomap.store.labels import ORACLE_ANNOTATOR, LabelStore
+from topomap.store.image_labels import ImageLabelStore
+from topomap.store.labels import ORACLE_ANNOTATOR
 from topomap.store.schema import (
     EdgeRow,
     LabelRow,
@@ -49,7 +50,7 @@ class MapStats:
         }
 
 
-class Store(LabelStore):
+class Store(ImageLabelStore):
     """Sites, maps, recordings, images, labels and predictions in one database.
 
     Open with :meth:`Store.open`; each public method runs in its own transaction and takes and

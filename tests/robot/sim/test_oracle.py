@@ -15,7 +15,7 @@ from topomap.config import MapConfig
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import build_map
-from topomap.model import EdgeKind, Traversability
+from topomap.model import EdgeKind, Traversability, combine_image_level
 from topomap.robot_config import RobotConfig
 
 GOAL = np.array([8.0, 5.0, 0.0])
@@ -85,6 +85,13 @@ def test_edge_labels_combine_both_ends(sim_robot: RobotConfig) -> None:
     assert labels[edges[(0, 1)]].state is Traversability.TRAVERSABLE
     assert labels[edges[(1, 2)]].state is Traversability.UNTRAVERSABLE
     assert labels[edges[(1, 2)]].images >= 1
+    # Each image's own verdict is kept: the edge state is Definition 2 over them, and the
+    # log blocks the view from node 1 toward node 2 (its front camera sees node 2).
+    for lab in labels.values():
+        assert len(lab.views) == lab.images
+        assert lab.state is combine_image_level(state for _, _, state in lab.views)
+    blocked = labels[edges[(1, 2)]].views
+    assert (1, "front", Traversability.UNTRAVERSABLE) in blocked
 
 
 def test_map_positions_reach_the_site_frame_through_wgs84() -> None:

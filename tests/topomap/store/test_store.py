@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from store_factories import ORIGIN, jpeg, l_shaped_map, recording_write
 
+from topomap.cli import main
 from topomap.errors import StoreError
 from topomap.model import EdgeKind, Traversability, Visibility
 from topomap.robot_config import RobotConfig
@@ -110,8 +111,27 @@ def test_other_schema_version_is_refused(tmp_path: Path) -> None:
     con.execute("UPDATE alembic_version SET version_num = '0000'")
     con.commit()
     con.close()
-    with pytest.raises(StoreError, match=r"has schema version '0000'; this topomap expects '0001'"):
+    with pytest.raises(StoreError, match=r"has schema version '0000'; this topomap expects '0002'"):
         Store.open(db)
+
+
+def test_a_0001_store_upgrades_to_image_labels_and_keeps_its_maps(
+    tmp_path: Path, robot: RobotConfig
+) -> None:
+    db = tmp_path / "old.sqlite"
+    with Store.open(db) as store:
+        store.get_or_create_map("gault", "site-a", ORIGIN, robot)
+    con = sqlite3.connect(db)  # back to the first schema, as a store made before image labels
+    con.execute("DROP TABLE image_labels")
+    con.execute("UPDATE alembic_version SET version_num = '0001'")
+    con.commit()
+    con.close()
+    with pytest.raises(StoreError, match=r"schema version '0001'.*db-upgrade"):
+        Store.open(db)
+    assert main(["db-upgrade", "--db", str(db)]) == 0
+    with Store.open(db, create=False) as store:
+        info = store.get_map("site-a")
+        assert store.image_labels(info.id) == []
 
 
 def test_missing_store_and_foreign_database(tmp_path: Path) -> None:
