@@ -251,8 +251,6 @@ class _Run:
     """Heading the start-up scan is turning to; None when not scanning."""
     force_node: bool = False
     """Take a node at the next tick whatever the distance (end of a scan turn)."""
-    abandoned: list[int] = field(default_factory=list)
-    """Frontier nodes the robot failed to drive into (intervention or timeout on the last hop)."""
 
 
 def pose_from_observation(
@@ -524,16 +522,9 @@ class Explorer:
                 InterventionRecord(intervention.stamp_ns, intervention.cause, edge, is_driven)
             )
             logger.info("intervention (%s) on edge %s: replanning", intervention.cause, edge)
-        if goal is not None and goal.waypoint is not None and goal.waypoint == state.frontier:
-            self._abandon_frontier(state, goal.waypoint)
         state.goal = None
         state.connect_previous = False
         self.controller.reset()
-
-    def _abandon_frontier(self, state: _Run, frontier: int) -> None:
-        state.abandoned.append(frontier)
-        state.frontier = None
-        logger.info("frontier node %d abandoned: its cell may get another point", frontier)
 
     def _check_goal(self, state: _Run, xy: FloatArray, stamp_ns: int) -> None:
         goal = state.goal
@@ -558,8 +549,6 @@ class Explorer:
             )
             state.timeouts.append(goal.edge)
             logger.info("goal timeout on edge %d: replanning", goal.edge)
-            if goal.waypoint is not None and goal.waypoint == state.frontier:
-                self._abandon_frontier(state, goal.waypoint)
         if event is Event.ARRIVED and goal.waypoint is not None and goal.waypoint == state.frontier:
             # Reaching a frontier visits its cell: take a node there even when the last one is
             # closer than d, or the frontier stays active and is chosen again and again.
@@ -584,7 +573,6 @@ class Explorer:
             yaw,
             self.config.explore,
             state.frontier,
-            np.array(state.abandoned, dtype=np.int64),
         )
         state.replans += 1
         if decision.is_done:
