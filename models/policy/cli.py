@@ -55,7 +55,7 @@ def export_bc_dataset(
     db: Path,
     out: Path,
     maps: str | None = None,
-    image_size_px: int = 224,
+    image_size_px: int = _POLICY.image_size_px,
     marks: Path | None = None,
 ) -> None:
     """Export the 5 Hz episodes of maps as a self-contained behaviour-cloning dataset folder.
@@ -132,7 +132,8 @@ def train_bc(
         db: The store (SQLite path or database URL).
         out: Run folder.
         maps: Comma-separated training maps (default: every map).
-        backbone: Image backbone ('small' is trained with the policy, DINOv2 stays frozen).
+        backbone: Image backbone ('small': pre-trained, frozen unless
+            --policy.no-freeze-backbone; DINOv2 always stays frozen).
         weights: DINOv2 ViT-S/14 weights file or Hugging Face folder.
         dataset: An exported BC dataset to train on instead of exporting from the store.
         policy: Architecture.

@@ -34,8 +34,10 @@ class BCConfig:
 
     history_len: int = 5
     """h: frames of history the policy sees (the current one included)."""
-    goal_horizon_steps: int = 25
-    """l: hindsight goals are drawn 1..l control steps ahead (5 s at 5 Hz)."""
+    goal_horizon_steps: int = 40
+    """l: hindsight goals are drawn 1..l control steps ahead (8 s at 5 Hz; the paper's l is 25,
+    but goals 3-6 m away, as the closed-loop evaluation sets them, lie up to 8 s ahead at the
+    expert's speeds)."""
     action_horizon: int = 5
     """ℓ: actions per predicted chunk; the controller executes the first (MPC style)."""
     cameras: tuple[str, ...] = ("left", "front", "right")
@@ -47,14 +49,16 @@ class BCConfig:
     omega_min_radps: float = -1.0
     omega_max_radps: float = 1.0
     backbone: str = "small"
-    """'small' (CNN trained with the policy) or 'dinov2-s14' (frozen, weights from a file)."""
+    """'small' (a CNN pre-trained on simulator renderings) or 'dinov2-s14' (weights from a file)."""
     embed_dim: int = 64
     """C, width of the backbone's patch tokens (64 for 'small' as built here, 384 for ViT-S/14)."""
-    freeze_backbone: bool = False
-    """Keep the backbone fixed (always true for DINOv2; the paper trains only the reduction)."""
-    image_size_px: int = 224
-    """Side of the square images fed to the backbone."""
-    reduce_dims: tuple[int, ...] = (100, 100, 10)
+    freeze_backbone: bool = True
+    """Keep the backbone fixed (always true for DINOv2; the paper trains only the reduction).
+    The default 'small' backbone is pre-trained on simulator renderings; frozen, its tokens are
+    cached once per dataset, and it drove better than fine-tuning it (``eval_bc_sim.py``)."""
+    image_size_px: int = 112
+    """Side of the square images fed to the backbone (112 px: 8 x 8 patches of 14 px)."""
+    reduce_dims: tuple[int, ...] = (64, 16)
     """1x1 conv widths per patch, as Trav_θ's dimension reduction (last x patches = flat width)."""
     code_dim: int = 128
     """Width of one image's code after the reduction (a linear layer on the flattened patches)."""
@@ -62,13 +66,14 @@ class BCConfig:
     """Width of the fusion MLP's hidden layers."""
     hidden_layers: int = 2
     """Hidden layers of the fusion MLP."""
-    dropout: float = 0.0
+    dropout: float = 0.2
     """Dropout probability on the fusion MLP's input and hidden layers (training only)."""
-    has_motion_history: bool = True
+    has_motion_history: bool = False
     """Feed the h delta poses (measured velocities) and the h - 1 past actions to the fusion
     MLP. False masks both out (zeroed, past actions flagged as padding), in training and at run
     time alike, so that π_θ cannot copy its last command and must steer from the images and
-    the goal; the input width stays the same."""
+    the goal; the input width stays the same. Off by default: with it on, closed-loop
+    success on the validation sites was lower (``benchmarks/eval_bc_sim.py``)."""
     precision: str = "fp32"
     """'bf16' runs the image encoder under CPU bfloat16 autocast at inference."""
     seed: int = 0
@@ -179,9 +184,11 @@ class BCConfig:
 class TrainConfig:
     """How π_θ is trained."""
 
-    epochs: int = 20
-    batch_size: int = 32
-    learning_rate: float = 3e-4
+    epochs: int = 3
+    """Passes over the windows (the best epoch by validation loss is kept; with a frozen backbone
+    it was the first or second)."""
+    batch_size: int = 64
+    learning_rate: float = 5e-4
     weight_decay: float = 1e-4
     val_fraction: float = 0.1
     """Share of episodes held out for validation (whole episodes, never single frames)."""

@@ -31,10 +31,15 @@ def sim_robot() -> RobotConfig:
 
 
 def tiny_config(**overrides: object) -> BCConfig:
-    """A policy small enough to train in a test: 56 px images, 16-wide tokens."""
+    """A policy small enough to train in a test: 56 px images, 16-wide tokens.
+
+    It trains its backbone and sees its motion history (unlike the defaults), so that tests
+    exercise every input and every trained weight.
+    """
     values: dict[str, object] = {
         "image_size_px": 56, "embed_dim": 16, "reduce_dims": (8, 4), "code_dim": 8,
         "hidden_dim": 64, "hidden_layers": 1, "goal_horizon_steps": 10,
+        "freeze_backbone": False, "dropout": 0.0, "has_motion_history": True,
     }  # fmt: skip
     values.update(overrides)
     return BCConfig(**values)  # type: ignore[arg-type]

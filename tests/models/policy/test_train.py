@@ -11,7 +11,7 @@ import torch
 from bc_factories import tiny_config
 
 from models.datasets.bc import BCWindows, ExportSummary, load_bc_dataset
-from models.policy.config import TrainConfig
+from models.policy.config import BCConfig, TrainConfig
 from models.policy.network import build_backbone
 from models.policy.policy import BCPolicy, load_policy
 from models.policy.train import cache_tokens, parameter_groups, train_bc_policy
@@ -128,3 +128,15 @@ def test_small_backbone_lr_scale_keeps_the_backbone_near_its_start(
 def test_bad_backbone_lr_scale_is_refused_by_name() -> None:
     with pytest.raises(ConfigError, match=r"backbone_lr_scale=0"):
         TrainConfig(backbone_lr_scale=0)
+
+
+def test_default_policy_trains_on_the_frozen_pretrained_backbone() -> None:
+    from models.backbones.tiny import SMALL_SIM_WEIGHTS, load_small_encoder
+
+    cfg = BCConfig()
+    policy = BCPolicy(cfg, build_backbone(cfg))
+    backbone = policy.network.encoder.backbone
+    assert backbone.version == load_small_encoder(SMALL_SIM_WEIGHTS).version
+    assert not any(p.requires_grad for p in backbone.parameters())
+    assert len(parameter_groups(policy, TrainConfig())) == 1  # only reduction and fusion learn
+    assert not cfg.has_motion_history
