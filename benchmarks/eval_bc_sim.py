@@ -2,28 +2,50 @@
 
 Run by hand (the numbers of issue 7's "must show")::
 
-    .venv/bin/python benchmarks/eval_bc_sim.py --work runs/bcsim --train 1-13 --val 500 \\
-        --test 1000-1002 --goals 20
+    # everything from scratch: clean drives of sites 1-13, DART drives of sites 14-30
+    .venv/bin/python benchmarks/eval_bc_sim.py --work runs/bcsim --train 1-13 \\
+        --dart-sites 14-30 --val 500-502 --test 1000-1002 --goals 20
 
-    # reuse an exported dataset instead of recording and ingesting again
-    .venv/bin/python benchmarks/eval_bc_sim.py --work runs/bcsim --dataset runs/bc_data112 \\
-        --val 500 --test 1000-1002
+    # how runs/bc-final was made: reuse the clean dataset (and the DART drives, the store and
+    # the combined dataset in WORK when present)
+    .venv/bin/python benchmarks/eval_bc_sim.py --work runs --dataset runs/bc_data112 \\
+        --val 500-502 --test 1000-1002 --goals 20
 
 Every training site is driven ``--parts`` times by the simulator's expert (``topomap sim
 record``, ``--minutes`` each, three cameras), ingested into one store as map ``sim-site<N>``
-(``topomap ingest``) and exported as one 5 Hz BC dataset (``topomap export bc-dataset``). Then
-``topomap train bc`` fits π_θ with the small backbone (best checkpoint by the validation loss on
-held-out training episodes), ``topomap eval bc`` drives it on the validation sites (for choices
-between settings; never the test sites) and finally on the test sites, which share no site with
-training or validation. Prints success rate, collisions and mean time to goal per site and pooled.
-Measured on 2026-12-15 (13 training sites x 4 drives of 60 s, 20 goals per site), end to end for
-2 epochs: sites 1000 / 1001 / 1002 success 0.70 / 0.85 / 0.65 (pooled 44/60 = 0.73, 9 collisions,
-9.3 s mean time to goal), the same pooled rate as a frozen random backbone; the 85 % target is not
-met. Steps already done in WORK (a recording, a map, the dataset, a checkpoint) are reused.
-The default training trains the small backbone end to end at 112 px for 2 epochs (about 15 min
-on one thread; the lowest validation loss of the settings tried, though on validation site 500 a
-frozen random backbone with a token cache reached a higher success rate, 0.85 vs 0.70). Training
+(``topomap ingest``) and exported as one 5 Hz BC dataset (``topomap export bc-dataset``). Each
+``--dart-sites`` site is driven ``--dart-parts`` times in-process with DART noise
+(:func:`record_dart`: the robot executes the expert's command plus correlated noise,
+``--dart-noise`` 0.15 m/s, 0.35 rad/s, 1 s, while cmd_vel keeps the clean command), ingested as
+``sim-site<N>-dart``; drives with a collision are marked and left out of training; both kinds
+are exported together. Then ``topomap train bc`` fits π_θ with its defaults (the small backbone
+pre-trained on simulator renderings of sites >= 5000, frozen, tokens cached; 112 px; no motion
+history; best checkpoint by the validation loss on held-out training episodes), ``topomap eval
+bc`` drives it on the validation sites (for choices between settings; never the test sites) and
+finally on the test sites, which share no site with training or validation. Prints success rate,
+collisions and mean time to goal per site and pooled. Steps already done in WORK (a recording, a
+map, the dataset, a checkpoint) are reused; ``--no-train`` evaluates WORK/NAME as it is. Training
 and evaluation run with one CPU thread (``OMP_NUM_THREADS=1``) unless told otherwise.
+
+Measured on 2026-12-15 (20 goals per site, 3-6 m, 0.5 m radius, 30 s timeout; success rate
+per validation site 500 / 501 / 502 and pooled over the 60 goals):
+
+=========================================================  ====  ====  ====  ======
+setting (13 clean training sites x 4 drives of 60 s)        500   501   502  pooled
+=========================================================  ====  ====  ====  ======
+before: small backbone end to end from random, 2 epochs    0.70     -     -       -
+pre-trained backbone frozen, motion history               0.75  0.55  0.35    0.55
+pre-trained backbone fine-tuned (backbone lr x 0.1), 2 ep  0.70  0.75  0.45    0.63
++ DART drives of sites 14-30 (3 x 60 s), frozen            0.85  0.90  0.60    0.78
++ DART, frozen, no motion history (bc-final, defaults)     0.80  0.90  0.85    0.85
+=========================================================  ====  ====  ====  ======
+
+bc-final on the test sites 1000 / 1001 / 1002: success 0.95 / 0.85 / 0.70, collisions 0 / 1 / 4,
+mean time to goal 6.5 / 10.8 / 10.6 s; pooled 50/60 = 0.83, 5 collisions, 9.1 s: short of the
+85 % target by one goal. Before (end to end from a random backbone, clean drives only) the test
+sites gave 0.70 / 0.85 / 0.65 (pooled 44/60 = 0.73, 9 collisions, 9.3 s).
+Remaining failures: timeouts with the robot stalled 0.7-1 m from the goal (it passes the goal
+with a lateral offset and does not turn back) and collisions 2-4 s into a trial.
 """
 
 from __future__ import annotations
@@ -37,6 +59,8 @@ import sys
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 TOPOMAP = [sys.executable, "-m", "topomap.cli"]
@@ -115,6 +139,101 @@ def make_dataset(
     return dataset
 
 
+def record_dart(
+    work: Path,
+    sites: list[int],
+    parts: int,
+    minutes: float,
+    noise: tuple[float, float, float],
+    env: dict[str, str],
+) -> tuple[list[str], Path]:
+    """Expert drives with DART noise, recorded in-process and ingested as maps ``sim-site<N>-dart``.
+
+    The robot executes the expert's command plus correlated noise ``noise`` = (sigma_v m/s,
+    sigma_omega rad/s, tau s) while cmd_vel records the clean command (``RecordConfig``'s
+    ``action_noise_*``). Drive ``k`` of site ``N`` uses driver seed ``100 N + 50 + k``, apart
+    from the clean drives' ``100 N + k``. A drive in which the robot collided (the noise can pin
+    it against a trunk for a while) is marked, so that the export flags its episode and training
+    leaves it out. Returns the map names and the marks file (``WORK/dart_marks.json``).
+    """
+    os.environ.setdefault("MUJOCO_GL", env.get("MUJOCO_GL", "egl"))  # read on MuJoCo's import
+    from robot.sim.record import RecordConfig, record_site
+    from robot.sim.site import SiteConfig
+    from topomap.robot_config import load_robot_config
+
+    robot = load_robot_config(ROBOT)
+    demos = work / "demos_dart"
+    demos.mkdir(parents=True, exist_ok=True)
+    sigma_v, sigma_omega, tau = noise
+    names: list[str] = []
+    marks: list[dict[str, object]] = []
+    for site in sites:
+        name = f"sim-site{site}-dart"
+        names.append(name)
+        bags: list[str] = []
+        for part in range(parts):
+            bag = demos / f"site{site}_part{part}"
+            bags.append(str(bag))
+            sidecar = demos / f"{bag.name}.sim.json"
+            if not sidecar.is_file():
+                shutil.rmtree(bag, ignore_errors=True)
+                began = time.perf_counter()
+                config = RecordConfig(
+                    duration_s=60.0 * minutes, seed=100 * site + 50 + part,
+                    action_noise_v_mps=sigma_v, action_noise_omega_radps=sigma_omega,
+                    action_noise_tau_s=tau,
+                )  # fmt: skip
+                summary = record_site(
+                    site, robot, bag, config, SiteConfig(size_x_m=20.0, size_y_m=20.0)
+                )
+                print(
+                    f"  DART drive site {site} part {part}: {summary.distance_m:.0f} m, "
+                    f"{summary.collisions} collisions, {summary.unsafe_ticks} unsafe ticks ... "
+                    f"{time.perf_counter() - began:.0f} s",
+                    flush=True,
+                )
+            if json.loads(sidecar.read_text())["collisions"]:
+                stamps = np.load(demos / f"{bag.name}.truth.npz")["stamps_ns"]
+                marks.append(
+                    {"recording_path": str(bag), "stamp_ns": int(stamps[1]), "kind": "collision"}
+                )
+        ingested = work / f"{name}.ingested"
+        if ingested.is_file():
+            continue
+        _run(
+            [
+                *TOPOMAP, "ingest", *bags, "--db", str(work / "bc_sim.sqlite"), "--robot",
+                str(ROBOT), "--site", f"sim-site{site}", "--map", name,
+            ],
+            work / f"ingest_{name}.log",
+            env,
+        )  # fmt: skip
+        ingested.touch()
+    marks_path = work / "dart_marks.json"
+    marks_path.write_text(json.dumps(marks, indent=1))
+    print(f"  {len(marks)} of {len(sites) * parts} DART drives collided: marked", flush=True)
+    return names, marks_path
+
+
+def export_dataset(
+    work: Path, maps: list[str], out: Path, size_px: int, marks: Path, env: dict[str, str]
+) -> Path:
+    """``topomap export bc-dataset`` of ``maps`` into ``out`` (kept when already written)."""
+    if (out / "info.json").is_file():
+        return out
+    shutil.rmtree(out, ignore_errors=True)
+    _run(
+        [
+            *TOPOMAP, "export", "bc-dataset", "--db", str(work / "bc_sim.sqlite"), "--out",
+            str(out), "--maps", ",".join(maps), "--image-size-px", str(size_px),
+            "--marks", str(marks),
+        ],
+        work / f"export_{out.name}.log",
+        env,
+    )  # fmt: skip
+    return out
+
+
 def evaluate(model: Path, site: int, goals: int, log: Path, env: dict[str, str]) -> dict[str, Any]:
     """``topomap eval bc --json`` on one site."""
     out = _run(
@@ -156,13 +275,22 @@ def main() -> None:
     parser.add_argument("--threads", default="1", help="OMP_NUM_THREADS for every step")
     parser.add_argument(
         "--train-args",
-        default=(
-            "--policy.goal-horizon-steps 40 --policy.no-freeze-backbone --policy.reduce-dims 64 16 "
-            "--train.epochs 2 --train.batch-size 32 --train.learning-rate 0.0005"
-        ),
-        help="extra options of topomap train bc",
+        default="",
+        help="extra options of topomap train bc (default: its defaults, the best settings)",
     )
-    parser.add_argument("--name", default="bc-small", help="run folder under WORK")
+    parser.add_argument("--name", default="bc-final", help="run folder under WORK")
+    parser.add_argument(
+        "--dart-sites", default="14-30", help="sites driven with DART noise ('' for none)"
+    )
+    parser.add_argument("--dart-parts", type=int, default=3, help="noisy drives per DART site")
+    parser.add_argument(
+        "--dart-noise", type=float, nargs=3, default=(0.15, 0.35, 1.0),
+        metavar=("SIGMA_V", "SIGMA_OMEGA", "TAU_S"),
+        help="DART noise on the executed command: m/s, rad/s, correlation time s",
+    )  # fmt: skip
+    parser.add_argument(
+        "--no-train", action="store_true", help="evaluate WORK/NAME as it is, without training"
+    )
     args = parser.parse_args()
     work: Path = args.work.resolve()
     work.mkdir(parents=True, exist_ok=True)
@@ -173,18 +301,28 @@ def main() -> None:
         dataset = make_dataset(
             work, _sites(args.train), args.parts, args.minutes, args.size_px, env
         )
+    if args.dart_sites:
+        dart, marks = record_dart(
+            work, _sites(args.dart_sites), args.dart_parts, args.minutes, args.dart_noise, env
+        )
+        clean = json.loads((dataset / "info.json").read_text())["maps"]
+        dataset = export_dataset(
+            work, [*clean, *dart], work / f"{dataset.name}_dart{args.dart_sites}", args.size_px,
+            marks, env,
+        )  # fmt: skip
     model = work / args.name
     began = time.perf_counter()
-    _run(
-        [
-            *TOPOMAP, "train", "bc", "--db", str(work / "bc_sim.sqlite"), "--out",
-            str(model), "--dataset", str(dataset), "--policy.image-size-px", str(args.size_px),
-            *args.train_args.split(),
-        ],
-        work / f"train_{args.name}.log",
-        env,
-    )  # fmt: skip
-    print(f"trained {model} in {time.perf_counter() - began:.0f} s", flush=True)
+    if not args.no_train:
+        _run(
+            [
+                *TOPOMAP, "train", "bc", "--db", str(work / "bc_sim.sqlite"), "--out",
+                str(model), "--dataset", str(dataset), "--policy.image-size-px",
+                str(args.size_px), *args.train_args.split(),
+            ],
+            work / f"train_{args.name}.log",
+            env,
+        )  # fmt: skip
+        print(f"trained {model} in {time.perf_counter() - began:.0f} s", flush=True)
     for group, sites in (("validation", _sites(args.val)), ("test", _sites(args.test))):
         results = []
         for site in sites:
