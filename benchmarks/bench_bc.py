@@ -25,7 +25,7 @@ import numpy as np
 import torch
 
 from models.backbones.dinov2 import DinoV2Encoder
-from models.policy.config import BCConfig
+from models.policy.config import DINOV2_IMAGE_PX, BCConfig
 from models.policy.controller import BCController, Frame
 from models.policy.network import build_backbone
 from models.policy.policy import BCPolicy, load_policy
@@ -125,7 +125,10 @@ def main() -> None:
         report(name, time_controller(policy, inputs), time_naive(policy, inputs))
     for backbone, embed_dim in setups:
         for precision in ("fp32", "bf16"):
-            cfg = BCConfig(backbone=backbone, embed_dim=embed_dim, precision=precision)
+            size = DINOV2_IMAGE_PX if backbone == "dinov2-s14" else BCConfig().image_size_px
+            cfg = BCConfig(
+                backbone=backbone, embed_dim=embed_dim, precision=precision, image_size_px=size
+            )
             net = DinoV2Encoder() if backbone == "dinov2-s14" else build_backbone(cfg)
             policy = BCPolicy(cfg, net).eval()
             steps = args.steps if backbone == "small" else max(8, args.steps // 4)

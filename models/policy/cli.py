@@ -145,12 +145,13 @@ def train_bc(
     from tqdm import tqdm
 
     from models.datasets.bc import export_bc_dataset as export
+    from models.policy.config import DINOV2_IMAGE_PX
     from models.policy.train import train_bc_policy
     from topomap.store import Store
 
     config = replace(policy, backbone=backbone)
-    if backbone == "dinov2-s14" and policy.embed_dim != 384:
-        config = replace(config, embed_dim=384)
+    if backbone == "dinov2-s14":  # its token width and input size, whatever the small defaults
+        config = replace(config, embed_dim=384, image_size_px=DINOV2_IMAGE_PX)
     if dataset is None:
         dataset = out / "dataset"
         if not (dataset / "info.json").is_file():

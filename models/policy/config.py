@@ -26,6 +26,8 @@ GOAL_DIM = 3
 """The goal τ(t+k) in the robot frame at t: x forward, y left, z up, metres."""
 ACTION_DIM = 2
 """(v m/s, omega rad/s)."""
+DINOV2_IMAGE_PX = 224
+"""Image side the ViT-S/14 backbone takes (its 16 x 16 patch grid)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -101,6 +103,11 @@ class BCConfig:
             raise ConfigError(f"BCConfig.precision={self.precision!r}; choose one of {PRECISIONS}")
         if self.backbone == "dinov2-s14" and self.embed_dim != 384:
             raise ConfigError(f"backbone 'dinov2-s14' gives 384-wide tokens, not {self.embed_dim}")
+        if self.backbone == "dinov2-s14" and self.image_size_px != DINOV2_IMAGE_PX:
+            raise ConfigError(
+                f"backbone 'dinov2-s14' takes {DINOV2_IMAGE_PX} px images (16 x 16 patches), not "
+                f"image_size_px={self.image_size_px}"
+            )
         if self.image_size_px < 28 or self.image_size_px % 28:
             raise ConfigError(
                 f"BCConfig.image_size_px={self.image_size_px} must be a positive multiple of 28"

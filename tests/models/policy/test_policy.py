@@ -132,7 +132,7 @@ def test_config_validation_names_the_field() -> None:
 
 def test_dinov2_without_weights_says_what_to_pass() -> None:
     with pytest.raises(ConfigError, match=r"needs --weights FILE"):
-        build_backbone(BCConfig(backbone="dinov2-s14", embed_dim=384))
+        build_backbone(BCConfig(backbone="dinov2-s14", embed_dim=384, image_size_px=224))
 
 
 @pytest.mark.parametrize("has_motion_history", [True, False])
@@ -152,3 +152,8 @@ def test_motion_history_switch_decides_whether_velocities_and_past_actions_count
     assert same is not has_motion_history
     other_goal = {**batch, "goal_robot": batch["goal_robot"] + torch.tensor([0.0, 2.0, 0.0])}
     assert not torch.allclose(policy.predict_chunk(batch), policy.predict_chunk(other_goal))
+
+
+def test_dinov2_refuses_the_small_backbones_image_size() -> None:
+    with pytest.raises(ConfigError, match=r"takes 224 px images .* not image_size_px=112"):
+        BCConfig(backbone="dinov2-s14", embed_dim=384, image_size_px=112)
