@@ -43,11 +43,13 @@ from topomap.geometry.frames import (
 )
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import BuiltMap, MapBuilder
-from topomap.model import EdgeKind, Traversability
+from topomap.model import EdgeKind, TopoMap, Traversability
 from topomap.planning.explore import (
+    Decision,
     Event,
     ExploreConfig,
     check_waypoint,
+    frontiers_to_retry,
     nearest_visited_node,
     plan_next,
 )
@@ -194,6 +196,8 @@ class RunResult:
     trajectory: FloatArray
     """(K, 4) estimated x, y (map frame), yaw and time (s) at every tick."""
     origin: GeoOrigin
+    frontier_retries: int = 0
+    """Candidate frontier nodes added for cells whose frontier node could not be reached."""
 
     @property
     def distance_m(self) -> float:
@@ -251,6 +255,10 @@ class _Run:
     """Heading the start-up scan is turning to; None when not scanning."""
     force_node: bool = False
     """Take a node at the next tick whatever the distance (end of a scan turn)."""
+    frontier_retries: int = 0
+    """Candidate frontier nodes added for unreachable cells."""
+    abandoned: list[int] = field(default_factory=list)
+    """Frontier nodes the robot failed to drive into (intervention or timeout on the last hop)."""
 
 
 def pose_from_observation(
@@ -358,6 +366,7 @@ class Explorer:
             stops=tuple(state.stops),
             trajectory=np.array(state.trajectory, dtype=np.float64).reshape(-1, 4),
             origin=state.origin if state.origin is not None else GeoOrigin(0.0, 0.0, 0.0),
+            frontier_retries=state.frontier_retries,
         )
 
     def _loop(self, state: _Run) -> EndReason:
@@ -522,9 +531,16 @@ class Explorer:
                 InterventionRecord(intervention.stamp_ns, intervention.cause, edge, is_driven)
             )
             logger.info("intervention (%s) on edge %s: replanning", intervention.cause, edge)
+        if goal is not None and goal.waypoint is not None and goal.waypoint == state.frontier:
+            self._abandon_frontier(state, goal.waypoint)
         state.goal = None
         state.connect_previous = False
         self.controller.reset()
+
+    def _abandon_frontier(self, state: _Run, frontier: int) -> None:
+        state.abandoned.append(frontier)
+        state.frontier = None
+        logger.info("frontier node %d abandoned: its cell may get another point", frontier)
 
     def _check_goal(self, state: _Run, xy: FloatArray, stamp_ns: int) -> None:
         goal = state.goal
@@ -549,6 +565,8 @@ class Explorer:
             )
             state.timeouts.append(goal.edge)
             logger.info("goal timeout on edge %d: replanning", goal.edge)
+            if goal.waypoint is not None and goal.waypoint == state.frontier:
+                self._abandon_frontier(state, goal.waypoint)
         if event is Event.ARRIVED and goal.waypoint is not None and goal.waypoint == state.frontier:
             # Reaching a frontier visits its cell: take a node there even when the last one is
             # closer than d, or the frontier stays active and is chosen again and again.
@@ -573,6 +591,7 @@ class Explorer:
             yaw,
             self.config.explore,
             state.frontier,
+            np.array(state.abandoned, dtype=np.int64),
         )
         state.replans += 1
         if decision.is_done:
@@ -588,6 +607,8 @@ class Explorer:
                     len(decision.active), state.scan_turns,
                 )  # fmt: skip
                 return True
+            if self._retry_frontiers(state, topo, decision, stamp_ns):
+                return True
             logger.info("no reachable frontier left (%d active in the zone)", len(decision.active))
             return False
         assert decision.waypoint is not None and decision.edge is not None
@@ -601,6 +622,26 @@ class Explorer:
             topo.positions[decision.waypoint].copy(), stamp_ns, decision.waypoint, decision.edge
         )
         self.controller.reset()
+        return True
+
+    def _retry_frontiers(
+        self, state: _Run, topo: TopoMap, decision: Decision, stamp_ns: int
+    ) -> bool:
+        """Give unreachable frontier cells new candidate nodes; False when none got one."""
+        cells = frontiers_to_retry(topo, decision, self.robot.frontiers)
+        if len(cells) == 0:
+            return False
+        update = state.builder.retry_frontiers(cells)
+        if len(update.nodes) == 0:
+            return False
+        elapsed_s = (stamp_ns - (state.start_ns or stamp_ns)) * 1e-9
+        self._store_growth(state, [], elapsed_s)
+        state.frontier = None
+        state.frontier_retries += len(update.nodes)
+        logger.info(
+            "%d unreachable frontier cells: %d new candidate frontier nodes, replanning",
+            len(cells), len(update.nodes),
+        )  # fmt: skip
         return True
 
     def _encode(self, node: int, camera: str, stamp_ns: int, rgb: ImageArray) -> ImageRecord:

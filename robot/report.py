@@ -148,6 +148,8 @@ class RunReport:
     interventions: dict[str, int]
     intervention_log: tuple[tuple[float, str, int | None], ...]
     """(time s, cause text, edge) of each intervention."""
+    frontier_retries: int = 0
+    """Candidate frontier nodes added for cells whose frontier node could not be reached."""
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready dictionary."""
@@ -170,6 +172,7 @@ class RunReport:
             "safety_stops": self.safety_stops,
             "interventions": dict(self.interventions),
             "intervention_log": [list(row) for row in self.intervention_log],
+            "frontier_retries": self.frontier_retries,
         }
 
     def to_text(self) -> str:
@@ -184,7 +187,7 @@ class RunReport:
                 "whose centre is reachable)",
                 f"  distance {self.distance_m:.1f} m, time {self.duration_s:.0f} s, turning "
                 f"{math.degrees(self.turned_rad):.0f} deg, {self.nodes} nodes, "
-                f"{self.replans} replans",
+                f"{self.replans} replans, {self.frontier_retries} frontier retries",
                 f"  interventions {sum(self.interventions.values())} ({causes}); goal timeouts "
                 f"{self.goal_timeouts}; safety stops {self.safety_stops}",
             ]
@@ -222,6 +225,7 @@ def make_report(
         intervention_log=tuple(
             (round(r.stamp_ns * 1e-9, 1), r.cause, r.edge) for r in result.interventions
         ),
+        frontier_retries=result.frontier_retries,
     )
 
 

@@ -369,3 +369,43 @@ def test_frontier_config_rejects_bad_insets_and_candidates() -> None:
     with pytest.raises(ConfigError, match=r"max_candidates=0 must be >= 1"):
         FrontierConfig(max_candidates=0)
     assert FrontierConfig(cell_size_m=1.0, inset_m=0.6).effective_inset_m == 0.5
+
+
+def test_a_retried_cell_gets_a_new_frontier_node_and_retires_the_old_one() -> None:
+    config = FrontierConfig(max_candidates=3)
+    builder = MapBuilder(MapConfig(), [], config)
+    for x in range(4):  # Fig. 2: x = 0..3, cells (5, 5) and (6, 5)
+        builder.add_node(np.array([float(x), 0.0, 0.0]), quaternion_from_yaw(0.0), x)
+    first = builder.update_frontiers()
+    topo = builder.snapshot().topo
+    grid = FrontierGrid.around(np.zeros(2), config)
+    # Cell (7, 5) = [4, 6) x [0, 2): its node sits 0.6 m in, nearest the node at (3, 0).
+    old = next(
+        n for n in first.nodes.tolist() if grid.cells_of(topo.positions[n])[0].tolist() == [7, 5]
+    )
+    np.testing.assert_allclose(topo.positions[old, :2], [4.6, 0.6])
+    retried = builder.retry_frontiers(np.array([[7, 5]]))
+    assert len(retried.nodes) == 1 and len(retried.active) == 0
+    new = int(retried.nodes[0])
+    topo = builder.snapshot().topo
+    # The second candidate: the same side, 0.2 m from the border; joined to visited within r.
+    np.testing.assert_allclose(topo.positions[new, :2], [4.2, 0.2])
+    assert topo.node_kinds[new] == NodeKind.FRONTIER.code
+    partners = topo.edges[topo.edges[:, 1] == new, 0].tolist()
+    assert partners == [2, 3]  # (2, 0) and (3, 0) are within 3 m of (4.2, 0.2)
+    # The old node stays (its edges may carry labels) but the cell's active node is the new one.
+    assert topo.node_kinds[old] == NodeKind.FRONTIER.code
+    active = active_frontier_nodes(topo, config)
+    assert new in active.tolist() and old not in active.tolist()
+    np.testing.assert_array_equal(builder.update_frontiers().active, active)
+    # A third candidate, then the cell is out of them only when the points are: the builder
+    # keeps offering points; the explorer's frontiers_to_retry enforces max_candidates.
+    third = builder.retry_frontiers(np.array([[7, 5]]))
+    assert len(third.nodes) == 1
+    # A map continued from the store knows the newest node of each cell.
+    again = MapBuilder.from_built(builder.snapshot(), MapConfig(), [], config)
+    np.testing.assert_array_equal(
+        again.update_frontiers().active, builder.update_frontiers().active
+    )
+    # A cell without a frontier node gets nothing.
+    assert builder.retry_frontiers(np.array([[0, 0]])).nodes.size == 0

@@ -463,7 +463,8 @@ def test_empty_input_gives_empty_map() -> None:
 
 def test_single_node_map_has_no_edges() -> None:
     built = build_map(np.zeros((1, 3)), quaternion_from_yaw(np.zeros(1)), np.zeros(1, np.int64),
-                      CONFIG, husky_cameras(), frontiers=FrontierConfig())  # fmt: skip
+                      CONFIG, husky_cameras(), frontiers=FrontierConfig(inset_m=1.0))  # fmt: skip
+    # Frontier nodes at cell centres (inset λ/2).
     # The node at (0, 0) lies at the lower-left corner of its cell (5, 5) = [0, 2) x [0, 2):
     # 8 frontier cells around it. Their centres (-1, -1), (-1, 1) and (1, -1) are 1.41 m away,
     # (-1, 3), (1, 3), (3, -1), (3, 1) 3.16 m and (3, 3) 4.24 m: 3 FRONTIER edges, no others.

@@ -18,6 +18,7 @@ from topomap.frontiers import (
     GridExtent,
     find_frontiers,
     frontier_heights,
+    frontier_points,
 )
 from topomap.geometry.camera import CameraModel
 from topomap.graph.values import (
@@ -156,7 +157,9 @@ def build_map(
     if frontiers is not None:
         grid = FrontierGrid.around(xy[0], frontiers, extent)
         cells = find_frontiers(xy, grid)
-        centres = grid.centres_of(cells)
+        _, nearest = tree.query(grid.centres_of(cells), k=min(HEIGHT_NEIGHBOURS, n))
+        near = xy[np.asarray(nearest, dtype=np.int64).reshape(len(cells), -1)]
+        centres = frontier_points(grid, cells, near, frontiers.inset_m)
         heights = frontier_heights(centres, positions, tree, HEIGHT_NEIGHBOURS)
         frontier_positions = np.column_stack([centres, heights])
         partners = tree.query_ball_point(centres, config.neighbour_radius_m, return_sorted=True)

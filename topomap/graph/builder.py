@@ -18,7 +18,10 @@ from topomap.frontiers import (
     GridExtent,
     OccupancyGrid,
     frontier_heights,
+    frontier_points,
     interpolate_height,
+    nearest_visited_xy,
+    next_frontier_point,
 )
 from topomap.geometry.camera import CameraModel
 from topomap.graph.values import (
@@ -99,9 +102,10 @@ class MapBuilder:
     :func:`build_map`'s input in order, then calling :meth:`update_frontiers` once, gives
     exactly :func:`build_map`'s map.
 
-    Frontier node identity is its cell: a cell gets at most one frontier node ever. When the
-    cell becomes occupied its node stays in the map (its edges may carry human labels) and
-    merely stops being active.
+    Frontier node identity is its cell: a cell has one frontier node at a time, its newest.
+    :meth:`retry_frontiers` gives a cell whose node cannot be reached a new one at another point
+    and retires the old one. When the cell becomes occupied its nodes stay in the map (their
+    edges may carry human labels) and merely stop being active.
     """
 
     def __init__(
@@ -143,6 +147,9 @@ class MapBuilder:
         self._frontier_ids = _Rows((), np.int64)
         self._occupancy: OccupancyGrid | None = None
         self._frontier_of_cell: dict[tuple[int, int], int] = {}
+        """The cell's frontier node: its newest."""
+        self._tried_of_cell: dict[tuple[int, int], list[int]] = {}
+        """Every frontier node the cell had, oldest first."""
         self._last_visited: int | None = None
 
     @classmethod
@@ -197,7 +204,8 @@ class MapBuilder:
                 builder._occupancy.add(topo.positions[visited])
                 cells = grid.cells_of(topo.positions[frontier_nodes]).tolist()
                 for node, (i, j) in zip(frontier_nodes.tolist(), cells, strict=True):
-                    builder._frontier_of_cell.setdefault((i, j), node)
+                    builder._frontier_of_cell[(i, j)] = node  # ascending: the newest wins
+                    builder._tried_of_cell.setdefault((i, j), []).append(node)
         return builder
 
     @property
@@ -284,45 +292,116 @@ class MapBuilder:
     def update_frontiers(self) -> FrontierUpdate:
         """Add a frontier node for each frontier cell that has none yet, with its edges.
 
-        A new frontier node sits at its cell's centre, at the height interpolated from the
-        nearest visited nodes, and is joined to the visited nodes within r.
+        A new frontier node sits at :func:`topomap.frontiers.frontier_points` (the point of the
+        cell's inset square nearest the visited nodes; the centre when ``inset_m >= λ/2``), at
+        the height interpolated from the nearest visited nodes, and is joined to the visited
+        nodes within r.
 
         Raises:
             ConfigError: when the builder was made without a :class:`FrontierConfig`.
         """
-        if self.frontiers is None:
-            raise ConfigError(
-                "update_frontiers needs a MapBuilder made with frontiers=FrontierConfig"
-            )
+        frontiers = self._require_frontiers("update_frontiers")
         none = np.zeros(0, dtype=np.int64)
         if self._occupancy is None:
             return FrontierUpdate(nodes=none, edges=none, active=none)
         grid = self._occupancy.grid
         cells = self._occupancy.frontier_cells()
-        radius = self.config.neighbour_radius_m
         first_node, first_edge = self.num_nodes, self.num_edges
         cell_keys = [(i, j) for i, j in cells.tolist()]
         new_cells = [c for c in cell_keys if c not in self._frontier_of_cell]
-        centres = grid.centres_of(np.array(new_cells, dtype=np.int64).reshape(-1, 2))
+        new = np.array(new_cells, dtype=np.int64).reshape(-1, 2)
         visited_ids = self._visited_ids.view()
         if len(new_cells) >= _BULK_FRONTIERS:
+            visited_xy = self._positions.view()[visited_ids, :2]
+            near = nearest_visited_xy(visited_xy, new, grid)
+        else:
+            near = np.zeros((len(new_cells), HEIGHT_NEIGHBOURS, 2))
+            for k, centre in enumerate(grid.centres_of(new)):
+                nearest, _ = self._visited_tree.query_nearest(centre, HEIGHT_NEIGHBOURS)
+                found = self._positions.view()[visited_ids[nearest], :2]
+                near[k] = found[np.minimum(np.arange(HEIGHT_NEIGHBOURS), len(found) - 1)]
+        points = frontier_points(grid, new, near, frontiers.inset_m)
+        self._add_frontier_nodes(new_cells, points)
+        active = np.sort(np.array([self._frontier_of_cell[c] for c in cell_keys], dtype=np.int64))
+        return FrontierUpdate(
+            nodes=np.arange(first_node, self.num_nodes, dtype=np.int64),
+            edges=np.arange(first_edge, self.num_edges, dtype=np.int64),
+            active=active,
+        )
+
+    def retry_frontiers(self, cells: IndexArray) -> FrontierUpdate:
+        """Give each of ``cells`` (c, 2), frontier cells with a node, a new candidate node.
+
+        The new node sits at :func:`topomap.frontiers.next_frontier_point` after the points its
+        cell's frontier nodes took so far, and becomes the cell's frontier node; the old ones
+        stay in the map (their edges may carry labels), retired. A cell whose candidates are
+        all tried gets nothing. ``active`` of the result is empty (call :meth:`update_frontiers`
+        for the frontier set).
+
+        Raises:
+            ConfigError: when the builder was made without a :class:`FrontierConfig`.
+        """
+        frontiers = self._require_frontiers("retry_frontiers")
+        none = np.zeros(0, dtype=np.int64)
+        if self._occupancy is None:
+            return FrontierUpdate(nodes=none, edges=none, active=none)
+        grid = self._occupancy.grid
+        first_node, first_edge = self.num_nodes, self.num_edges
+        visited_xy = self._positions.view()[self._visited_ids.view(), :2]
+        chosen: list[tuple[int, int]] = []
+        points: list[FloatArray] = []
+        for i, j in np.asarray(cells, dtype=np.int64).reshape(-1, 2).tolist():
+            tried = self._tried_of_cell.get((i, j), [])
+            if not tried:
+                continue
+            tried_xy = self._positions.view()[np.array(tried, dtype=np.int64), :2]
+            point = next_frontier_point(
+                grid,
+                np.array([i, j]),
+                visited_xy,
+                tried_xy,
+                frontiers.inset_m,
+                frontiers.border_inset_m,
+            )
+            if point is not None:
+                chosen.append((i, j))
+                points.append(point)
+        self._add_frontier_nodes(chosen, np.array(points, dtype=np.float64).reshape(-1, 2))
+        return FrontierUpdate(
+            nodes=np.arange(first_node, self.num_nodes, dtype=np.int64),
+            edges=np.arange(first_edge, self.num_edges, dtype=np.int64),
+            active=none,
+        )
+
+    def _require_frontiers(self, caller: str) -> FrontierConfig:
+        if self.frontiers is None:
+            raise ConfigError(f"{caller} needs a MapBuilder made with frontiers=FrontierConfig")
+        return self.frontiers
+
+    def _add_frontier_nodes(self, cells: list[tuple[int, int]], points: FloatArray) -> None:
+        """Append frontier nodes at ``points`` (m, 2) for ``cells``, joined to visited within r."""
+        none = np.zeros(0, dtype=np.int64)
+        radius = self.config.neighbour_radius_m
+        first_node = self.num_nodes
+        visited_ids = self._visited_ids.view()
+        if len(cells) >= _BULK_FRONTIERS:
             # Many at once (a map continued with a new grid): one throw-away tree is faster.
             visited_positions = self._positions.view()[visited_ids]
             tree = cKDTree(visited_positions[:, :2])
-            heights = frontier_heights(centres, visited_positions, tree, HEIGHT_NEIGHBOURS)
-            found = tree.query_ball_point(centres, radius, return_sorted=True)
+            heights = frontier_heights(points, visited_positions, tree, HEIGHT_NEIGHBOURS)
+            found = tree.query_ball_point(points, radius, return_sorted=True)
             partner_lists = [visited_ids[np.asarray(p, dtype=np.int64)] for p in found]
         else:
-            heights = np.empty(len(new_cells))
+            heights = np.empty(len(cells))
             partner_lists = []
-            for k, centre in enumerate(centres):
-                nearest, distances = self._visited_tree.query_nearest(centre, HEIGHT_NEIGHBOURS)
+            for k, point in enumerate(points):
+                nearest, distances = self._visited_tree.query_nearest(point, HEIGHT_NEIGHBOURS)
                 heights[k] = interpolate_height(
                     distances, self._positions.view()[visited_ids[nearest], 2]
                 )
-                partner_lists.append(visited_ids[self._visited_tree.query_radius(centre, radius)])
-        nodes = np.arange(first_node, first_node + len(new_cells), dtype=np.int64)
-        self._positions.extend(np.column_stack([centres, heights]))
+                partner_lists.append(visited_ids[self._visited_tree.query_radius(point, radius)])
+        nodes = np.arange(first_node, first_node + len(cells), dtype=np.int64)
+        self._positions.extend(np.column_stack([points, heights]))
         self._orientations.extend(np.tile(_IDENTITY_XYZW, (len(nodes), 1)))
         self._kinds.extend(np.full(len(nodes), _FRONTIER_NODE, np.int8))
         self._stamps.extend(np.full(len(nodes), -1, np.int64))
@@ -331,15 +410,11 @@ class MapBuilder:
         ends = np.repeat(nodes, counts)
         first = self._append_edges(partners, ends, np.full(len(partners), _FRONTIER, np.int8))
         self._pending.append((partners, ends, np.arange(first, self.num_edges, dtype=np.int64), 0))
-        self._frontier_tree.insert_many(centres)
+        self._frontier_tree.insert_many(points)
         self._frontier_ids.extend(nodes)
-        self._frontier_of_cell.update(zip(new_cells, nodes.tolist(), strict=True))
-        active = np.sort(np.array([self._frontier_of_cell[c] for c in cell_keys], dtype=np.int64))
-        return FrontierUpdate(
-            nodes=np.arange(first_node, self.num_nodes, dtype=np.int64),
-            edges=np.arange(first_edge, self.num_edges, dtype=np.int64),
-            active=active,
-        )
+        for cell, node in zip(cells, nodes.tolist(), strict=True):
+            self._frontier_of_cell[cell] = node
+            self._tried_of_cell.setdefault(cell, []).append(node)
 
     def snapshot(self) -> BuiltMap:
         """The map so far, in canonical order (a copy: later additions do not change it)."""

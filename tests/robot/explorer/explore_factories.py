@@ -20,7 +20,7 @@ def small_site() -> Site:
     """14 m x 14 m, flat, a log across the east side and two trees.
 
     The zone's 2 m cells have centres at even coordinates; the obstacles lie on cell borders, so
-    every frontier node (at a cell centre) is on open ground.
+    every cell centre is on open ground.
     """
     return dataclasses.replace(
         Site.flat(14.0, 14.0),
