@@ -38,14 +38,21 @@ pre-trained backbone frozen, motion history               0.75  0.55  0.35    0.
 pre-trained backbone fine-tuned (backbone lr x 0.1), 2 ep  0.70  0.75  0.45    0.63
 + DART drives of sites 14-30 (3 x 60 s), frozen            0.85  0.90  0.60    0.78
 + DART, frozen, no motion history (bc-final, defaults)     0.80  0.90  0.85    0.85
+the same + DART drives of sites 1-5 as well (bc-dart2)     0.95  0.95  0.55    0.82
 =========================================================  ====  ====  ====  ======
+
+(bc-dart2: ``--dart-sites 1-5,14-30 --test '' --name bc-dart2``; not kept, lower pooled.)
 
 bc-final on the test sites 1000 / 1001 / 1002: success 0.95 / 0.85 / 0.70, collisions 0 / 1 / 4,
 mean time to goal 6.5 / 10.8 / 10.6 s; pooled 50/60 = 0.83, 5 collisions, 9.1 s: short of the
 85 % target by one goal. Before (end to end from a random backbone, clean drives only) the test
 sites gave 0.70 / 0.85 / 0.65 (pooled 44/60 = 0.73, 9 collisions, 9.3 s).
-Remaining failures: timeouts with the robot stalled 0.7-1 m from the goal (it passes the goal
-with a lateral offset and does not turn back) and collisions 2-4 s into a trial.
+Control-step latency of bc-final (``benchmarks/bench_bc.py --steps 20 --model runs/bc-final``,
+one thread, load average about 7 on the 2 cores): p50 10.4 ms, p95 13.7 ms in fp32 (bf16 11.1 /
+17.5 ms), under the 100 ms target. Remaining failures: timeouts with the robot stalled 0.7-1 m
+from the goal (it passes the goal with a lateral offset and does not turn back) and collisions
+2-4 s into a trial. Site-to-site spread is large (site 502: 0.35-0.85), so 20 goals on 3 sites
+separate settings only roughly.
 """
 
 from __future__ import annotations
