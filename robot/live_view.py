@@ -29,6 +29,7 @@ import viser
 from robot.backends.base import Observation
 from robot.backends.recording import RobotState
 from robot.explorer import pose_from_observation
+from robot.report import STATE_COLOURS
 from topomap.errors import ConfigError, StoreError
 from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternion
 from topomap.geometry.geodesy import LocalFrame
@@ -49,9 +50,7 @@ def _rgb(hex_colour: str) -> tuple[int, int, int]:
 
 
 STATE_RGB: dict[int, tuple[int, int, int]] = {
-    Traversability.TRAVERSABLE.code: _rgb("#2ca02c"),
-    Traversability.UNTRAVERSABLE.code: _rgb("#d62728"),
-    Traversability.UNKNOWN.code: _rgb("#c7c7c7"),
+    code: _rgb(colour) for code, colour in STATE_COLOURS.items()
 }
 """Edge state code -> RGB: the run report's map picture colours (``robot.report``)."""
 DRIVEN_RGB = _rgb("#1f77b4")

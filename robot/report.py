@@ -234,11 +234,12 @@ def save_report_json(report: RunReport, path: Path) -> None:
     path.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
 
 
-_STATE_COLOURS = {
+STATE_COLOURS = {
     Traversability.TRAVERSABLE.code: "#2ca02c",
     Traversability.UNTRAVERSABLE.code: "#d62728",
     Traversability.UNKNOWN.code: "#c7c7c7",
 }
+"""Edge state code -> colour of the map picture (the live view draws the same)."""
 
 
 def save_map_picture(
@@ -269,7 +270,7 @@ def save_map_picture(
         p = topo.positions
         if topo.num_edges:
             segments = p[topo.edges][:, :, :2]
-            colours = [_STATE_COLOURS[int(s)] for s in topo.edge_states]
+            colours = [STATE_COLOURS[int(s)] for s in topo.edge_states]
             driven = topo.edge_kinds == EdgeKind.DRIVEN.code
             colours = ["#1f77b4" if d else c for c, d in zip(colours, driven, strict=True)]
             widths = np.where(driven, 1.6, 0.6)

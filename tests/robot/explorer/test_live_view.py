@@ -34,7 +34,6 @@ from robot.live_view import (
     describe_map,
     edge_colours,
 )
-from robot.report import _STATE_COLOURS
 from topomap.errors import ConfigError
 from topomap.model import EdgeKind
 from topomap.robot_config import RobotConfig
@@ -260,12 +259,6 @@ def test_live_view_shows_the_run_and_its_node_count_follows_the_store(
     finally:
         result = run.finish()
     assert result.nodes >= later
-
-
-def test_edge_colours_are_the_report_picture_colours() -> None:
-    for code, hex_colour in _STATE_COLOURS.items():
-        r, g, b = STATE_RGB[code]
-        assert f"#{r:02x}{g:02x}{b:02x}" == hex_colour
 
 
 def test_edge_colours_and_summary_follow_states(tmp_path: Path, sim_robot: RobotConfig) -> None:
