@@ -41,6 +41,7 @@ def sim_record(
     images: bool = True,
     picture: bool = True,
     obstacle_scale: float = 1.0,
+    action_noise: tuple[float, float, float] = (0.0, 0.0, 1.0),
 ) -> None:
     """Drive the simulated Husky through procedural forest site SITE and record it.
 
@@ -69,6 +70,9 @@ def sim_record(
         picture: Also write a top-down picture and a GeoJSON outline of the site.
         obstacle_scale: Multiplies the density of trees, logs and rocks (2: twice as many);
             a scale other than 1 is part of the site's name, e.g. sim-48-30x30-o2.
+        action_noise: DART-style recovery data: V_MPS OMEGA_RADPS TAU_S, the spread of
+            correlated noise added to the command the robot executes (and its correlation
+            time); cmd_vel records the expert's clean command. 0 0 1 (default): none.
     """
     _headless()
     from tqdm import tqdm
@@ -98,6 +102,9 @@ def sim_record(
         gps_noise_m=gps_noise_m,
         jpeg_quality=jpeg_quality,
         has_images=images,
+        action_noise_v_mps=action_noise[0],
+        action_noise_omega_radps=action_noise[1],
+        action_noise_tau_s=action_noise[2],
     )
     robot_config = load_robot_config(robot)
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -56,6 +56,8 @@ def test_sim_record_rejects_bad_arguments(tmp_path: Path) -> None:
         sim_record(site=1, out=tmp_path / "x", size="20")
     with pytest.raises(ConfigError, match=r"--minutes -1"):
         sim_record(site=1, out=tmp_path / "x", minutes=-1)
+    with pytest.raises(ConfigError, match=r"action_noise_omega_radps=-0.3 must be >= 0"):
+        sim_record(site=1, out=tmp_path / "x", action_noise=(0.1, -0.3, 1.0))
 
 
 def test_sim_label_needs_a_simulated_site(tmp_path: Path) -> None:
