@@ -18,32 +18,41 @@ recorded with ``--obstacle-scale`` times the trees, logs and rocks (more untrave
 
 Measured 2026-12-15 on the 2-core CPU (load 6-8 from other jobs), reusing /tmp/simeval2
 (sites 31-47 at 30x30 m, 3 min each; train 31-38, val 39,40,45,46, test 41-44; 10 epochs;
-test edges 1,954, of them 182 untraversable). "thr" is the validation threshold for FP <= 5 %,
-the target is accuracy >= 90 % and FP <= 5 % pooled over the test sites:
+1,954 test edges). "thr" is the validation threshold for FP <= 5 %; the target is accuracy
+>= 90 % and FP <= 5 % pooled over the test sites. The store's labels changed during these runs
+(commit edd9ef1, image-level oracle verdicts, store schema 0002): the first three rows were
+scored against 182 untraversable test edges, the last two against 192 (``pre1-dense``
+re-scored with ``topomap eval trav`` on the same checkpoint):
 
-===========================================  ===========  ===========  ==================
-run (``--run``; options)                     thr acc/FP   0.5 acc/FP   per site acc @0.5
-===========================================  ===========  ===========  ==================
-random frozen backbone (before, ``run3``)    16.2 / 1.1   90.2 / 42.3
-``pre1``: pre-trained, frozen                17.1 / 0.0   74.3 / 13.2  69, 77, 80, 69
-``pre1-ft``: pre-trained, fine-tuned         15.6 / 0.5   76.6 / 22.5  69, 81, 79, 75
- (``--no-freeze-backbone``)
-``pre1-dense``: pre-trained, frozen,         22.9 / 2.7   89.4 / 23.1  89, 88, 95, 85
- ``--dense-train 48-55 --obstacle-scale 2.5``
-===========================================  ===========  ===========  ==================
+================================================  ===========  ===========  ===============
+run (``--run``; options)                          thr acc/FP   0.5 acc/FP   s41-s44 acc@0.5
+================================================  ===========  ===========  ===============
+random frozen backbone (before, ``run3``)         16.2 / 1.1   90.2 / 42.3
+``pre1``: pre-trained, frozen                     17.1 / 0.0   74.3 / 13.2  69, 77, 80, 69
+``pre1-ft``: pre-trained, fine-tuned             15.6 / 0.5   76.6 / 22.5  69, 81, 79, 75
+(``--no-freeze-backbone``)
+``pre1-dense``: pre-trained, frozen,              22.9 / 2.7   89.4 / 23.1  89, 88, 95, 85
+``--dense-train 48-55 --obstacle-scale 2.5``
+``pre1-dense`` re-scored (192 untraversable)      23.4 / 2.6   89.5 / 24.0  89, 88, 95, 84
+``rand-dense``: as ``pre1-dense`` but from the    20.1 / 1.6   91.7 / 31.8  91, 91, 97, 88
+seeded random init (``--backbone-weights``)
+================================================  ===========  ===========  ===============
 
-Per-site F1 at 0.5 for ``pre1-dense``: 93.8, 92.9, 97.3, 90.1 % (s41-s44); FP 42.1, 29.0,
-20.0, 15.1 %. At its threshold (0.9987): accuracy 18.0, 25.0, 20.4, 27.7 %, FP 5.3, 0.0, 0.0,
-4.7 %. The dense sites add 397 untraversable edges (590 untraversable of 10,523 training
-samples, against 166 of 5,230). The target is still missed: the validation sites hold only
-44 untraversable edges, so the FP <= 5 % threshold sits where almost every edge is called
-untraversable. Commands::
+F1 at 0.5, ``pre1-dense`` re-scored: 94.2, 92.9, 97.5, 89.6 % (pooled 94.0 %); FP 36.4, 29.0,
+21.1, 18.0 %. The dense sites add 397 untraversable edges (590 untraversable of 10,523 training
+samples, against 166 of 5,230). Pre-training lowers the FP rate at 0.5 by about a quarter
+(24.0 against 31.8 % with the same data) but the target is still missed: the validation sites
+hold only 44-46 untraversable edges, and the FP <= 5 % threshold sits where most edges are
+called untraversable. Commands::
 
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1
-    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-ft \
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-ft \\
         --no-freeze-backbone
-    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-dense \
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-dense \\
         --dense-train 48-55 --obstacle-scale 2.5
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run rand-dense \\
+        --dense-train 48-55 --obstacle-scale 2.5 --backbone-weights RANDOM.safetensors
+    (RANDOM: ``save_small_encoder(SmallEncoder(64), RANDOM)``, the seeded random init)
 """
 
 from __future__ import annotations
