@@ -138,6 +138,8 @@ class RunReport:
     """Coverage of the cells whose centre is reachable (frontier nodes sit at centres)."""
     centre_reachable_cells: int
     area_m2: float
+    """The zone's area: R x R cells of λ x λ."""
+    cell_area_m2: float
     distance_m: float
     duration_s: float
     turned_rad: float
@@ -163,6 +165,7 @@ class RunReport:
             "centre_coverage": round(self.centre_coverage, 4),
             "centre_reachable_cells": self.centre_reachable_cells,
             "area_m2": self.area_m2,
+            "cell_area_m2": self.cell_area_m2,
             "distance_m": round(self.distance_m, 2),
             "duration_s": round(self.duration_s, 1),
             "turned_rad": round(self.turned_rad, 2),
@@ -181,8 +184,9 @@ class RunReport:
         return "\n".join(
             [
                 f"map {self.map} ({self.selection} selection): {self.end}",
-                f"  coverage {100 * self.coverage:.1f} % ({self.visited_cells} of "
-                f"{self.reachable_cells} reachable {self.area_m2:g} m² cells; "
+                f"  zone {self.area_m2:g} m²: coverage {100 * self.coverage:.1f} % "
+                f"({self.visited_cells} of {self.reachable_cells} reachable "
+                f"{self.cell_area_m2:g} m² cells; "
                 f"{100 * self.centre_coverage:.1f} % of the {self.centre_reachable_cells} "
                 "whose centre is reachable)",
                 f"  distance {self.distance_m:.1f} m, time {self.duration_s:.0f} s, turning "
@@ -213,7 +217,8 @@ def make_report(
         visited_cells=coverage.visited_cells,
         centre_coverage=coverage.centre_coverage,
         centre_reachable_cells=coverage.centre_reachable_cells,
-        area_m2=frontiers.cell_size_m**2,
+        area_m2=(frontiers.zone_cells * frontiers.cell_size_m) ** 2,
+        cell_area_m2=frontiers.cell_size_m**2,
         distance_m=result.distance_m if distance_m is None else distance_m,
         duration_s=result.duration_s,
         turned_rad=result.turned_rad if turned_rad is None else turned_rad,

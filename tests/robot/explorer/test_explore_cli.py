@@ -23,6 +23,7 @@ def test_explore_sim_writes_report_picture_config_and_prints_json(
         assert key in printed
     assert set(printed["interventions"]) == {"traversability", "bc", "other"}
     assert printed["selection"] == "kinematic"
+    assert printed["area_m2"] == 100.0 and printed["cell_area_m2"] == 4.0  # 10 x 10 m, λ = 2 m
     assert (out / "map.png").read_bytes()[:4] == b"\x89PNG"
     config = json.loads((out / "config.json").read_text())
     assert config["site_seed"] == 5 and config["trav"] == "oracle" and config["zone_cells"] == 5
