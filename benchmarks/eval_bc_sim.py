@@ -18,7 +18,8 @@ record``, ``--minutes`` each, three cameras), ingested into one store as map ``s
 (:func:`record_dart`: the robot executes the expert's command plus correlated noise,
 ``--dart-noise`` 0.15 m/s, 0.35 rad/s, 1 s, while cmd_vel keeps the clean command), ingested as
 ``sim-site<N>-dart``; drives with a collision are marked and left out of training; both kinds
-are exported together. Then ``topomap train bc`` fits π_θ with its defaults (the small backbone
+are exported together. Then ``topomap train bc`` fits π_θ with its defaults except l = 40 (goals
+3-6 m away lie up to 8 s ahead; the paper's default l = 25 stays the config's) (the small backbone
 pre-trained on simulator renderings of sites >= 5000, frozen, tokens cached; 112 px; no motion
 history; best checkpoint by the validation loss on held-out training episodes), ``topomap eval
 bc`` drives it on the validation sites (for choices between settings; never the test sites) and
@@ -324,7 +325,8 @@ def main() -> None:
             [
                 *TOPOMAP, "train", "bc", "--db", str(work / "bc_sim.sqlite"), "--out",
                 str(model), "--dataset", str(dataset), "--policy.image-size-px",
-                str(args.size_px), *args.train_args.split(),
+                str(args.size_px), "--policy.goal-horizon-steps", "40",
+                *args.train_args.split(),
             ],
             work / f"train_{args.name}.log",
             env,

@@ -36,10 +36,10 @@ class BCConfig:
 
     history_len: int = 5
     """h: frames of history the policy sees (the current one included)."""
-    goal_horizon_steps: int = 40
-    """l: hindsight goals are drawn 1..l control steps ahead (8 s at 5 Hz; the paper's l is 25,
-    but goals 3-6 m away, as the closed-loop evaluation sets them, lie up to 8 s ahead at the
-    expert's speeds)."""
+    goal_horizon_steps: int = 25
+    """l: hindsight goals are drawn 1..l control steps ahead (the paper's 25: 5 s at 5 Hz). The
+    simulated evaluation (``benchmarks/eval_bc_sim.py``) trains with 40: its goals, 3-6 m away,
+    lie up to 8 s ahead at the expert's speeds."""
     action_horizon: int = 5
     """ℓ: actions per predicted chunk; the controller executes the first (MPC style)."""
     cameras: tuple[str, ...] = ("left", "front", "right")
