@@ -21,7 +21,7 @@ Measured 2026-12-15 on the 2-core CPU (load 6-8 from other jobs), reusing /tmp/s
 1,954 test edges). "thr" is the validation threshold for FP <= 5 %; the target is accuracy
 >= 90 % and FP <= 5 % pooled over the test sites. The store's labels changed during these runs
 (commit edd9ef1, image-level oracle verdicts, store schema 0002): the first three rows were
-scored against 182 untraversable test edges, the last two against 192 (``pre1-dense``
+scored against 182 untraversable test edges, the last three against 192 (``pre1-dense``
 re-scored with ``topomap eval trav`` on the same checkpoint):
 
 ================================================  ===========  ===========  ===============
@@ -36,6 +36,8 @@ random frozen backbone (before, ``run3``)         16.2 / 1.1   90.2 / 42.3
 ``pre1-dense`` re-scored (192 untraversable)      23.4 / 2.6   89.5 / 24.0  89, 88, 95, 84
 ``rand-dense``: as ``pre1-dense`` but from the    20.1 / 1.6   91.7 / 31.8  91, 91, 97, 88
 seeded random init (``--backbone-weights``)
+``pre1-dense12``: pre-trained, frozen,            12.9 / 1.6   91.5 / 26.6  91, 91, 96, 87
+``--dense-train 48-59`` (986 untrav. samples)
 ================================================  ===========  ===========  ===============
 
 F1 at 0.5, ``pre1-dense`` re-scored: 94.2, 92.9, 97.5, 89.6 % (pooled 94.0 %); FP 36.4, 29.0,
@@ -43,7 +45,8 @@ F1 at 0.5, ``pre1-dense`` re-scored: 94.2, 92.9, 97.5, 89.6 % (pooled 94.0 %); F
 samples, against 166 of 5,230). Pre-training lowers the FP rate at 0.5 by about a quarter
 (24.0 against 31.8 % with the same data) but the target is still missed: the validation sites
 hold only 44-46 untraversable edges, and the FP <= 5 % threshold sits where most edges are
-called untraversable. Commands::
+called untraversable; four more dense sites (``pre1-dense12``) raised accuracy at 0.5 but not
+the FP rate, and its best validation epoch was the third. Commands::
 
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-ft \\
@@ -53,6 +56,8 @@ called untraversable. Commands::
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run rand-dense \\
         --dense-train 48-55 --obstacle-scale 2.5 --backbone-weights RANDOM.safetensors
     (RANDOM: ``save_small_encoder(SmallEncoder(64), RANDOM)``, the seeded random init)
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-dense12 \\
+        --dense-train 48-59 --obstacle-scale 2.5
 """
 
 from __future__ import annotations
