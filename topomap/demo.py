@@ -44,7 +44,7 @@ def demo(
         topomap demo --db /tmp/demo.sqlite --port 8090
 
     Args:
-        db: The store to create or reuse (ingest is idempotent).
+        db: The store to create or reuse (ingest is idempotent; an older schema is migrated).
         recording: The recording to ingest (default: the sample in data/sample/).
         robot: Robot config of the recording.
         label: Open the labeling app on the map afterwards (when it is installed).
@@ -58,7 +58,7 @@ def demo(
     source = recording or find_sample_recording(SAMPLE_DIR)
     config = load_robot_config(robot)
     db.parent.mkdir(parents=True, exist_ok=True)
-    with Store.open(db) as store:
+    with Store.open(db, upgrade=True) as store:  # the demo's own store: migrate it in place
         # The site is named as the simulator names it, so `topomap sim label` finds its truth.
         site = source.name.removesuffix(".mcap").removesuffix(".bag")
         result = ingest_recording(store, source, config, site=site, map_name="sample")
