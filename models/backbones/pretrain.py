@@ -31,21 +31,12 @@ from torch import nn
 from torch.nn import functional
 
 from models.backbones.tiny import SmallEncoder, save_small_encoder
-from topomap.errors import ConfigError, TopomapError
+from models.datasets.patches import PatchDataError, read_patch_info
+from topomap.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
-"""The ``info.json`` format version of the patch data this module reads."""
 TARGET_KEYS = ("class_fraction", "log_depth", "depth_valid", "safe", "safe_valid")
-
-
-class PatchDataError(TopomapError):
-    """A pre-training data folder that cannot be used."""
-
-    def __init__(self, path: Path, problem: str) -> None:
-        super().__init__(f"{path}: {problem}")
-        self.path = path
 
 
 @dataclass(frozen=True, slots=True)
@@ -123,18 +114,8 @@ def load_patch_data(root: Path, val_sites: int) -> PatchData:
         PatchDataError: no or another-version ``info.json``, a missing shard or array, or fewer
             sites than ``val_sites + 1``.
     """
+    info = read_patch_info(root)
     path = root / "info.json"
-    try:
-        info = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise PatchDataError(
-            path, "no info.json; make one with 'topomap sim backbone-data'"
-        ) from None
-    except (OSError, json.JSONDecodeError) as err:
-        raise PatchDataError(path, f"unreadable: {err}") from err
-    if not isinstance(info, dict) or info.get("format_version") != FORMAT_VERSION:
-        found = info.get("format_version") if isinstance(info, dict) else None
-        raise PatchDataError(path, f"format_version {found!r}; expected {FORMAT_VERSION}")
     shards = sorted(info.get("shards", []), key=lambda s: int(s["seed"]))
     if len(shards) < val_sites + 1:
         raise PatchDataError(

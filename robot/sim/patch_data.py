@@ -30,20 +30,19 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from models.datasets.patches import FORMAT_VERSION, PatchDataError, read_patch_info
 from robot.sim.husky import pose_on_terrain
 from robot.sim.render import CameraRig
 from robot.sim.site import Site, SiteConfig, generate_site
 from robot.sim.truth import TruthGrid, compute_truth
 from robot.sim.world import ROBOT_GROUP, World, build_world
-from topomap.errors import ConfigError, TopomapError
+from topomap.errors import ConfigError
 from topomap.robot_config import Intrinsics, RobotConfig
 
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 
-FORMAT_VERSION = 1
-"""Version of the shard layout written by :func:`save_patch_data`."""
 FIRST_SEED = 5000
 """Lowest site seed allowed: smaller seeds are the training and evaluation sites of other
 experiments (1-13, 31-47, 201-204, 500, 1000-1002) and must stay unseen by the backbone."""
@@ -65,14 +64,6 @@ _MATERIAL_CLASS = {
     "ground": "ground",
 }
 SKY = CLASSES.index("sky")
-
-
-class PatchDataError(TopomapError):
-    """A patch-data folder that cannot be read."""
-
-    def __init__(self, path: Path, problem: str) -> None:
-        super().__init__(f"{path}: {problem}")
-        self.path = path
 
 
 @dataclass(frozen=True, slots=True)
@@ -415,21 +406,8 @@ def load_patch_info(root: Path) -> dict[str, object]:
     Raises:
         PatchDataError: missing, unreadable or of another format version; a shard is missing.
     """
+    info = read_patch_info(root)
     path = root / "info.json"
-    try:
-        info = json.loads(path.read_text())
-    except FileNotFoundError:
-        raise PatchDataError(
-            path, "no info.json; make one with 'topomap sim backbone-data'"
-        ) from None
-    except (OSError, json.JSONDecodeError) as err:
-        raise PatchDataError(path, f"unreadable: {err}") from err
-    if not isinstance(info, dict) or info.get("format_version") != FORMAT_VERSION:
-        found = info.get("format_version") if isinstance(info, dict) else None
-        raise PatchDataError(path, f"format_version {found!r}; expected {FORMAT_VERSION}")
     if list(info.get("classes", [])) != list(CLASSES):
         raise PatchDataError(path, f"classes {info.get('classes')!r}; expected {list(CLASSES)}")
-    for shard in info.get("shards", []):
-        if not (root / str(shard["file"])).is_file():
-            raise PatchDataError(root / str(shard["file"]), "shard listed in info.json is missing")
     return info

@@ -9,7 +9,6 @@ import torch
 from safetensors.torch import save_file
 
 from models.backbones.pretrain import (
-    PatchDataError,
     PretrainConfig,
     load_patch_data,
     pretrain_backbone,
@@ -21,6 +20,7 @@ from models.backbones.tiny import (
     read_small_metadata,
     save_small_encoder,
 )
+from models.datasets.patches import PatchDataError
 from models.policy.config import BCConfig
 from models.policy.network import build_backbone as build_policy_backbone
 from models.trav.config import BackboneKind, TravConfig

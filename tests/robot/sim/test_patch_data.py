@@ -8,13 +8,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from models.datasets.patches import PatchDataError
 from robot.sim.husky import pose_on_terrain
 from robot.sim.patch_data import (
     CLASSES,
     GRID,
     PATCH_PX,
     PatchDataConfig,
-    PatchDataError,
     PatchTargets,
     geom_classes,
     load_patch_info,
