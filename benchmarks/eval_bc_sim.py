@@ -62,39 +62,14 @@ import argparse
 import json
 import os
 import shutil
-import subprocess
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sim_steps import REPO, TOPOMAP, parse_sites, run_step
 
-REPO = Path(__file__).resolve().parent.parent
-TOPOMAP = [sys.executable, "-m", "topomap.cli"]
 ROBOT = REPO / "data" / "robots" / "sim-husky.yaml"
-
-
-def _sites(text: str) -> list[int]:
-    """'1-3,500' -> [1, 2, 3, 500]."""
-    out: list[int] = []
-    for part in text.split(","):
-        if "-" in part:
-            first, last = (int(x) for x in part.split("-"))
-            out.extend(range(first, last + 1))
-        elif part.strip():
-            out.append(int(part))
-    return out
-
-
-def _run(args: list[str], log: Path, env: dict[str, str]) -> str:
-    began = time.perf_counter()
-    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, check=False, env=env)
-    log.write_text(done.stdout + done.stderr)
-    if done.returncode != 0:
-        sys.exit(f"failed ({done.returncode}): {' '.join(args)}\n{done.stderr[-2000:]}")
-    print(f"  {' '.join(args[2:5])} ... {time.perf_counter() - began:.0f} s", flush=True)
-    return done.stdout
 
 
 def make_dataset(
@@ -116,7 +91,7 @@ def make_dataset(
             bag = demos / f"site{site}_part{part}"
             if not (demos / f"{bag.name}.sim.json").is_file():
                 shutil.rmtree(bag, ignore_errors=True)
-                _run(
+                run_step(
                     [
                         *TOPOMAP, "sim", "record", "--site", str(site), "--size", "20x20",
                         "--minutes", str(minutes), "--seed", str(100 * site + part),
@@ -126,7 +101,7 @@ def make_dataset(
                     env,
                 )  # fmt: skip
             bags.append(str(bag))
-        _run(
+        run_step(
             [
                 *TOPOMAP, "ingest", *bags, "--db", str(db), "--robot", str(ROBOT),
                 "--site", f"sim-site{site}",
@@ -136,7 +111,7 @@ def make_dataset(
         )  # fmt: skip
         ingested.touch()
     shutil.rmtree(dataset, ignore_errors=True)
-    _run(
+    run_step(
         [
             *TOPOMAP, "export", "bc-dataset", "--db", str(db), "--out", str(dataset),
             "--image-size-px", str(size_px),
@@ -208,7 +183,7 @@ def record_dart(
         ingested = work / f"{name}.ingested"
         if ingested.is_file():
             continue
-        _run(
+        run_step(
             [
                 *TOPOMAP, "ingest", *bags, "--db", str(work / "bc_sim.sqlite"), "--robot",
                 str(ROBOT), "--site", f"sim-site{site}", "--map", name,
@@ -230,7 +205,7 @@ def export_dataset(
     if (out / "info.json").is_file():
         return out
     shutil.rmtree(out, ignore_errors=True)
-    _run(
+    run_step(
         [
             *TOPOMAP, "export", "bc-dataset", "--db", str(work / "bc_sim.sqlite"), "--out",
             str(out), "--maps", ",".join(maps), "--image-size-px", str(size_px),
@@ -244,7 +219,7 @@ def export_dataset(
 
 def evaluate(model: Path, site: int, goals: int, log: Path, env: dict[str, str]) -> dict[str, Any]:
     """``topomap eval bc --json`` on one site."""
-    out = _run(
+    out = run_step(
         [
             *TOPOMAP, "eval", "bc", "--model", str(model), "--sim", str(site),
             "--goals", str(goals), "--json",
@@ -307,11 +282,11 @@ def main() -> None:
     dataset = args.dataset.resolve() if args.dataset else None
     if dataset is None:
         dataset = make_dataset(
-            work, _sites(args.train), args.parts, args.minutes, args.size_px, env
+            work, parse_sites(args.train), args.parts, args.minutes, args.size_px, env
         )
     if args.dart_sites:
         dart, marks = record_dart(
-            work, _sites(args.dart_sites), args.dart_parts, args.minutes, args.dart_noise, env
+            work, parse_sites(args.dart_sites), args.dart_parts, args.minutes, args.dart_noise, env
         )
         clean = json.loads((dataset / "info.json").read_text())["maps"]
         dataset = export_dataset(
@@ -321,7 +296,7 @@ def main() -> None:
     model = work / args.name
     began = time.perf_counter()
     if not args.no_train:
-        _run(
+        run_step(
             [
                 *TOPOMAP, "train", "bc", "--db", str(work / "bc_sim.sqlite"), "--out",
                 str(model), "--dataset", str(dataset), "--policy.image-size-px",
@@ -332,7 +307,7 @@ def main() -> None:
             env,
         )  # fmt: skip
         print(f"trained {model} in {time.perf_counter() - began:.0f} s", flush=True)
-    for group, sites in (("validation", _sites(args.val)), ("test", _sites(args.test))):
+    for group, sites in (("validation", parse_sites(args.val)), ("test", parse_sites(args.test))):
         results = []
         for site in sites:
             result = evaluate(model, site, args.goals, work / f"eval_{args.name}_{site}.log", env)

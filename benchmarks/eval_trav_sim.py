@@ -65,36 +65,12 @@ from __future__ import annotations
 import argparse
 import json
 import shutil
-import subprocess
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
-REPO = Path(__file__).resolve().parent.parent
-TOPOMAP = [sys.executable, "-m", "topomap.cli"]
-
-
-def _sites(text: str) -> list[int]:
-    """'31-35,40' -> [31, 32, 33, 34, 35, 40]."""
-    out: list[int] = []
-    for part in text.split(","):
-        if "-" in part:
-            first, last = (int(x) for x in part.split("-"))
-            out.extend(range(first, last + 1))
-        elif part.strip():
-            out.append(int(part))
-    return out
-
-
-def _run(args: list[str], log: Path) -> str:
-    began = time.perf_counter()
-    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, check=False)
-    log.write_text(done.stdout + done.stderr)
-    if done.returncode != 0:
-        sys.exit(f"failed ({done.returncode}): {' '.join(args)}\n{done.stderr[-2000:]}")
-    print(f"  {' '.join(args[3:6])} ... {time.perf_counter() - began:.0f} s", flush=True)
-    return done.stdout
+from sim_steps import REPO, TOPOMAP, parse_sites, run_step
 
 
 def prepare_site(
@@ -116,7 +92,7 @@ def prepare_site(
     print(f"site {site} ({size} m, {minutes} min, obstacles x{obstacle_scale:g})", flush=True)
     if not (work / f"{name}.mcap.sim.json").is_file():
         shutil.rmtree(bag, ignore_errors=True)
-        _run(
+        run_step(
             [
                 *TOPOMAP,
                 "-q",
@@ -142,7 +118,7 @@ def prepare_site(
         )
     ingested = work / f"{name}.ingest.log"
     if not ingested.is_file():
-        _run(
+        run_step(
             [
                 *TOPOMAP,
                 "-q",
@@ -160,7 +136,7 @@ def prepare_site(
             work / f"{name}.ingest.tmp",
         )
         (work / f"{name}.ingest.tmp").replace(ingested)
-    out = _run(
+    out = run_step(
         [*TOPOMAP, "-q", "sim", "label", "--db", str(db), "--map", name, "--json"],
         work / f"{name}.label.log",
     )
@@ -212,8 +188,8 @@ def main() -> None:
     work: Path = args.work
     work.mkdir(parents=True, exist_ok=True)
     db = work / "sim.sqlite"
-    train, val, test = _sites(args.train), _sites(args.val), _sites(args.test)
-    dense = _sites(args.dense_train)
+    train, val, test = parse_sites(args.train), parse_sites(args.val), parse_sites(args.test)
+    dense = parse_sites(args.dense_train)
     overlap = (set(train) | set(val) | set(dense)) & set(test)
     if overlap:
         sys.exit(f"test sites {sorted(overlap)} are also training or validation sites")
@@ -238,7 +214,7 @@ def main() -> None:
     if args.backbone_weights is not None:
         train_args += ["--weights", str(args.backbone_weights)]
     print("training", flush=True)
-    _run(train_args, work / f"{args.run}.train.log")
+    run_step(train_args, work / f"{args.run}.train.log")
     stats = json.loads((run / "stats.json").read_text())
     balance = stats["data"]["balance"]
     best = stats.get("best") or {}
@@ -255,7 +231,7 @@ def main() -> None:
         ]  # fmt: skip
         if threshold is not None:
             eval_args += ["--threshold", str(threshold), "--out", str(run / "eval-0.5")]
-        out = _run(eval_args, work / f"{args.run}.eval.log")
+        out = run_step(eval_args, work / f"{args.run}.eval.log")
         per_map = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
         print(f"\nat the {name}:")
         print(f"{'site':>8} {'edges':>6} {'untrav':>6} {'acc':>7} {'F1':>7} {'FP rate':>8}")
