@@ -45,6 +45,30 @@ class SimRun:
     """The run's MCAP recording, if one was written."""
 
 
+def explorer_config(
+    robot: RobotConfig,
+    selection: Selection,
+    goal_timeout_s: float,
+    max_minutes: float,
+    *,
+    is_realtime: bool,
+) -> ExplorerConfig:
+    """The explorer's settings for ``robot``: frontier costs at its speed and turn-rate limits."""
+    from robot.explorer import ExplorerConfig
+    from topomap.planning.explore import ExploreConfig
+
+    return ExplorerConfig(
+        explore=ExploreConfig(
+            selection=selection,
+            max_speed_mps=robot.limits.v_max_mps,
+            max_turn_radps=robot.limits.omega_max_radps,
+            goal_timeout_s=goal_timeout_s,
+        ),
+        max_duration_s=max_minutes * 60.0,
+        is_realtime=is_realtime,
+    )
+
+
 def run_sim(
     seed: int,
     db: str | Path,
@@ -80,7 +104,7 @@ def run_sim(
 
     from robot.backends.oracle import OracleController, OracleEdgeScorer
     from robot.backends.sim import SimBackend
-    from robot.explorer import Explorer, ExplorerConfig
+    from robot.explorer import Explorer
     from robot.report import (
         classify_interventions,
         make_report,
@@ -92,7 +116,6 @@ def run_sim(
     from robot.sim.site import SiteConfig, generate_site, parse_size
     from topomap.config import FrontierConfig
     from topomap.model import EdgeKind
-    from topomap.planning.explore import ExploreConfig
     from topomap.robot_config import load_robot_config
     from topomap.store import Store
 
@@ -107,15 +130,7 @@ def run_sim(
     robot = dataclasses.replace(robot, frontiers=frontiers)
     site = generate_site(seed, SiteConfig(size_x_m=size_x, size_y_m=size_y))
     name = map_name or f"explore-{site.name}-{selection.value}"
-    config = ExplorerConfig(
-        explore=ExploreConfig(
-            selection=selection,
-            max_speed_mps=robot.limits.v_max_mps,
-            max_turn_radps=robot.limits.omega_max_radps,
-            goal_timeout_s=goal_timeout_s,
-        ),
-        max_duration_s=max_minutes * 60.0,
-    )
+    config = explorer_config(robot, selection, goal_timeout_s, max_minutes, is_realtime=False)
     out.mkdir(parents=True, exist_ok=True)
     recording = _recording_path(record, db, name)
     settings = {
@@ -263,7 +278,7 @@ def run_ros1(
     from models.trav.predict import TravPredictor
     from robot.backends.learned import BCGoalController, TravEdgeScorer
     from robot.backends.ros1 import Ros1Backend
-    from robot.explorer import Explorer, ExplorerConfig
+    from robot.explorer import Explorer
     from robot.report import (
         Coverage,
         classify_interventions,
@@ -272,21 +287,11 @@ def run_ros1(
         save_report_json,
     )
     from topomap.frontiers import GridExtent, map_grid
-    from topomap.planning.explore import ExploreConfig
     from topomap.robot_config import load_robot_config
     from topomap.store import Store
 
     robot = load_robot_config(robot_path)
-    config = ExplorerConfig(
-        explore=ExploreConfig(
-            selection=selection,
-            max_speed_mps=robot.limits.v_max_mps,
-            max_turn_radps=robot.limits.omega_max_radps,
-            goal_timeout_s=goal_timeout_s,
-        ),
-        max_duration_s=max_minutes * 60.0,
-        is_realtime=True,
-    )
+    config = explorer_config(robot, selection, goal_timeout_s, max_minutes, is_realtime=True)
     out.mkdir(parents=True, exist_ok=True)
     recording = _recording_path(record, db, map_name)
     settings = {
