@@ -218,11 +218,11 @@ def export_dataset(
 
 
 def evaluate(model: Path, site: int, goals: int, log: Path, env: dict[str, str]) -> dict[str, Any]:
-    """``topomap eval bc --json`` on one site."""
+    """``topomap eval bc --json`` on one site (its trials into ``log`` with suffix .json)."""
     out = run_step(
         [
             *TOPOMAP, "eval", "bc", "--model", str(model), "--sim", str(site),
-            "--goals", str(goals), "--json",
+            "--goals", str(goals), "--json", "--trials-out", str(log.with_suffix(".json")),
         ],
         log,
         env,
@@ -294,6 +294,7 @@ def main() -> None:
             marks, env,
         )  # fmt: skip
     model = work / args.name
+    tag = args.name.replace("/", "-")  # e.g. --name bc-x/epochs/02 with --no-train
     began = time.perf_counter()
     if not args.no_train:
         run_step(
@@ -310,7 +311,7 @@ def main() -> None:
     for group, sites in (("validation", parse_sites(args.val)), ("test", parse_sites(args.test))):
         results = []
         for site in sites:
-            result = evaluate(model, site, args.goals, work / f"eval_{args.name}_{site}.log", env)
+            result = evaluate(model, site, args.goals, work / f"eval_{tag}_{site}.log", env)
             results.append(result)
             print(
                 f"{group} site {site}: success {result['success_rate']:.2f}, collisions "
@@ -320,7 +321,7 @@ def main() -> None:
         if results:
             summary = pooled(results, args.goals)
             print(f"{group} pooled: {json.dumps(summary)}", flush=True)
-            (work / f"{args.name}_{group}.json").write_text(
+            (work / f"{tag}_{group}.json").write_text(
                 json.dumps({"sites": dict(zip(sites, results, strict=True)), "pooled": summary})
             )
 

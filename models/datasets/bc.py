@@ -539,6 +539,13 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     ``past_action_dropout`` p, a share p of the items (drawn with the goal offset) hide their past
     actions: zeroed and marked as padding, an augmentation against copying the last command.
 
+    With ``min_goal_m`` > 0, k is drawn among the offsets whose future position lies at least
+    that far (horizontally) from the robot at t, the way a deployed controller never sees a
+    goal inside its arrival radius. Without it, a robot waiting or turning on the spot gives
+    goals on top of itself labelled with whatever it did then, which teaches stopping near a
+    goal; windows with no such offset in 1..l keep the uniform draw. With ``goal_noise_m``
+    > 0, Gaussian noise of that standard deviation moves the goal horizontally (x, y).
+
     Items (h = history_len, ℓ = action_horizon, S = image side, M = cameras):
         images (h, M, 3, S, S) uint8; obs_is_pad (h,) bool; delta_poses (h, 12) float32;
         past_actions (h - 1, 2); past_action_is_pad (h - 1,); goal_robot (3,) metres;
@@ -555,6 +562,8 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         seed: int = 0,
         tokens: Mapping[str, npt.NDArray[np.float16]] | None = None,
         past_action_dropout: float = 0.0,
+        min_goal_m: float = 0.0,
+        goal_noise_m: float = 0.0,
     ) -> None:
         missing = [c for c in config.cameras if c not in files.images]
         if missing:
@@ -565,6 +574,8 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         self.config = config
         self.tokens = tokens
         self.past_action_dropout = past_action_dropout
+        self.min_goal_m = min_goal_m
+        self.goal_noise_m = goal_noise_m
         self.seed = seed
         self.epoch = 0
         chosen = range(files.num_episodes) if episodes is None else episodes
@@ -587,12 +598,31 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     def __len__(self) -> int:
         return len(self._times)
 
+    def goal_offsets(self, index: int) -> npt.NDArray[np.int64]:
+        """The offsets k in 1..l (within the episode) whose goal is at least ``min_goal_m`` away.
+
+        Returns:
+            (K,) increasing offsets; empty when the robot stays that close for the whole horizon.
+        """
+        frames = self.files.frames
+        t = int(self._times[index])
+        stop = int(frames.spans[frames.episode_of[t], 1])
+        ahead = frames.positions[t + 1 : min(stop, t + 1 + self.config.goal_horizon_steps), :2]
+        distance_m = np.linalg.norm(ahead - frames.positions[t, :2], axis=1)  # (K,)
+        return (np.nonzero(distance_m >= self.min_goal_m)[0] + 1).astype(np.int64)
+
     def window(
-        self, index: int, k: int, *, hide_past_actions: bool = False
+        self,
+        index: int,
+        k: int,
+        *,
+        hide_past_actions: bool = False,
+        goal_offset_m: FloatArray | None = None,
     ) -> dict[str, torch.Tensor]:
         """The item of time ``index`` with goal offset ``k`` (clipped to the episode's end).
 
-        With ``hide_past_actions`` every past action is zeroed and marked as padding.
+        With ``hide_past_actions`` every past action is zeroed and marked as padding;
+        ``goal_offset_m`` (3,) is added to the goal (robot frame at t).
         """
         cfg = self.config
         frames = self.files.frames
@@ -610,6 +640,8 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         future = np.minimum(future, stop - 1)
         k = max(1, min(k, stop - 1 - t))
         goal = hindsight_goal(frames.positions[t], frames.orientations[t], frames.positions[t + k])
+        if goal_offset_m is not None:
+            goal = goal + goal_offset_m
         if self.tokens is not None:
             visual = {
                 "tokens": torch.from_numpy(
@@ -649,8 +681,16 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, self.epoch, index])
         k = int(rng.integers(1, self.config.goal_horizon_steps + 1))
+        if self.min_goal_m > 0:
+            offsets = self.goal_offsets(index)
+            if len(offsets):
+                k = int(offsets[rng.integers(len(offsets))])
         hide = self.past_action_dropout > 0 and bool(rng.random() < self.past_action_dropout)
-        return self.window(index, k, hide_past_actions=hide)
+        noise = None
+        if self.goal_noise_m > 0:
+            noise = np.zeros(GOAL_DIM)
+            noise[:2] = rng.normal(0.0, self.goal_noise_m, 2)
+        return self.window(index, k, hide_past_actions=hide, goal_offset_m=noise)
 
 
 def split_episodes_for_validation(

@@ -185,6 +185,7 @@ def eval_bc(
     goal_radius_m: float = 0.5,
     timeout_s: float = 30.0,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    trials_out: Path | None = None,
 ) -> None:
     """Closed-loop evaluation of π_θ in the simulator on one procedural site.
 
@@ -205,6 +206,8 @@ def eval_bc(
         goal_radius_m: A goal is reached this close.
         timeout_s: Control time allowed per goal.
         json_output: Print success_rate, collisions, mean_time_s (and more) as one JSON object.
+        trials_out: Also write the result with every trial (start, goal, route, outcome) as
+            JSON to this file, for failure analysis.
     """
     os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo reads it on first import, below
     from models.policy.evaluate import EvalConfig, evaluate_in_sim
@@ -214,6 +217,9 @@ def eval_bc(
     policy = load_policy(model, weights)
     config = EvalConfig(sim_seed=sim, goals=goals, goal_radius_m=goal_radius_m, timeout_s=timeout_s)
     result = evaluate_in_sim(policy, load_robot_config(robot), config)
+    if trials_out is not None:
+        trials_out.parent.mkdir(parents=True, exist_ok=True)
+        trials_out.write_text(json.dumps(result.to_dict(), indent=1))
     if json_output:
         out = result.to_dict()
         out.pop("trials")

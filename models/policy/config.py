@@ -211,6 +211,12 @@ class TrainConfig:
     """The trained backbone's learning rate is ``learning_rate`` times this (e.g. 0.1 to
     fine-tune a pre-trained backbone gently while the reduction and fusion layers learn at the
     full rate); unused when the backbone is frozen."""
+    min_goal_m: float = 0.0
+    """Hindsight goals are drawn among the offsets k whose future position is at least this far
+    from the robot (0: every k in 1..l). A deployed controller stops at its goal radius and never
+    sees a closer goal; goals on top of a waiting or turning robot teach it to stop near one."""
+    goal_noise_m: float = 0.0
+    """Augmentation: standard deviation of Gaussian noise on the training goals' x and y."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
@@ -228,6 +234,10 @@ class TrainConfig:
             raise ConfigError(
                 f"TrainConfig.backbone_lr_scale={self.backbone_lr_scale!r} must be positive"
             )
+        for name in ("min_goal_m", "goal_noise_m"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0):
+                raise ConfigError(f"TrainConfig.{name}={value!r} must be >= 0")
         if not 0.0 <= self.past_action_dropout <= 1.0:
             raise ConfigError(
                 f"TrainConfig.past_action_dropout={self.past_action_dropout} must be in [0, 1]"

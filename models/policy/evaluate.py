@@ -1,7 +1,8 @@
 """Closed-loop evaluation of π_θ in the MuJoCo simulator on a site it was not trained on.
 
 For each trial a start is drawn on safe ground and a goal 3-6 m away that the ground truth
-connects to it (the expert driver's planner picks it on the cost-aware safe graph); the robot
+connects to it (the expert driver's planner picks it on the cost-aware safe graph), from
+generators seeded by the site alone, so every policy meets the same trials on a site; the robot
 faces along the route's first metre, the controller drives at 5 Hz from the rendered cameras
 and true pose, and the trial ends when the goal radius is reached, on a collision, on unsafe
 ground, or at the timeout. The simulator (``robot.sim``) is imported inside the function, so
@@ -156,8 +157,11 @@ def evaluate_in_sim(
         ahead = path[min(len(path) - 1, max(1, round(1.0 / truth.cell_m)))]
         yaw = math.atan2(ahead[1] - start[1], ahead[0] - start[0])
         goal_z = float(site.height_at(goal[None])[0])
+        # The robot's sensor noise draws from its own generator, so that the trials (starts
+        # and goals) of a site are the same whatever policy drives them: paired comparisons.
+        noise = np.random.default_rng([config.sim_seed, len(trials)])
         outcome = _run_trial(
-            SimHusky(world, truth, robot, rng, start_yaw_rad=yaw, start_xy=start),
+            SimHusky(world, truth, robot, noise, start_yaw_rad=yaw, start_xy=start),
             controller, np.array([goal[0], goal[1], goal_z]), start, route_m,
         )  # fmt: skip
         latencies.extend(controller.latencies_s)

@@ -2,8 +2,9 @@
 
 An output folder holds the best checkpoint by validation loss (``config.json``,
 ``weights.pt``, ``stats.json``), ``train_config.json`` (both configs, the dataset path),
-``metrics.jsonl`` (one line per epoch) and ``last/`` (the latest epoch's weights and optimiser
-state, from which a rerun resumes).
+``metrics.jsonl`` (one line per epoch), ``epochs/NN/`` (each epoch's checkpoint, to choose
+one by closed-loop success instead of by the loss) and ``last/`` (the latest epoch's weights
+and optimiser state, from which a rerun resumes).
 """
 
 from __future__ import annotations
@@ -195,10 +196,12 @@ def train_bc_policy(
     train_set = BCWindows(
         files, config, train_eps, include_flagged=train.include_flagged, seed=train.seed,
         tokens=tokens, past_action_dropout=train.past_action_dropout,
+        min_goal_m=train.min_goal_m, goal_noise_m=train.goal_noise_m,
     )  # fmt: skip
     val_set = BCWindows(
-        files, config, val_eps, include_flagged=False, seed=train.seed + 1, tokens=tokens
-    )
+        files, config, val_eps, include_flagged=False, seed=train.seed + 1, tokens=tokens,
+        min_goal_m=train.min_goal_m,
+    )  # fmt: skip
     if len(train_set) == 0:
         raise ConfigError(f"{dataset_dir}: no training windows in episodes {train_eps}")
     optimiser = torch.optim.AdamW(
@@ -243,6 +246,7 @@ def train_bc_policy(
             best = val["loss"]
             save_policy(policy, out_dir, extra)
         save_policy(policy, last, extra)
+        save_policy(policy, out_dir / "epochs" / f"{epoch + 1:02d}", extra)
         torch.save(
             {"epoch": epoch + 1, "best_val_loss": best, "optimiser": optimiser.state_dict()},
             last / "train_state.pt",

@@ -9,6 +9,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+import torch
 from bc_factories import Drive, image_for, sim_robot, tiny_config
 
 from models.datasets.bc import (
@@ -182,3 +183,44 @@ def test_past_action_dropout_hides_past_actions_of_some_windows(exported: Export
     assert hidden == [bool(windows[i]["past_action_is_pad"].all()) for i in range(10, 30)]
     item = windows.window(20, 3, hide_past_actions=True)
     assert bool(item["past_action_is_pad"].all()) and not bool(item["obs_is_pad"].any())
+
+
+def test_min_goal_distance_draws_only_goals_beyond_it(exported: Exported) -> None:
+    files = load_bc_dataset(exported[0])
+    cfg = tiny_config()
+    uniform = BCWindows(files, cfg)
+    far = BCWindows(files, cfg, min_goal_m=0.5)
+    near = [float(np.hypot(*uniform[i]["goal_robot"][:2].numpy())) for i in range(len(uniform))]
+    assert min(near) < 0.5  # the uniform draw does give goals inside 0.5 m
+    frames = files.frames
+    for i in range(len(far)):
+        t = int(far._times[i])
+        stop = int(frames.spans[frames.episode_of[t], 1])
+        # Brute force: every k whose future position is >= 0.5 m away.
+        expected = [
+            k
+            for k in range(1, cfg.goal_horizon_steps + 1)
+            if t + k < stop
+            and math.dist(frames.positions[t + k, :2], frames.positions[t, :2]) >= 0.5
+        ]
+        assert far.goal_offsets(i).tolist() == expected
+        item = far[i]
+        if expected:
+            assert int(item["goal_k"]) in expected
+            assert float(np.hypot(*item["goal_robot"][:2].numpy())) >= 0.5 - 1e-6
+
+
+def test_goal_noise_moves_only_the_horizontal_goal(exported: Exported) -> None:
+    files = load_bc_dataset(exported[0])
+    cfg = tiny_config()
+    clean = BCWindows(files, cfg, seed=3)
+    noisy = BCWindows(files, cfg, seed=3, goal_noise_m=0.3)
+    moved = []
+    for i in range(0, 40, 4):
+        a, b = clean[i], noisy[i]
+        assert int(a["goal_k"]) == int(b["goal_k"])  # the same k, drawn first
+        shift = (b["goal_robot"] - a["goal_robot"]).numpy()
+        assert abs(float(shift[2])) < 1e-6
+        moved.append(float(np.hypot(*shift[:2])))
+        assert torch.equal(a["actions"], b["actions"])
+    assert 0.05 < float(np.mean(moved)) < 1.0

@@ -41,3 +41,20 @@ def test_closed_loop_trials_end_and_are_summarised() -> None:
 def test_eval_config_validates_goal_range() -> None:
     with pytest.raises(ConfigError, match=r"goal range \[6.0, 3.0\] m"):
         EvalConfig(min_goal_m=6.0, max_goal_m=3.0)
+
+
+def test_a_site_gives_the_same_trials_however_long_each_ran() -> None:
+    # The robot's noise has its own generator: trials that run for 1 or 3 control steps
+    # (the timeout) leave the next trials' starts and goals as they were.
+    cfg = tiny_config()
+    policy = BCPolicy(cfg, build_backbone(cfg))
+    trials = [
+        evaluate_in_sim(
+            policy, sim_robot(), EvalConfig(sim_seed=4, goals=3, timeout_s=timeout_s)
+        ).trials
+        for timeout_s in (0.2, 0.6)
+    ]
+    assert [t.steps for t in trials[0]] != [t.steps for t in trials[1]]
+    assert [(t.start_xy, t.goal_xy) for t in trials[0]] == [
+        (t.start_xy, t.goal_xy) for t in trials[1]
+    ]

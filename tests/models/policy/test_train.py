@@ -140,3 +140,25 @@ def test_default_policy_trains_on_the_frozen_pretrained_backbone() -> None:
     assert not any(p.requires_grad for p in backbone.parameters())
     assert len(parameter_groups(policy, TrainConfig())) == 1  # only reduction and fusion learn
     assert not cfg.has_motion_history
+
+
+def test_every_epoch_keeps_its_checkpoint(tmp_path: Path, exported: Exported) -> None:
+    cfg = tiny_config()
+    out = tmp_path / "run"
+    train_bc_policy(exported[0], out, cfg, TrainConfig(epochs=2, batch_size=16))
+    first, second = load_policy(out / "epochs" / "01"), load_policy(out / "epochs" / "02")
+    last = load_policy(out / "last")
+    for key, value in second.network.state_dict().items():
+        assert torch.equal(value, last.network.state_dict()[key])
+    assert any(
+        not torch.equal(v, second.network.state_dict()[k])
+        for k, v in first.network.state_dict().items()
+    )
+    info = json.loads((out / "epochs" / "01" / "config.json").read_text())
+    assert info["epoch"] == 1
+
+
+@pytest.mark.parametrize("field", ["min_goal_m", "goal_noise_m"])
+def test_negative_goal_settings_are_refused_by_name(field: str) -> None:
+    with pytest.raises(ConfigError, match=rf"TrainConfig.{field}=-0.1 must be >= 0"):
+        TrainConfig(**{field: -0.1})  # type: ignore[arg-type]
