@@ -217,12 +217,15 @@ def export_dataset(
     return out
 
 
-def evaluate(model: Path, site: int, goals: int, log: Path, env: dict[str, str]) -> dict[str, Any]:
+def evaluate(
+    model: Path, site: int, goals: int, log: Path, env: dict[str, str], extra: list[str]
+) -> dict[str, Any]:
     """``topomap eval bc --json`` on one site (its trials into ``log`` with suffix .json)."""
     out = run_step(
         [
             *TOPOMAP, "eval", "bc", "--model", str(model), "--sim", str(site),
             "--goals", str(goals), "--json", "--trials-out", str(log.with_suffix(".json")),
+            *extra,
         ],
         log,
         env,
@@ -260,6 +263,9 @@ def main() -> None:
         "--train-args",
         default="",
         help="extra options of topomap train bc (default: its defaults, the best settings)",
+    )
+    parser.add_argument(
+        "--eval-args", default="", help="extra options of topomap eval bc (default: none)"
     )
     parser.add_argument("--name", default="bc-final", help="run folder under WORK")
     parser.add_argument(
@@ -311,7 +317,8 @@ def main() -> None:
     for group, sites in (("validation", parse_sites(args.val)), ("test", parse_sites(args.test))):
         results = []
         for site in sites:
-            result = evaluate(model, site, args.goals, work / f"eval_{tag}_{site}.log", env)
+            log = work / f"eval_{tag}_{site}.log"
+            result = evaluate(model, site, args.goals, log, env, args.eval_args.split())
             results.append(result)
             print(
                 f"{group} site {site}: success {result['success_rate']:.2f}, collisions "

@@ -186,6 +186,7 @@ def eval_bc(
     timeout_s: float = 30.0,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     trials_out: Path | None = None,
+    chunk_blend_decay: float | None = None,
 ) -> None:
     """Closed-loop evaluation of π_θ in the simulator on one procedural site.
 
@@ -208,6 +209,8 @@ def eval_bc(
         json_output: Print success_rate, collisions, mean_time_s (and more) as one JSON object.
         trials_out: Also write the result with every trial (start, goal, route, outcome) as
             JSON to this file, for failure analysis.
+        chunk_blend_decay: Blend the actions the last chunks predicted for each tick, weighted
+            exp(-decay * age) (ACT's temporal ensembling; default: the newest chunk's first).
     """
     os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo reads it on first import, below
     from models.policy.evaluate import EvalConfig, evaluate_in_sim
@@ -215,7 +218,10 @@ def eval_bc(
     from topomap.robot_config import load_robot_config
 
     policy = load_policy(model, weights)
-    config = EvalConfig(sim_seed=sim, goals=goals, goal_radius_m=goal_radius_m, timeout_s=timeout_s)
+    config = EvalConfig(
+        sim_seed=sim, goals=goals, goal_radius_m=goal_radius_m, timeout_s=timeout_s,
+        chunk_blend_decay=chunk_blend_decay,
+    )  # fmt: skip
     result = evaluate_in_sim(policy, load_robot_config(robot), config)
     if trials_out is not None:
         trials_out.parent.mkdir(parents=True, exist_ok=True)

@@ -14,6 +14,7 @@ from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum
+from typing import cast
 
 import numpy as np
 import numpy.typing as npt
@@ -38,6 +39,10 @@ class ControllerConfig:
     """The goal is reached when base_link is this close to it (horizontal distance)."""
     timeout_s: float = 30.0
     """Control time allowed per goal."""
+    chunk_blend_decay: float | None = None
+    """None executes the first action of the newest chunk. A number blends, as ACT's temporal
+    ensembling does, the actions that the last ℓ chunks predicted for this tick, the chunk
+    predicted ``i`` ticks ago weighted ``exp(-chunk_blend_decay * i)`` (0: a plain mean)."""
 
     def __post_init__(self) -> None:
         if not (self.goal_radius_m > 0 and self.timeout_s > 0):
@@ -45,6 +50,9 @@ class ControllerConfig:
                 f"ControllerConfig goal_radius_m={self.goal_radius_m} and timeout_s="
                 f"{self.timeout_s} must be positive"
             )
+        decay = self.chunk_blend_decay
+        if decay is not None and not (math.isfinite(decay) and decay >= 0):
+            raise ConfigError(f"ControllerConfig.chunk_blend_decay={decay!r} must be >= 0")
 
 
 class ControlStatus(Enum):
@@ -96,6 +104,7 @@ class BCController:
         self._codes: deque[torch.Tensor] = deque(maxlen=self._h)  # each (M, D)
         self._deltas: deque[FloatArray] = deque(maxlen=self._h)  # each (12,)
         self._actions: deque[FloatArray] = deque(maxlen=max(1, self._h - 1))  # each (2,)
+        self._chunks: deque[FloatArray] = deque(maxlen=cfg.action_horizon)  # each (ℓ, 2)
         self.goal_world: FloatArray | None = None
         self.steps_on_goal = 0
         self.images_encoded = 0
@@ -107,6 +116,7 @@ class BCController:
         self._codes.clear()
         self._deltas.clear()
         self._actions.clear()
+        self._chunks.clear()
         self.policy.reset()
 
     def set_goal(self, goal_world: FloatArray, *, keep_history: bool = True) -> None:
@@ -114,6 +124,7 @@ class BCController:
         self.goal_world = np.asarray(goal_world, dtype=np.float64).reshape(3)
         self.steps_on_goal = 0
         self.policy.reset()
+        self._chunks.clear()
         if not keep_history:
             self.reset()
 
@@ -172,11 +183,26 @@ class BCController:
         if self.steps_on_goal * cfg.period_s >= self.config.timeout_s:
             return self._finish(started, 0.0, 0.0, ControlStatus.TIMEOUT, distance, goal_robot)
         action = self.policy.select_action(self._window(goal_robot))[0].numpy().astype(np.float64)
+        if self.config.chunk_blend_decay is not None and self.policy.last_chunk is not None:
+            action = self._blend(self.policy.last_chunk[0].numpy().astype(np.float64))
         self.steps_on_goal += 1
         return self._finish(
             started, float(action[0]), float(action[1]), ControlStatus.DRIVING, distance,
             goal_robot,
         )  # fmt: skip
+
+    def _blend(self, chunk: FloatArray) -> FloatArray:
+        """(2,) this tick's action, blended over the chunks of the last ℓ ticks.
+
+        ``chunk`` (ℓ, 2) is the newest; chunks of an earlier goal were dropped by
+        :meth:`set_goal`.
+        """
+        self._chunks.append(chunk)
+        decay = cast(float, self.config.chunk_blend_decay)
+        ages = np.arange(len(self._chunks))  # 0 = the newest chunk
+        actions = np.stack([c[age] for age, c in zip(ages, reversed(self._chunks), strict=True)])
+        weights = np.exp(-decay * ages)
+        return cast(FloatArray, (weights[:, None] * actions).sum(0) / weights.sum())
 
     def _finish(
         self, started: float, v: float, omega: float, status: ControlStatus, distance: float,

@@ -46,6 +46,8 @@ class EvalConfig:
     timeout_s: float = 30.0
     site_size_m: float = 20.0
     """Side of the square site."""
+    chunk_blend_decay: float | None = None
+    """The controller's chunk blending (:class:`ControllerConfig`); None: first action only."""
 
     def __post_init__(self) -> None:
         if self.goals < 1:
@@ -137,7 +139,12 @@ def evaluate_in_sim(
         DriverConfig(min_goal_m=config.min_goal_m, max_goal_m=config.max_goal_m),
     )
     controller = BCController(
-        policy, ControllerConfig(goal_radius_m=config.goal_radius_m, timeout_s=config.timeout_s)
+        policy,
+        ControllerConfig(
+            goal_radius_m=config.goal_radius_m,
+            timeout_s=config.timeout_s,
+            chunk_blend_decay=config.chunk_blend_decay,
+        ),
     )
     starts_ok = truth.traversable & (truth.clearance_m >= 0.8)
     rows, cols = np.nonzero(starts_ok)

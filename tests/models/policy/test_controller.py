@@ -106,3 +106,33 @@ def test_no_goal_means_no_motion() -> None:
     assert (
         step.status is ControlStatus.NO_GOAL and step.v_mps == 0.0 and math.isnan(step.distance_m)
     )
+
+
+def test_chunk_blending_averages_what_recent_chunks_said_for_this_tick() -> None:
+    controller = make_controller(chunk_blend_decay=0.5)
+    controller.set_goal(np.array([5.0, 0.0, 0.0]))
+    chunks, steps = [], []
+    for i in range(3):
+        steps.append(controller.step(frame(i)))
+        assert controller.policy.last_chunk is not None
+        chunks.append(controller.policy.last_chunk[0].numpy().astype(np.float64))
+    # Tick 2: the newest chunk's first action, the previous chunk's second, the first's third.
+    weights = np.exp(-0.5 * np.arange(3))
+    want = (weights[:, None] * np.stack([chunks[2][0], chunks[1][1], chunks[0][2]])).sum(
+        0
+    ) / weights.sum()
+    assert (steps[2].v_mps, steps[2].omega_radps) == pytest.approx(tuple(want), abs=1e-6)
+    assert (steps[0].v_mps, steps[0].omega_radps) == pytest.approx(tuple(chunks[0][0]), abs=1e-6)
+    # A new goal forgets the old chunks.
+    controller.set_goal(np.array([0.0, 5.0, 0.0]))
+    step = controller.step(frame(3))
+    first = controller.policy.last_chunk
+    assert first is not None
+    assert step.v_mps == pytest.approx(float(first[0, 0, 0]), abs=1e-6)
+
+
+def test_negative_chunk_blend_decay_is_refused() -> None:
+    from topomap.errors import ConfigError
+
+    with pytest.raises(ConfigError, match=r"chunk_blend_decay=-1.0 must be >= 0"):
+        ControllerConfig(chunk_blend_decay=-1.0)
