@@ -48,9 +48,12 @@ from topomap.planning.explore import (
     Decision,
     Event,
     ExploreConfig,
+    bearing_error,
     check_waypoint,
     frontiers_to_retry,
+    is_marked_after_failure,
     nearest_visited_node,
+    needs_alignment,
     plan_next,
 )
 from topomap.robot_config import RobotConfig
@@ -223,6 +226,8 @@ class _Goal:
     """The waypoint node; None for the start-up move."""
     edge: int | None = None
     """The edge toward the waypoint; None for the start-up move."""
+    is_aligning: bool = False
+    """Turning on the spot toward the waypoint before the goal controller drives."""
 
 
 @dataclass
@@ -257,6 +262,8 @@ class _Run:
     """Take a node at the next tick whatever the distance (end of a scan turn)."""
     frontier_retries: int = 0
     """Candidate frontier nodes added for unreachable cells."""
+    edge_failures: dict[int, int] = field(default_factory=dict)
+    """Edge -> timeouts and interventions on it so far."""
     abandoned: list[int] = field(default_factory=list)
     """Frontier nodes the robot failed to drive into (intervention or timeout on the last hop)."""
 
@@ -429,11 +436,28 @@ class Explorer:
                 return EndReason.EXPLORED
             if state.goal is None:  # a start-up scan turn begins
                 continue
+            if self._align(state.goal, xy, yaw):
+                continue
             v, omega = self.controller.select_action(obs, T, state.goal.target_world)
             limits = self.robot.limits
             v = min(max(v, limits.v_min_mps), limits.v_max_mps)
             omega = min(max(omega, limits.omega_min_radps), limits.omega_max_radps)
             self.backend.command(v, omega)
+
+    def _align(self, goal: _Goal, xy: FloatArray, yaw: float) -> bool:
+        """Turn on the spot toward a waypoint given far off the heading; False once it is ahead.
+
+        Only at the start of a waypoint: from there on the goal controller drives.
+        """
+        if not goal.is_aligning:
+            return False
+        error = bearing_error(xy, yaw, goal.target_world)
+        goal.is_aligning = needs_alignment(error, True, self.config.explore)
+        if not goal.is_aligning:
+            return False
+        turn = 0.8 * self.robot.limits.omega_max_radps
+        self.backend.command(0.0, math.copysign(turn, error))
+        return True
 
     def _stop(self, state: _Run, stamp_ns: int, reason: str) -> None:
         if not state.stops or state.stops[-1].reason != reason:
@@ -519,14 +543,8 @@ class Explorer:
             goal = state.goal
             edge = goal.edge if goal is not None else None
             is_driven = False
-            if edge is not None and state.built is not None:
-                is_driven = bool(state.built.topo.edge_kinds[edge] == EdgeKind.DRIVEN.code)
-                self.store.add_runtime_mark(
-                    state.map_id,
-                    edge,
-                    Traversability.UNTRAVERSABLE,
-                    f"intervention: {intervention.cause}",
-                )
+            if edge is not None:
+                is_driven = self._edge_failed(state, edge, f"intervention: {intervention.cause}")
             state.interventions.append(
                 InterventionRecord(intervention.stamp_ns, intervention.cause, edge, is_driven)
             )
@@ -536,6 +554,18 @@ class Explorer:
         state.goal = None
         state.connect_previous = False
         self.controller.reset()
+
+    def _edge_failed(self, state: _Run, edge: int, reason: str) -> bool:
+        """Count a failure on ``edge``; mark it untraversable when it is due. True if DRIVEN."""
+        assert state.built is not None, "an edge was driven before the map had one"
+        is_driven = bool(state.built.topo.edge_kinds[edge] == EdgeKind.DRIVEN.code)
+        failures = state.edge_failures.get(edge, 0) + 1
+        state.edge_failures[edge] = failures
+        if is_marked_after_failure(is_driven, failures, self.config.explore):
+            self.store.add_runtime_mark(state.map_id, edge, Traversability.UNTRAVERSABLE, reason)
+        else:
+            logger.info("driven edge %d failed (%d so far): not marked yet", edge, failures)
+        return is_driven
 
     def _abandon_frontier(self, state: _Run, frontier: int) -> None:
         state.abandoned.append(frontier)
@@ -560,9 +590,7 @@ class Explorer:
         if event is Event.GOAL_TIMEOUT and goal.edge is None:
             logger.info("start-up move timed out")
         elif event is Event.GOAL_TIMEOUT and goal.edge is not None:
-            self.store.add_runtime_mark(
-                state.map_id, goal.edge, Traversability.UNTRAVERSABLE, "goal timeout"
-            )
+            self._edge_failed(state, goal.edge, "goal timeout")
             state.timeouts.append(goal.edge)
             logger.info("goal timeout on edge %d: replanning", goal.edge)
             if goal.waypoint is not None and goal.waypoint == state.frontier:
@@ -618,9 +646,9 @@ class Explorer:
             decision.edge,
         )  # fmt: skip
         state.frontier = decision.frontier
-        state.goal = _Goal(
-            topo.positions[decision.waypoint].copy(), stamp_ns, decision.waypoint, decision.edge
-        )
+        target = topo.positions[decision.waypoint].copy()
+        is_aligning = needs_alignment(bearing_error(xy, yaw, target), False, self.config.explore)
+        state.goal = _Goal(target, stamp_ns, decision.waypoint, decision.edge, is_aligning)
         self.controller.reset()
         return True
 

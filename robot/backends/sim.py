@@ -39,8 +39,11 @@ class SupervisorConfig:
     is_enabled: bool = True
     step_back_m: float = 1.0
     """The robot is put back where it was this far (driven distance) before the incident."""
-    put_back_clearance_m: float = 0.65
-    """...and where it can turn on the spot: this far from every hazard (half its diagonal)."""
+    put_back_clearance_m: float = 0.8
+    """...and where it can turn on the spot: this far from every hazard (half its diagonal,
+    0.6 m, plus room for the collision hull and a turn that drifts)."""
+    search_back_m: float = 5.0
+    """Where no pose in the first ``step_back_m`` + this has that clearance, the roomiest one."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -205,17 +208,25 @@ class SimBackend:
         return None
 
     def _step_back(self) -> _SafePose:
-        """The latest remembered pose far enough back and roomy enough to turn in."""
-        target = self.odometer_m - self.supervisor.step_back_m
-        fallback: _SafePose | None = None
+        """The latest remembered pose far enough back and roomy enough to turn in.
+
+        Where none within ``search_back_m`` further back is roomy enough, the roomiest of them.
+        """
+        config = self.supervisor
+        target = self.odometer_m - config.step_back_m
+        roomiest: tuple[float, _SafePose] | None = None
         for pose in reversed(self._history):
             if pose.odometer_m > target:
                 continue
-            fallback = fallback or pose
+            if pose.odometer_m < target - config.search_back_m:
+                break
             rc = self.truth.cell_of(np.array([[pose.x_m, pose.y_m]]))[0]
-            if self.truth.clearance_m[rc[0], rc[1]] >= self.supervisor.put_back_clearance_m:
+            clearance = float(self.truth.clearance_m[rc[0], rc[1]])
+            if clearance >= config.put_back_clearance_m:
                 return pose
-        return fallback or self._history[0]
+            if roomiest is None or clearance > roomiest[0]:
+                roomiest = (clearance, pose)
+        return roomiest[1] if roomiest is not None else self._history[0]
 
     def close(self) -> None:
         """Free the renderer; safe to call twice."""

@@ -9,9 +9,10 @@ state. One decision (paper Sec. III-D):
 2. the candidate with the least turn-then-drive time from the robot's pose is selected
    (:class:`Selection.EUCLIDEAN` ranks by distance instead, for comparison);
 3. A* gives the path, and only its first waypoint (the node after the last one within the
-   arrival radius) goes to the goal controller. On arrival the explorer replans; on a goal
-   timeout or an intervention the edge toward the waypoint is marked untraversable
-   (:func:`mark_untraversable`) and the explorer replans;
+   arrival radius) goes to the goal controller; a waypoint far off the heading is first turned
+   to on the spot (:func:`needs_alignment`), as the kinematic cost assumes. On arrival the
+   explorer replans; on a goal timeout or an intervention the edge toward the waypoint is
+   marked untraversable (:func:`mark_untraversable`) and the explorer replans;
 4. when no candidate is left, cells whose frontier node could not be reached get another
    candidate node (:func:`frontiers_to_retry`, up to ``FrontierConfig.max_candidates`` per
    cell); when none is left either, the run is done.
@@ -30,6 +31,7 @@ import numpy.typing as npt
 from topomap.config import FrontierConfig
 from topomap.errors import ConfigError
 from topomap.frontiers import GridExtent, active_frontier_nodes, map_grid
+from topomap.geometry.frames import wrap_angle
 from topomap.model import TopoMap, Traversability
 from topomap.planning.astar import Adjacency, Path, map_adjacency, plan_path
 from topomap.planning.heuristic import Selection, selection_costs
@@ -56,12 +58,32 @@ class ExploreConfig:
     """A waypoint is reached when the robot is this close to it (horizontally)."""
     goal_timeout_s: float = 30.0
     """A waypoint not reached after this long marks its edge untraversable (π_θ gave up)."""
+    align_above_rad: float = math.radians(60.0)
+    """A waypoint given more than this off the robot's heading is first turned to on the spot,
+    as the kinematic cost assumes (turn, then drive), before the goal controller drives;
+    ``math.inf`` leaves every waypoint to the controller."""
+    align_within_rad: float = math.radians(15.0)
+    """The on-the-spot turn ends when the waypoint is within this of the heading."""
+    driven_edge_strikes: int = 3
+    """A DRIVEN edge (one the robot has driven: traversable by evidence) is marked
+    untraversable only after this many failures on it (timeouts or interventions); any other
+    edge after the first. Marking a driven edge at once can cut the map in two where π_θ
+    failed once in a tight passage it had already come through."""
 
     def __post_init__(self) -> None:
         for name in ("max_speed_mps", "max_turn_radps", "arrival_radius_m", "goal_timeout_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"ExploreConfig.{name}={value!r} must be a positive number")
+        if self.driven_edge_strikes < 1:
+            raise ConfigError(
+                f"ExploreConfig.driven_edge_strikes={self.driven_edge_strikes!r} must be >= 1"
+            )
+        if not (0 < self.align_within_rad <= self.align_above_rad):
+            raise ConfigError(
+                f"ExploreConfig.align_within_rad={self.align_within_rad!r} must be > 0 and at "
+                f"most align_above_rad={self.align_above_rad!r}"
+            )
 
 
 class Event(Enum):
@@ -276,6 +298,37 @@ def check_waypoint(
     if elapsed_s > config.goal_timeout_s:
         return Event.GOAL_TIMEOUT
     return None
+
+
+def bearing_error(xy_m: FloatArray, yaw_rad: float, goal_xy_m: FloatArray) -> float:
+    """Signed angle (rad, in [-pi, pi)) to turn the heading ``yaw_rad`` toward ``goal_xy_m``.
+
+    Positive is counter-clockwise (a left turn); 0 when the goal is where the robot stands.
+    """
+    delta = np.asarray(goal_xy_m, dtype=np.float64)[:2] - np.asarray(xy_m, dtype=np.float64)[:2]
+    if not np.any(delta):
+        return 0.0
+    return float(wrap_angle(math.atan2(float(delta[1]), float(delta[0])) - yaw_rad))
+
+
+def needs_alignment(error_rad: float, is_aligning: bool, config: ExploreConfig) -> bool:
+    """Whether to (go on) turning on the spot toward a waypoint ``error_rad`` off the heading.
+
+    A new waypoint starts an on-the-spot turn when it lies more than ``config.align_above_rad``
+    off the heading; the turn goes on (``is_aligning``) until it is within
+    ``config.align_within_rad``, and the goal controller drives from there.
+    """
+    limit = config.align_within_rad if is_aligning else config.align_above_rad
+    return abs(error_rad) > limit
+
+
+def is_marked_after_failure(is_driven_edge: bool, failures: int, config: ExploreConfig) -> bool:
+    """Whether an edge that has now failed ``failures`` times (this one included) gets marked.
+
+    An edge not yet driven is marked untraversable at its first failure (paper Sec. III-D); a
+    DRIVEN edge at its ``config.driven_edge_strikes``-th.
+    """
+    return failures >= (config.driven_edge_strikes if is_driven_edge else 1)
 
 
 def mark_untraversable(states: CodeArray, edge: int) -> CodeArray:

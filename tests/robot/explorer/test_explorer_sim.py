@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import json
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -16,7 +17,8 @@ from robot.report import (
     site_positions,
     truth_coverage,
 )
-from topomap.model import NodeKind, Traversability
+from topomap.model import EdgeKind, NodeKind, Traversability
+from topomap.planning.explore import ExploreConfig
 from topomap.robot_config import RobotConfig
 from topomap.store import Store
 
@@ -107,16 +109,21 @@ def test_goal_timeouts_mark_edges_untraversable_and_trigger_replans(
     sim_robot: RobotConfig, tmp_path
 ) -> None:
     # With a timeout shorter than any drive, every waypoint times out: each timeout marks the
-    # edge toward it (a runtime mark in the store), the next plan avoids it, and the run ends
-    # when no frontier is reachable any more.
+    # edge toward it (a runtime mark in the store; a DRIVEN edge at its third), the next plan
+    # avoids it, and the run ends when no frontier is reachable any more.
     result, _ = explore_small(sim_robot, tmp_path / "t.sqlite", goal_timeout_s=0.5)
     assert result.end is EndReason.EXPLORED
     assert len(result.timeouts) >= 3
-    assert len(set(result.timeouts)) == len(result.timeouts)
     assert result.replans >= len(result.timeouts)
     with Store.open(tmp_path / "t.sqlite") as store:
         topo = store.load_map(result.map_id, model="oracle-trav")
-    assert all(topo.edge_states[e] == Traversability.UNTRAVERSABLE.code for e in result.timeouts)
+    strikes = ExploreConfig().driven_edge_strikes
+    for edge, failures in Counter(result.timeouts).items():
+        is_driven = topo.edge_kinds[edge] == EdgeKind.DRIVEN.code
+        due = strikes if is_driven else 1
+        assert failures <= due, f"edge {edge} failed {failures} times, marked at {due}"
+        if failures == due:
+            assert topo.edge_states[edge] == Traversability.UNTRAVERSABLE.code
 
 
 def test_stale_gps_stops_the_robot_and_ends_the_run(sim_robot: RobotConfig, tmp_path) -> None:

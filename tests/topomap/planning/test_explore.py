@@ -11,9 +11,12 @@ from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibilit
 from topomap.planning.explore import (
     Event,
     ExploreConfig,
+    bearing_error,
     check_waypoint,
     frontiers_to_retry,
+    is_marked_after_failure,
     mark_untraversable,
+    needs_alignment,
     plan_next,
     select_frontier,
     zone_nodes,
@@ -288,3 +291,37 @@ def test_arrival_at_a_frontier_needs_the_robot_inside_its_cell() -> None:
     assert check_waypoint(np.array([-0.1, 1.0]), point, 1.0, config, cell) is None
     assert check_waypoint(np.array([0.1, 1.1]), point, 1.0, config, cell) is Event.ARRIVED
     assert check_waypoint(np.array([-0.1, 1.0]), point, 31.0, config, cell) is Event.GOAL_TIMEOUT
+
+
+def test_bearing_error_is_signed_and_wrapped() -> None:
+    here = np.array([1.0, 1.0])
+    assert bearing_error(here, 0.0, np.array([2.0, 1.0])) == pytest.approx(0.0)
+    assert bearing_error(here, 0.0, np.array([1.0, 2.0])) == pytest.approx(np.pi / 2)
+    assert bearing_error(here, 0.0, np.array([1.0, 0.0])) == pytest.approx(-np.pi / 2)
+    # Heading 170 deg, goal at -170 deg: a 20 deg left turn, not 340 deg to the right.
+    goal = here + np.array([np.cos(np.radians(-170.0)), np.sin(np.radians(-170.0))])
+    error = bearing_error(here, np.radians(170.0), goal)
+    assert error == pytest.approx(np.radians(20.0))
+    assert bearing_error(here, 0.3, here) == 0.0
+
+
+def test_alignment_starts_above_its_limit_and_goes_on_until_within_the_lower_one() -> None:
+    config = ExploreConfig(align_above_rad=np.radians(60.0), align_within_rad=np.radians(15.0))
+    assert not needs_alignment(np.radians(50.0), False, config)  # a new waypoint, ahead enough
+    assert needs_alignment(np.radians(-70.0), False, config)  # a new waypoint, far off
+    assert needs_alignment(np.radians(30.0), True, config)  # turning: not yet within 15 deg
+    assert not needs_alignment(np.radians(-10.0), True, config)
+    never = ExploreConfig(align_above_rad=np.inf)
+    assert not needs_alignment(np.pi, False, never)
+    with pytest.raises(ConfigError, match=r"align_within_rad=0.5 .* align_above_rad=0.2"):
+        ExploreConfig(align_above_rad=0.2, align_within_rad=0.5)
+
+
+def test_a_driven_edge_is_marked_only_after_its_strikes_any_other_at_once() -> None:
+    config = ExploreConfig(driven_edge_strikes=3)
+    assert is_marked_after_failure(False, 1, config)
+    assert [is_marked_after_failure(True, n, config) for n in (1, 2, 3, 4)] == [
+        False, False, True, True,
+    ]  # fmt: skip
+    with pytest.raises(ConfigError, match=r"driven_edge_strikes=0"):
+        ExploreConfig(driven_edge_strikes=0)
