@@ -8,8 +8,9 @@ camera image (sensor_msgs/CompressedImage, JPEG) the explorer is handed and ever
 mounts) goes out once and CameraInfo once a second, so ``topomap ingest RUN.mcap --robot ...``
 reads the run like any robot recording.
 
-The file is a bare ``.mcap`` written through :class:`McapStreamWriter`: the chunk in progress is
-flushed to disk every ``flush_every_s`` of backend time, so a process killed mid-run leaves a
+The messages are built by :class:`~topomap.ingest.writer.RecordingWriter` and written through
+its bare ``.mcap`` sink, :class:`~topomap.ingest.mcap_file.McapFileSink`: the chunk in progress
+is flushed to disk every ``flush_every_s`` of backend time, so a process killed mid-run leaves a
 file whose complete chunks a streaming reader reads; ``topomap repair-mcap``
 (:func:`topomap.ingest.repair.recover_recording`) turns such a file into a complete one (index
 and summary) that ``topomap ingest`` accepts.
@@ -27,153 +28,20 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import BinaryIO, Self
+from typing import Self
 
 import numpy as np
-from mcap.writer import CompressionType
-from mcap.writer import Writer as McapWriter
 
 from robot.backends.base import FloatArray, GpsReading, Observation, RobotBackend
 from robot.sim.record import encode_jpeg
-from topomap.errors import ConfigError, RecordingError
+from topomap.errors import ConfigError
 from topomap.geometry.frames import make_transform, quaternion_from_yaw
+from topomap.ingest.mcap_file import McapFileSink
 from topomap.ingest.messages import StaticTransform
-from topomap.ingest.recording import RecordingFormat
 from topomap.ingest.writer import RecordingWriter
 from topomap.robot_config import RobotConfig
 
 logger = logging.getLogger(__name__)
-
-PROFILE = "ros2"
-"""MCAP profile of the files written: ROS 2 messages, CDR encoded, ``ros2msg`` schemas."""
-
-
-class McapStreamWriter(RecordingWriter):
-    """A new bare ``.mcap`` file of ROS 2 messages, made durable chunk by chunk.
-
-    The message builders (``write_gps_fix``, ``write_imu``, ...) are
-    :class:`~topomap.ingest.writer.RecordingWriter`'s; this class only puts their CDR bytes into
-    an MCAP stream (``mcap.writer.Writer``) instead of a rosbag2 folder. The chunk in progress is
-    written out and the file flushed whenever ``flush_every_s`` of log time have passed since the
-    last flush, so a killed process loses at most that much. Unlike ``RecordingWriter``, an
-    exception inside the context still finishes the file: a run's recording is kept up to its
-    failure.
-    """
-
-    def __init__(
-        self, path: Path, *, flush_every_s: float = 1.0, chunk_size_bytes: int = 1 << 20
-    ) -> None:
-        """Prepare a writer; the file is created when the context is entered.
-
-        Args:
-            path: The ``.mcap`` file to create.
-            flush_every_s: Log time between flushes to disk.
-            chunk_size_bytes: A chunk larger than this is written out at once.
-
-        Raises:
-            RecordingError: ``path`` exists already or does not end in ``.mcap``.
-            ConfigError: ``flush_every_s`` or ``chunk_size_bytes`` is not positive.
-        """
-        if path.suffix != ".mcap":
-            raise RecordingError(path, "a run recording must be a file ending in '.mcap'")
-        if not (math.isfinite(flush_every_s) and flush_every_s > 0):
-            raise ConfigError(f"flush_every_s={flush_every_s!r} must be a positive number")
-        if chunk_size_bytes <= 0:
-            raise ConfigError(f"chunk_size_bytes={chunk_size_bytes!r} must be > 0")
-        super().__init__(path, RecordingFormat.ROS2_MCAP)
-        self.flush_every_ns = round(flush_every_s * 1e9)
-        self.chunk_size_bytes = chunk_size_bytes
-        self.message_count = 0
-        self.topic_counts: dict[str, int] = {}
-        """Topic -> messages written."""
-        self._stream: BinaryIO | None = None
-        self._mcap: McapWriter | None = None
-        self._schemas: dict[str, int] = {}
-        self._topic_types: dict[str, str] = {}
-        self._channels: dict[str, int] = {}
-        self._flushed_ns: int | None = None
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        traceback: TracebackType | None,
-    ) -> None:
-        self.close()
-
-    def open(self) -> None:
-        """Create the file and write the MCAP header."""
-        try:
-            self._stream = self.path.open("xb")
-        except OSError as err:
-            raise RecordingError(self.path, f"cannot be created: {err.strerror}") from err
-        self._mcap = McapWriter(
-            self._stream, chunk_size=self.chunk_size_bytes, compression=CompressionType.ZSTD
-        )
-        self._mcap.start(profile=PROFILE, library="topomap")
-
-    def close(self) -> None:
-        """Write the index and summary; the file is complete. Safe to call twice."""
-        if self._mcap is None or self._stream is None:
-            return
-        mcap, stream = self._mcap, self._stream
-        self._mcap = self._stream = None
-        try:
-            mcap.finish()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
-        finally:
-            stream.close()
-        logger.info("recorded %d messages into %s", self.message_count, self.path)
-
-    def abort(self) -> None:
-        """Finish the file as it is (a run's recording is never thrown away)."""
-        self.close()
-
-    def flush(self) -> None:
-        """Write out the chunk in progress and flush the file to the operating system."""
-        if self._mcap is not None:
-            self._mcap.flush()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
-
-    def write_message(self, topic: str, msgtype: str, message: object, log_time_ns: int) -> None:
-        """Serialise ``message`` (built with :attr:`typestore`'s types) as CDR and write it.
-
-        Raises:
-            RecordingError: The writer is not open, or ``topic`` already carries another type.
-        """
-        if self._mcap is None:
-            raise RecordingError(self.path, "is not open for writing")
-        channel = self._channel(topic, msgtype)
-        data = self.typestore.serialize_cdr(message, msgtype)
-        count = self.topic_counts.get(topic, 0)
-        self._mcap.add_message(
-            channel, log_time=log_time_ns, data=bytes(data), publish_time=log_time_ns,
-            sequence=count,
-        )  # fmt: skip
-        self.topic_counts[topic] = count + 1
-        self.message_count += 1
-        if self._flushed_ns is None:
-            self._flushed_ns = log_time_ns
-        elif log_time_ns - self._flushed_ns >= self.flush_every_ns:
-            self._mcap.flush()  # type: ignore[no-untyped-call]  # mcap leaves it unannotated
-            self._flushed_ns = log_time_ns
-
-    def _channel(self, topic: str, msgtype: str) -> int:
-        assert self._mcap is not None
-        known = self._topic_types.get(topic)
-        if known is not None:
-            if known != msgtype:
-                raise RecordingError(
-                    self.path, f"topic {topic!r} already carries {known!r}, not {msgtype!r}"
-                )
-            return self._channels[topic]
-        schema = self._schemas.get(msgtype)
-        if schema is None:
-            text, _ = self.typestore.generate_msgdef(msgtype, ros_version=2)
-            schema = self._mcap.register_schema(msgtype, "ros2msg", text.encode())
-            self._schemas[msgtype] = schema
-        channel = self._mcap.register_channel(topic, "cdr", schema)
-        self._channels[topic] = channel
-        self._topic_types[topic] = msgtype
-        return channel
 
 
 @dataclass(frozen=True, slots=True)
@@ -230,7 +98,7 @@ class RecordingBackend:
         self.path = path
         self.jpeg_quality = jpeg_quality
         self._info_every_ns = round(camera_info_every_s * 1e9)
-        self.writer = McapStreamWriter(path, flush_every_s=flush_every_s)
+        self.writer = RecordingWriter(McapFileSink(path, flush_every_s=flush_every_s))
         self.frames: dict[str, int] = dict.fromkeys(robot.camera_names, 0)
         """Camera name -> images recorded (each image the explorer was handed, once)."""
         self.commands = 0
@@ -388,8 +256,6 @@ def default_recording_path(db: str | Path, run_name: str) -> Path:
 
 
 __all__ = [
-    "PROFILE",
-    "McapStreamWriter",
     "RecordingBackend",
     "RobotState",
     "default_recording_path",

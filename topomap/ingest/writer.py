@@ -1,24 +1,36 @@
-"""Writes robot recordings (ROS 1 bag, ROS 2 sqlite3 or mcap folder) with rosbags' writers.
+"""Writes robot recordings: message building in :class:`RecordingWriter`, bytes through a sink.
 
-Used by the tests, the benchmark and the simulator to produce recordings that
-``topomap ingest`` reads. Each ``write_*`` method serialises one message of a common sensor
-type; a topic's connection is created on its first message. Stamps are integer nanoseconds:
-``stamp_ns`` goes into the message header, ``log_time_ns`` (default: the same) is the
-recording's own time, so tests can give the two different clocks::
+What is written and where it goes are two things. :class:`RecordingWriter` builds the messages
+of common sensor types (each ``write_*`` method), serialises them in its sink's
+:class:`MessageEncoding` (ROS 1 or CDR) and keeps each topic to one type. A
+:class:`RecordingSink` only stores bytes: it opens, adds a topic with its type (a channel
+handle), writes a channel's serialised message at a log time, and closes or aborts.
+:class:`BagSink` (rosbags' ROS 1 ``.bag`` or ROS 2 sqlite3 / mcap bag folder, removed on abort)
+is the default; :class:`~topomap.ingest.mcap_file.McapFileSink` writes a bare ``.mcap`` made
+durable chunk by chunk (the explorer's run recording).
+
+Used by the tests, the benchmark, the simulator and the explorer to produce recordings that
+``topomap ingest`` reads. A topic's channel is created on its first message. Stamps are integer
+nanoseconds: ``stamp_ns`` goes into the message header, ``log_time_ns`` (default: the same) is
+the recording's own time, so tests can give the two different clocks::
 
     with RecordingWriter(tmp_path / "run.bag", RecordingFormat.ROS1) as writer:
         writer.write_gps_fix("/gps/fix", stamp_ns, lat_deg=45.5, lon_deg=-73.6, alt_m=30.0)
         writer.write_compressed_image("/cam_front/image/compressed", stamp_ns, jpeg_bytes)
+
+    with RecordingWriter(McapFileSink(tmp_path / "run.mcap", flush_every_s=1.0)) as writer:
+        writer.write_twist("/cmd_vel", stamp_ns, 0.5, 0.0)
 """
 
 from __future__ import annotations
 
 import logging
 import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from enum import Enum
 from pathlib import Path
 from types import TracebackType
-from typing import Self
+from typing import Protocol, Self, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -47,18 +59,74 @@ _ROS_DISTORTION = {
 }
 
 
-class RecordingWriter:
-    """A new recording at ``path``, written message by message.
+class MessageEncoding(Enum):
+    """How a sink's messages are serialised, and so which type definitions they use."""
 
-    ``RecordingFormat.ROS1`` writes one ``.bag`` file; the ROS 2 formats write a bag folder
-    (``metadata.yaml`` plus one ``.db3`` or ``.mcap`` file). Use it as a context manager; on
-    an exception the partial recording is removed.
+    ROS1 = "ros1"
+    """ROS 1 wire format with ROS 1 (noetic) types."""
+    CDR = "cdr"
+    """ROS 2 CDR with ROS 2 (humble) types."""
+
+
+class RecordingSink(Protocol):
+    """Where a :class:`RecordingWriter`'s serialised messages go.
+
+    The writer calls :meth:`open` once, :meth:`add_topic` once per topic, :meth:`write` per
+    message, and then either :meth:`close` or (on an exception) :meth:`abort`, once.
+    """
+
+    @property
+    def path(self) -> Path:
+        """The file or folder written."""
+        ...
+
+    @property
+    def encoding(self) -> MessageEncoding:
+        """The serialisation the sink stores."""
+        ...
+
+    def open(self) -> None:
+        """Create the file or folder."""
+        ...
+
+    def add_topic(self, topic: str, msgtype: str, typestore: Typestore) -> int:
+        """Register ``topic`` carrying ``msgtype`` (defined in ``typestore``); its channel."""
+        ...
+
+    def write(self, channel: int, log_time_ns: int, data: bytes | memoryview) -> None:
+        """Store one serialised message of ``channel`` at ``log_time_ns``."""
+        ...
+
+    def close(self) -> None:
+        """Complete the recording (index, metadata)."""
+        ...
+
+    def abort(self) -> None:
+        """Stop writing after a failure; what is kept of the recording is the sink's choice."""
+        ...
+
+
+def refuse_existing(path: Path) -> None:
+    """Raise unless ``path`` is free: a sink only creates new recordings.
+
+    Raises:
+        RecordingError: ``path`` exists.
+    """
+    if path.exists():
+        raise RecordingError(path, "exists already; RecordingWriter only creates new files")
+
+
+class BagSink:
+    """A rosbags bag: :class:`RecordingWriter`'s default sink.
+
+    ``RecordingFormat.ROS1`` writes one ``.bag`` file, the ROS 2 formats a bag folder
+    (``metadata.yaml`` plus one ``.db3`` or ``.mcap`` file). Aborting removes the recording.
     """
 
     def __init__(
         self, path: Path, fmt: RecordingFormat, *, ros1_compression: str | None = None
     ) -> None:
-        """Prepare a writer; nothing is created until the context is entered.
+        """Prepare the rosbags writer; nothing is created before :meth:`open`.
 
         Args:
             path: The ``.bag`` file (ROS 1) or bag folder (ROS 2) to create.
@@ -68,17 +136,14 @@ class RecordingWriter:
         Raises:
             RecordingError: ``path`` exists already or the options do not fit the format.
         """
-        if path.exists():
-            raise RecordingError(path, "exists already; RecordingWriter only creates new files")
+        refuse_existing(path)
         self.path = path
         self.format = fmt
-        self._connections: dict[str, Connection] = {}
-        self._types: dict[str, str] = {}
-        self._ros1: Ros1Writer | None = None
-        self._ros2: Ros2Writer | None = None
+        self._connections: list[Connection] = []
+        self._writer: Ros1Writer | Ros2Writer
         if fmt is RecordingFormat.ROS1:
-            self.typestore: Typestore = typestore_for(Stores.ROS1_NOETIC)
-            self._ros1 = Ros1Writer(path)
+            self.encoding = MessageEncoding.ROS1
+            self._writer = Ros1Writer(path)
             if ros1_compression is not None:
                 choices = {c.name.lower(): c for c in Ros1Writer.CompressionFormat}
                 if ros1_compression not in choices:
@@ -86,15 +151,96 @@ class RecordingWriter:
                         path,
                         f"ROS 1 compression {ros1_compression!r}; choose one of {sorted(choices)}",
                     )
-                self._ros1.set_compression(choices[ros1_compression])
+                self._writer.set_compression(choices[ros1_compression])
         else:
             if ros1_compression is not None:
                 raise RecordingError(path, "ros1_compression applies to ROS 1 bags only")
-            self.typestore = typestore_for(Stores.ROS2_HUMBLE)
+            self.encoding = MessageEncoding.CDR
             plugin = (
                 StoragePlugin.MCAP if fmt is RecordingFormat.ROS2_MCAP else StoragePlugin.SQLITE3
             )
-            self._ros2 = Ros2Writer(path, version=9, storage_plugin=plugin)
+            self._writer = Ros2Writer(path, version=9, storage_plugin=plugin)
+
+    def open(self) -> None:
+        """Create the file or folder."""
+        self._writer.open()
+
+    def add_topic(self, topic: str, msgtype: str, typestore: Typestore) -> int:
+        """Add a rosbags connection; its index is the channel."""
+        self._connections.append(self._writer.add_connection(topic, msgtype, typestore=typestore))
+        return len(self._connections) - 1
+
+    def write(self, channel: int, log_time_ns: int, data: bytes | memoryview) -> None:
+        """Write one message of connection ``channel``."""
+        self._writer.write(self._connections[channel], log_time_ns, data)
+
+    def close(self) -> None:
+        """Write the index and metadata; the recording is complete."""
+        self._writer.close()
+
+    def abort(self) -> None:
+        """Stop writing and remove what was written."""
+        self._writer.abort()
+        # The path did not exist before (checked in __init__), so all of it is ours.
+        if self.path.is_dir():
+            shutil.rmtree(self.path)
+        else:
+            self.path.unlink(missing_ok=True)
+
+
+class RecordingWriter:
+    """A new recording, written message by message through a :class:`RecordingSink`.
+
+    ``RecordingWriter(path, fmt)`` writes a :class:`BagSink`: ``RecordingFormat.ROS1`` one
+    ``.bag`` file, the ROS 2 formats a bag folder; ``RecordingWriter(sink)`` writes through any
+    sink, e.g. :class:`~topomap.ingest.mcap_file.McapFileSink`. Use it as a context manager; on
+    an exception the sink is aborted (a bag is removed, a bare ``.mcap`` kept up to the failure).
+    """
+
+    @overload
+    def __init__(
+        self, target: Path, fmt: RecordingFormat, *, ros1_compression: str | None = None
+    ) -> None: ...
+
+    @overload
+    def __init__(self, target: RecordingSink) -> None: ...
+
+    def __init__(
+        self,
+        target: Path | RecordingSink,
+        fmt: RecordingFormat | None = None,
+        *,
+        ros1_compression: str | None = None,
+    ) -> None:
+        """Prepare a writer; nothing is created until the context is entered.
+
+        Args:
+            target: The ``.bag`` file (ROS 1) or bag folder (ROS 2) to create, or a sink.
+            fmt: The container format of a bag (not given with a sink).
+            ros1_compression: 'bz2' or 'lz4' chunk compression for a ROS 1 bag, None for none.
+
+        Raises:
+            RecordingError: ``target`` exists already or the options do not fit the format.
+        """
+        if isinstance(target, Path):
+            if fmt is None:
+                raise TypeError("RecordingWriter(path, fmt): a path needs its format")
+            self.sink: RecordingSink = BagSink(target, fmt, ros1_compression=ros1_compression)
+        elif fmt is not None or ros1_compression is not None:
+            raise TypeError("RecordingWriter(sink): the sink brings its own format and options")
+        else:
+            self.sink = target
+        self.path = self.sink.path
+        self.encoding = self.sink.encoding
+        is_ros1 = self.encoding is MessageEncoding.ROS1
+        self.typestore: Typestore = typestore_for(
+            Stores.ROS1_NOETIC if is_ros1 else Stores.ROS2_HUMBLE
+        )
+        self._serialise: Callable[[object, str], memoryview] = (
+            self.typestore.serialize_ros1 if is_ros1 else self.typestore.serialize_cdr
+        )
+        self._channels: dict[str, tuple[str, int]] = {}
+        """Topic -> (message type, the sink's channel)."""
         self._is_open = False
 
     def __enter__(self) -> Self:
@@ -114,68 +260,40 @@ class RecordingWriter:
 
     def open(self) -> None:
         """Create the file or folder."""
-        if self._ros1 is not None:
-            self._ros1.open()
-        elif self._ros2 is not None:
-            self._ros2.open()
+        self.sink.open()
         self._is_open = True
 
     def close(self) -> None:
-        """Write the index and metadata; the recording is complete."""
-        if not self._is_open:
-            return
-        self._is_open = False
-        if self._ros1 is not None:
-            self._ros1.close()
-        elif self._ros2 is not None:
-            self._ros2.close()
+        """Complete the recording (index, metadata). Safe to call twice."""
+        if self._is_open:
+            self._is_open = False
+            self.sink.close()
 
     def abort(self) -> None:
-        """Stop writing and remove what was written."""
-        if not self._is_open:
-            return
-        self._is_open = False
-        if self._ros1 is not None:
-            self._ros1.abort()
-        elif self._ros2 is not None:
-            self._ros2.abort()
-        # The path did not exist before (checked in __init__), so all of it is ours.
-        if self.path.is_dir():
-            shutil.rmtree(self.path)
-        else:
-            self.path.unlink(missing_ok=True)
+        """Stop writing after a failure; the sink removes or keeps what was written."""
+        if self._is_open:
+            self._is_open = False
+            self.sink.abort()
 
     # -- plumbing -------------------------------------------------------------------------
 
-    def _connection(self, topic: str, msgtype: str) -> Connection:
-        known = self._types.get(topic)
-        if known is not None:
-            if known != msgtype:
-                raise RecordingError(
-                    self.path, f"topic {topic!r} already carries {known!r}, not {msgtype!r}"
-                )
-            return self._connections[topic]
-        if self._ros1 is not None:
-            connection = self._ros1.add_connection(topic, msgtype, typestore=self.typestore)
-        elif self._ros2 is not None:
-            connection = self._ros2.add_connection(topic, msgtype, typestore=self.typestore)
-        else:  # pragma: no cover - both writers are set in __init__
-            raise RecordingError(self.path, "has no writer")
-        self._connections[topic] = connection
-        self._types[topic] = msgtype
-        return connection
-
     def write_message(self, topic: str, msgtype: str, message: object, log_time_ns: int) -> None:
-        """Serialise and write any message built with :attr:`typestore`'s types."""
+        """Serialise and write any message built with :attr:`typestore`'s types.
+
+        Raises:
+            RecordingError: The writer is not open, or ``topic`` already carries another type.
+        """
         if not self._is_open:
             raise RecordingError(self.path, "is not open for writing")
-        connection = self._connection(topic, msgtype)
-        if self._ros1 is not None:
-            data = self.typestore.serialize_ros1(message, msgtype)
-            self._ros1.write(connection, log_time_ns, data)
-        elif self._ros2 is not None:
-            data = self.typestore.serialize_cdr(message, msgtype)
-            self._ros2.write(connection, log_time_ns, data)
+        known = self._channels.get(topic)
+        if known is None:
+            known = msgtype, self.sink.add_topic(topic, msgtype, self.typestore)
+            self._channels[topic] = known
+        elif known[0] != msgtype:
+            raise RecordingError(
+                self.path, f"topic {topic!r} already carries {known[0]!r}, not {msgtype!r}"
+            )
+        self.sink.write(known[1], log_time_ns, self._serialise(message, msgtype))
 
     def _new(self, msgtype: str, **fields: object) -> object:
         return self.typestore.types[msgtype](**fields)  # type: ignore[arg-type]  # rosbags checks fields
@@ -183,7 +301,7 @@ class RecordingWriter:
     def _header(self, stamp_ns: int, frame_id: str) -> object:
         sec, nanosec = divmod(int(stamp_ns), 1_000_000_000)
         stamp = self._new("builtin_interfaces/msg/Time", sec=sec, nanosec=nanosec)
-        if self.format is RecordingFormat.ROS1:
+        if self.encoding is MessageEncoding.ROS1:
             return self._new("std_msgs/msg/Header", seq=0, stamp=stamp, frame_id=frame_id)
         return self._new("std_msgs/msg/Header", stamp=stamp, frame_id=frame_id)
 
@@ -385,7 +503,7 @@ class RecordingWriter:
         p[:, :3] = camera.K
         coeffs = list(camera.coeffs) or [0.0] * 5
         arrays = {"d": np.array(coeffs), "k": k, "r": np.eye(3).reshape(-1), "p": p.reshape(-1)}
-        if self.format is RecordingFormat.ROS1:
+        if self.encoding is MessageEncoding.ROS1:
             arrays = {key.upper(): value for key, value in arrays.items()}
         roi = self._new(
             "sensor_msgs/msg/RegionOfInterest",

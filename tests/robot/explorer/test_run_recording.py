@@ -1,4 +1,4 @@
-"""The explorer's MCAP run recording: what ingest reads back, and what a SIGKILL leaves."""
+"""The explorer's MCAP run recording: what ingest reads back, what a SIGKILL leaves, its sink."""
 
 from __future__ import annotations
 
@@ -14,15 +14,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.exceptions import McapError
-from mcap.records import Message
+from mcap.records import Channel, Chunk, Message, Schema
 from mcap.stream_reader import StreamReader
 
-from robot.backends.recording import McapStreamWriter, default_recording_path
+from robot.backends.recording import default_recording_path
 from robot.explore_cli import explore
 from topomap.cli import main
 from topomap.errors import ConfigError, RecordingError, StoreError
 from topomap.ingest import Recording
+from topomap.ingest import messages as m
+from topomap.ingest.mcap_file import McapFileSink
 from topomap.ingest.repair import is_complete_mcap, recover_recording
+from topomap.ingest.writer import RecordingWriter
 from topomap.model import NodeKind
 from topomap.robot_config import RobotConfig
 from topomap.store import Store
@@ -112,14 +115,6 @@ def test_bad_record_options_name_the_value(tmp_path: Path) -> None:
         explore(db=db, out=out, sim=5, record=tmp_path / "run.bag")
     with pytest.raises(ConfigError, match=r"--no-mcap contradict"):
         explore(db=db, out=out, sim=5, record=tmp_path / "run.mcap", mcap=False)
-    taken = tmp_path / "taken.mcap"
-    taken.write_bytes(b"")
-    with pytest.raises(RecordingError, match=r"taken\.mcap: exists already"):
-        McapStreamWriter(taken)
-    with pytest.raises(RecordingError, match=r"not-mcap\.bag: a run recording must be"):
-        McapStreamWriter(tmp_path / "not-mcap.bag")
-    with pytest.raises(ConfigError, match=r"flush_every_s=0"):
-        McapStreamWriter(tmp_path / "ok.mcap", flush_every_s=0)
 
 
 _CHILD = """
@@ -212,24 +207,44 @@ def test_recover_refuses_an_existing_target_and_a_file_without_channels(tmp_path
     assert not (tmp_path / "fixed.mcap").exists()
 
 
-def _fix(writer: McapStreamWriter, stamp_ns: int) -> None:
+def _fix(writer: RecordingWriter, stamp_ns: int) -> None:
     writer.write_gps_fix("/gps/fix", stamp_ns, lat_deg=45.5, lon_deg=-73.6, alt_m=30.0)
 
 
-def test_the_writer_flushes_whole_chunks_every_second_of_log_time(tmp_path: Path) -> None:
+def test_the_mcap_sink_flushes_whole_chunks_every_second_of_log_time(tmp_path: Path) -> None:
     path = tmp_path / "flush.mcap"
-    with McapStreamWriter(path, flush_every_s=1.0) as writer:
-        for k in range(12):  # 5 Hz for 2.2 s: flushed after the messages at 1.0 s and 2.0 s
+    sink = McapFileSink(path, flush_every_s=1.0)
+    with RecordingWriter(sink) as writer:
+        for k in range(12):  # 5 Hz from 1.0 s to 3.2 s: flushed after the ones at 2.0 s, 3.0 s
             _fix(writer, 1_000_000_000 + k * 200_000_000)
         on_disk, ending = _streamed_messages(path)
         assert (on_disk, ending) == (11, "EndOfFile")
-    assert _streamed_messages(path) == (12, "complete")
-    assert writer.topic_counts == {"/gps/fix": 12}
+        writer.write_twist("/cmd_vel", 3_900_000_000, 0.5, 0.0)  # 0.9 s after: not yet
+        assert _streamed_messages(path) == (11, "EndOfFile")
+        writer.write_twist("/cmd_vel", 4_000_000_000, 0.5, 0.0)  # 1.0 s after: flushed
+        assert _streamed_messages(path) == (14, "EndOfFile")
+    assert _streamed_messages(path) == (14, "complete")
+    assert sink.topic_counts == {"/gps/fix": 12, "/cmd_vel": 2}
+    assert sink.message_count == 14
+    with path.open("rb") as stream:
+        records = list(StreamReader(stream).records)
+    with path.open("rb") as stream:
+        chunks = [r for r in StreamReader(stream, emit_chunks=True).records if isinstance(r, Chunk)]
+    schemas = {r.name: r.encoding for r in records if isinstance(r, Schema)}
+    assert schemas == {m.NAVSATFIX: "ros2msg", m.TWIST: "ros2msg"}
+    assert {r.message_encoding for r in records if isinstance(r, Channel)} == {"cdr"}
+    assert len(chunks) == 3 and {c.compression for c in chunks} == {"zstd"}
+    topics = {r.id: r.topic for r in records if isinstance(r, Channel)}
+    sequences = [(topics[r.channel_id], r.sequence) for r in records if isinstance(r, Message)]
+    assert sequences == [("/gps/fix", k) for k in range(12)] + [("/cmd_vel", 0), ("/cmd_vel", 1)]
 
 
-def test_an_exception_inside_the_writer_still_finishes_the_file(tmp_path: Path) -> None:
+def test_an_exception_inside_the_mcap_sink_still_finishes_the_file(tmp_path: Path) -> None:
     path = tmp_path / "failed.mcap"
-    with pytest.raises(RuntimeError, match="the run failed"), McapStreamWriter(path) as writer:
+    with (
+        pytest.raises(RuntimeError, match="the run failed"),
+        RecordingWriter(McapFileSink(path)) as writer,
+    ):
         _fix(writer, 1_000_000_000)
         raise RuntimeError("the run failed")
     assert is_complete_mcap(path)
@@ -237,3 +252,25 @@ def test_an_exception_inside_the_writer_still_finishes_the_file(tmp_path: Path) 
         assert recording.topics["/gps/fix"].count == 1
     with pytest.raises(RecordingError, match=r"failed\.mcap: is not open for writing"):
         _fix(writer, 2_000_000_000)
+
+
+def test_the_mcap_sink_refuses_an_existing_target_and_names_bad_options(tmp_path: Path) -> None:
+    taken = tmp_path / "taken.mcap"
+    taken.write_bytes(b"")
+    with pytest.raises(RecordingError, match=r"taken\.mcap: exists already"):
+        McapFileSink(taken)
+    assert taken.read_bytes() == b""
+    with pytest.raises(RecordingError, match=r"not-mcap\.bag: a bare MCAP recording must be"):
+        McapFileSink(tmp_path / "not-mcap.bag")
+    with pytest.raises(ConfigError, match=r"flush_every_s=0 must be a positive number"):
+        McapFileSink(tmp_path / "ok.mcap", flush_every_s=0)
+    with pytest.raises(ConfigError, match=r"flush_every_s=nan must be"):
+        McapFileSink(tmp_path / "ok.mcap", flush_every_s=float("nan"))
+    with pytest.raises(ConfigError, match=r"chunk_size_bytes=-1 must be > 0"):
+        McapFileSink(tmp_path / "ok.mcap", chunk_size_bytes=-1)
+    late = McapFileSink(tmp_path / "late.mcap")
+    (tmp_path / "late.mcap").write_bytes(b"x")  # appears between construction and open
+    with pytest.raises(RecordingError, match=r"late\.mcap: cannot be created"):
+        RecordingWriter(late).open()
+    assert (tmp_path / "late.mcap").read_bytes() == b"x"
+    assert not (tmp_path / "ok.mcap").exists()

@@ -1,4 +1,4 @@
-"""RecordingWriter -> Recording round trips in every format, and the struct fast path vs rosbags."""
+"""RecordingWriter -> Recording round trips in every format and sink; fast path vs rosbags."""
 
 from __future__ import annotations
 
@@ -13,11 +13,13 @@ from topomap.errors import RecordingError
 from topomap.geometry.camera import CameraModel, Distortion
 from topomap.geometry.frames import make_transform, quaternion_from_yaw, rotation_from_rpy
 from topomap.ingest import messages as m
+from topomap.ingest.mcap_file import McapFileSink
 from topomap.ingest.messages import StaticTransform
 from topomap.ingest.recording import (
     RawMessage,
     Recording,
     RecordingFormat,
+    TopicInfo,
     content_sha256,
     detect_format,
 )
@@ -41,48 +43,53 @@ T_MOUNT_OPTICAL = make_transform(rotation_from_rpy(-np.pi / 2, 0.0, -np.pi / 2),
 
 
 def write_everything(path: Path, fmt: RecordingFormat, **kwargs: str) -> Path:
-    with RecordingWriter(path, fmt, **kwargs) as w:
-        w.write_tf_static(
-            T0,
-            [
-                StaticTransform("base_link", "mount", T_BASE_MOUNT),
-                StaticTransform("mount", "front_optical", T_MOUNT_OPTICAL),
-            ],
-        )
-        w.write_camera_info("/front/camera_info", T0, CAMERA, frame_id="front_optical")
-        for i in range(20):
-            t = T0 + i * 50_000_000
-            w.write_gps_fix(
-                "/gps/fix",
-                t,
-                lat_deg=45.5 + i * 1e-6,
-                lon_deg=-73.6,
-                alt_m=30.0 + i,
-                status=i % 3 - 1,
-                variance_m2=None if i % 2 else (0.1, 0.2, 0.3),
-                log_time_ns=t + 7,
-            )
-            w.write_imu(
-                "/imu/data",
-                t,
-                quaternion_from_yaw(0.1 * i),
-                angular_velocity_radps=(0.01, 0.02, 0.1 * i),
-                frame_id="imu_link",
-            )
-            w.write_odometry(
-                "/odom",
-                t,
-                (i, 2.0 * i, 0.5),
-                quaternion_from_yaw(-0.2 * i),
-                v_mps=0.3 * i,
-                omega_radps=-0.1 * i,
-                child_frame_id="base_footprint",
-            )
-            w.write_twist("/cmd_vel", t, 0.5, -0.25 * i)
-            w.write_twist("/cmd_stamped", t, -0.5, 0.25 * i, is_stamped=True)
-            w.write_compressed_image("/front/compressed", t, bytes([i]) * 10, "jpeg")
-            w.write_image("/front/raw", t, np.full((2, 3, 3), i, np.uint8), "rgb8")
+    with RecordingWriter(path, fmt, **kwargs) as writer:
+        fill(writer)
     return path
+
+
+def fill(w: RecordingWriter) -> None:
+    """Every message type the writer builds: one tf_static and CameraInfo, 20 of the others."""
+    w.write_tf_static(
+        T0,
+        [
+            StaticTransform("base_link", "mount", T_BASE_MOUNT),
+            StaticTransform("mount", "front_optical", T_MOUNT_OPTICAL),
+        ],
+    )
+    w.write_camera_info("/front/camera_info", T0, CAMERA, frame_id="front_optical")
+    for i in range(20):
+        t = T0 + i * 50_000_000
+        w.write_gps_fix(
+            "/gps/fix",
+            t,
+            lat_deg=45.5 + i * 1e-6,
+            lon_deg=-73.6,
+            alt_m=30.0 + i,
+            status=i % 3 - 1,
+            variance_m2=None if i % 2 else (0.1, 0.2, 0.3),
+            log_time_ns=t + 7,
+        )
+        w.write_imu(
+            "/imu/data",
+            t,
+            quaternion_from_yaw(0.1 * i),
+            angular_velocity_radps=(0.01, 0.02, 0.1 * i),
+            frame_id="imu_link",
+        )
+        w.write_odometry(
+            "/odom",
+            t,
+            (i, 2.0 * i, 0.5),
+            quaternion_from_yaw(-0.2 * i),
+            v_mps=0.3 * i,
+            omega_radps=-0.1 * i,
+            child_frame_id="base_footprint",
+        )
+        w.write_twist("/cmd_vel", t, 0.5, -0.25 * i)
+        w.write_twist("/cmd_stamped", t, -0.5, 0.25 * i, is_stamped=True)
+        w.write_compressed_image("/front/compressed", t, bytes([i]) * 10, "jpeg")
+        w.write_image("/front/raw", t, np.full((2, 3, 3), i, np.uint8), "rgb8")
 
 
 FORMATS = [
@@ -92,9 +99,22 @@ FORMATS = [
 ]
 
 
+def write_mcap_file(
+    path: Path, flush_every_s: float = 1.0, chunk_size_bytes: int = 1 << 20
+) -> McapFileSink:
+    sink = McapFileSink(path, flush_every_s=flush_every_s, chunk_size_bytes=chunk_size_bytes)
+    with RecordingWriter(sink) as writer:
+        fill(writer)
+    return sink
+
+
 @pytest.fixture(
-    params=[*FORMATS, (RecordingFormat.ROS2_MCAP, "bare.mcap")],
-    ids=["ros1", "db3", "mcap", "bare-mcap"],
+    params=[
+        *FORMATS,
+        (RecordingFormat.ROS2_MCAP, "bare.mcap"),
+        (RecordingFormat.ROS2_MCAP, "sink.mcap"),
+    ],
+    ids=["ros1", "db3", "mcap", "bare-mcap", "mcap-file-sink"],
 )
 def recording_path(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
     fmt, name = request.param
@@ -102,6 +122,9 @@ def recording_path(request: pytest.FixtureRequest, tmp_path: Path) -> Path:
     if name == "bare.mcap":
         folder = write_everything(tmp_path / "folder", fmt)
         shutil.copy(next(folder.glob("*.mcap")), tmp_path / name)
+        return tmp_path / name
+    if name == "sink.mcap":
+        write_mcap_file(tmp_path / name)
         return tmp_path / name
     return write_everything(tmp_path / name, fmt)
 
@@ -219,6 +242,38 @@ def test_format_detection_and_content_hash(tmp_path: Path) -> None:
         detect_format(tmp_path / "notes.txt")
     with pytest.raises(RecordingError, match=r"missing.bag: does not exist"):
         Recording.open(tmp_path / "missing.bag")
+
+
+def test_mcap_file_sink_reads_back_as_the_ros2_bag_folder_does(tmp_path: Path) -> None:
+    folder = write_everything(tmp_path / "folder", RecordingFormat.ROS2_MCAP)
+    sink = write_mcap_file(tmp_path / "run.mcap", flush_every_s=0.25, chunk_size_bytes=512)
+    assert detect_format(sink.path) is RecordingFormat.ROS2_MCAP
+    read: list[tuple[dict[str, TopicInfo], list[tuple[str, str, int, bytes]], tuple[int, ...]]] = []
+    for path in (folder, sink.path):
+        with Recording.open(path) as recording:
+            topics = dict(recording.topics)
+            raw = [
+                (r.topic, r.msgtype, r.log_time_ns, bytes(r.data))
+                for r in recording.iter_raw(list(topics))
+            ]
+            span = (recording.start_ns, recording.end_ns, recording.message_count)
+        read.append((topics, raw, span))
+    (bag_topics, bag_raw, bag_span), (file_topics, file_raw, file_span) = read
+    assert file_topics == bag_topics
+    assert file_span == bag_span
+    assert len(file_raw) == 142
+    assert file_raw == bag_raw  # the same bytes, in the same order
+    assert sink.topic_counts == {t.name: t.count for t in bag_topics.values()}
+    assert sink.message_count == 142
+
+
+def test_writer_over_a_sink_takes_no_format_of_its_own(tmp_path: Path) -> None:
+    sink = McapFileSink(tmp_path / "run.mcap")
+    with pytest.raises(TypeError, match=r"the sink brings its own format"):
+        RecordingWriter(sink, RecordingFormat.ROS1)  # type: ignore[call-overload]
+    with pytest.raises(TypeError, match=r"a path needs its format"):
+        RecordingWriter(tmp_path / "run.bag")  # type: ignore[call-overload]
+    assert not (tmp_path / "run.mcap").exists() and not (tmp_path / "run.bag").exists()
 
 
 @pytest.mark.parametrize("compression", ["bz2", "lz4"])
