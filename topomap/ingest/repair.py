@@ -20,11 +20,9 @@ from mcap.writer import CompressionType
 from mcap.writer import Writer as McapWriter
 
 from topomap.errors import RecordingError
+from topomap.ingest.mcap_file import PROFILE
 
 logger = logging.getLogger(__name__)
-
-PROFILE = "ros2"
-"""MCAP profile written into a repaired file."""
 
 
 def recover_recording(source: Path, target: Path) -> int:
