@@ -78,19 +78,24 @@ def edge_level(
 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
     """Image-level samples combined per edge by Definition 2.
 
+    Labels combine the same way: an edge is traversable when any of its images is, so samples
+    with image-level labels (Definition 1; they can differ between the images of one edge)
+    give the edge the label :func:`topomap.model.combine_image_level` gives it.
+
     Args:
         edge_index: (S,) edge of each sample.
-        labels: (S,) the edge's label, repeated on each of its samples.
+        labels: (S,) each sample's label (its image's own, or its edge's).
         probabilities: (S,) image-level probability of traversable.
 
     Returns:
-        edges (E,) ascending, their labels (E,) and probabilities (E,): the maximum over images.
+        edges (E,) ascending, their labels (E,): the maximum over images, and probabilities
+        (E,): the maximum over images.
     """
     edges, inverse = np.unique(edge_index, return_inverse=True)
     best = np.full(len(edges), -np.inf)
     np.maximum.at(best, inverse, probabilities)
     edge_labels = np.zeros(len(edges), dtype=np.int64)
-    edge_labels[inverse] = labels
+    np.maximum.at(edge_labels, inverse, np.asarray(labels, dtype=np.int64))
     return edges.astype(np.int64), edge_labels, best
 
 

@@ -165,6 +165,18 @@ def test_metrics_and_definition_2_by_hand() -> None:
     assert probs.tolist() == [0.3, 0.8, 0.4]
 
 
+def test_edge_label_is_traversable_when_any_image_label_is() -> None:
+    # Image-level labels differ between the images of one edge; in either sample order the
+    # edge is traversable (Definition 2), as the oracle's edge label says.
+    for order in ([0, 1, 2, 3], [3, 2, 1, 0]):
+        edge_index = np.array([4, 4, 9, 9])[order]
+        labels = np.array([1, 0, 0, 0])[order]
+        probs = np.array([0.2, 0.9, 0.6, 0.1])[order]
+        edges, edge_labels, edge_probs = edge_level(edge_index, labels, probs)
+        assert edges.tolist() == [4, 9] and edge_labels.tolist() == [1, 0]
+        assert edge_probs.tolist() == [0.9, 0.6]
+
+
 def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
     out = tmp_path / "ddp"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("RANK", "WORLD_SIZE"))}
