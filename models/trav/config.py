@@ -62,8 +62,26 @@ class TravConfig:
     """Keep the backbone fixed (its tokens can then be cached); False trains it too."""
     small_embed_dim: int = 64
     """Token width of the small backbone (used when ``backbone`` is ``small``)."""
+    has_goal_pooling: bool = False
+    """Also give the MLP what the image shows at and before the goal: the reduced features of
+    the 3 x 3 patches around the goal's patch and their maximum and minimum over the goal's
+    route (its patch column from the goal's row down to the image's bottom edge, where the
+    ground under the robot is). Needs ``patch-depth`` (the goal's patch is read from it). False
+    is the paper's network (and that of checkpoints older than this field)."""
+    has_flat_features: bool = True
+    """Give the MLP the flattened per-patch features (the paper's 2560); False keeps only the
+    goal encoding and, with ``has_goal_pooling``, the pooled features."""
 
     def __post_init__(self) -> None:
+        if self.has_goal_pooling and self.goal_encoding is not GoalEncoding.PATCH_DEPTH:
+            raise ConfigError(
+                f"has_goal_pooling needs goal_encoding='patch-depth', not "
+                f"{self.goal_encoding.value!r}"
+            )
+        if not (self.has_flat_features or self.has_goal_pooling):
+            raise ConfigError(
+                "has_flat_features=False needs has_goal_pooling=True: the MLP would see no image"
+            )
         if len(self.reduce_dims) != 3 or min(self.reduce_dims) < 1:
             raise ConfigError(f"reduce_dims={self.reduce_dims} must be three positive widths")
         if self.hidden_dim < 1 or self.hidden_layers < 0:
@@ -78,6 +96,21 @@ class TravConfig:
     def flat_dim(self) -> int:
         """Width of the flattened per-patch features (2560 with the paper's 10 per patch)."""
         return self.reduce_dims[-1] * 256
+
+    @property
+    def pooled_dim(self) -> int:
+        """Width of the goal-pooled features (0 without goal pooling).
+
+        9 patches plus the route's max and min, each ``reduce_dims[-1]`` wide: 110 with the
+        paper's 10.
+        """
+        return 11 * self.reduce_dims[-1] if self.has_goal_pooling else 0
+
+    @property
+    def mlp_input_dim(self) -> int:
+        """Width of the MLP's input: flat features (if kept), goal encoding, pooled features."""
+        flat = self.flat_dim if self.has_flat_features else 0
+        return flat + self.goal_encoding.width + self.pooled_dim
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form."""

@@ -7,6 +7,15 @@ Shapes, B images with C-wide tokens and a W-wide goal encoding::
       --flatten (channel-major, as (B, 10, 16, 16).reshape)--> (B, 2560)
       --concat goal (B, W)--> (B, 2560 + W) --MLP--> (B, 2) logits
       (class 0 untraversable, class 1 traversable)
+
+With goal pooling (``TravConfig.has_goal_pooling``) the MLP also gets, per reduced channel, the
+3 x 3 patches around the goal's patch and the maximum and minimum over the goal's route, the
+patches of its column from its row down to the image's bottom (B, 11 x 10 = 110): the network
+then reads what lies at and before the goal instead of learning where a one-hot points::
+
+    reduced (B, 10, 16, 16) --zero pad, 9 patches around the goal--> (B, 9, 10)
+                            --max, min over the route patches--> (B, 10), (B, 10)
+    concat [flat (B, 2560) if kept, goal (B, W), pooled (B, 110)] --MLP--> (B, 2)
 """
 
 from __future__ import annotations
@@ -17,6 +26,7 @@ from typing import cast
 
 import torch
 from torch import nn
+from torch.nn import functional
 
 from models.backbones.base import NUM_PATCHES, PATCH_GRID, PatchEncoder
 from models.trav.config import BackboneKind, GoalEncoding, TravConfig
@@ -55,6 +65,30 @@ def encode_goal(
     return out
 
 
+_PADDED = PATCH_GRID + 2
+"""Side of the zero-padded patch grid the 3 x 3 neighbourhood is read from."""
+_LOCAL_PATCHES = 9
+
+
+def _local_index() -> torch.Tensor:
+    """(256, 9) positions in the flattened zero-padded (18 x 18) grid of each patch's 3 x 3."""
+    rows, cols = torch.meshgrid(
+        torch.arange(PATCH_GRID), torch.arange(PATCH_GRID), indexing="ij"
+    )  # (16, 16) each
+    offsets = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+    columns = [
+        ((rows + 1 + dr) * _PADDED + (cols + 1 + dc)).flatten() for dr, dc in offsets
+    ]  # 9 x (256,)
+    return torch.stack(columns, dim=1)
+
+
+def _route_mask() -> torch.Tensor:
+    """(256, 256) bool: [g, p] when patch p is in goal patch g's column at or below its row."""
+    rows = torch.arange(NUM_PATCHES) // PATCH_GRID
+    cols = torch.arange(NUM_PATCHES) % PATCH_GRID
+    return (cols[None, :] == cols[:, None]) & (rows[None, :] >= rows[:, None])
+
+
 class TravHead(nn.Module):
     """The trainable part of Trav_θ on top of the patch tokens."""
 
@@ -69,7 +103,7 @@ class TravHead(nn.Module):
             nn.Conv1d(c2, c3, kernel_size=1),
         )
         layers: list[nn.Module] = [
-            nn.Linear(config.flat_dim + config.goal_encoding.width, config.hidden_dim),
+            nn.Linear(config.mlp_input_dim, config.hidden_dim),
             nn.ReLU(),
         ]
         for _ in range(config.hidden_layers):
@@ -77,14 +111,91 @@ class TravHead(nn.Module):
         layers.append(nn.Linear(config.hidden_dim, 2))
         self.mlp = nn.Sequential(*layers)
         self.flat_dim = config.flat_dim
+        self.channels = c3
+        self.has_flat_features = config.has_flat_features
+        self.has_goal_pooling = config.has_goal_pooling
+        self.image_width = config.flat_dim if config.has_flat_features else 0
+        """Columns of the MLP's first layer that take the flat features (0 when not kept)."""
+        self.goal_width = config.goal_encoding.width
+        # Fixed index tables, rebuilt on construction (not part of the checkpoint).
+        self.local_index: torch.Tensor
+        self.route_mask: torch.Tensor
+        self.register_buffer("local_index", _local_index(), persistent=False)
+        self.register_buffer("route_mask", _route_mask(), persistent=False)
 
     def reduce_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
         """(B, 256, C) tokens -> (B, 2560) flattened per-patch features."""
         return cast(torch.Tensor, self.reduce(tokens.transpose(1, 2))).flatten(1)
 
+    def goal_patch(self, goal: torch.Tensor) -> torch.Tensor:
+        """(B,) row-major patch of each (B, 256) ``patch-depth`` goal: where its depth is."""
+        return goal.argmax(dim=1)
+
+    def pool_at_goal(self, reduced: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """(B, 2560) features and (B, 256) goals -> (B, 110) pooled features.
+
+        Layout: the 9 patches around the goal's (row-major offsets, 10 channels each, zero off
+        the image), then the route's maximum (10) and minimum (10).
+        """
+        batch = reduced.shape[0]
+        grid = reduced.reshape(batch, self.channels, PATCH_GRID, PATCH_GRID)
+        padded = functional.pad(grid, (1, 1, 1, 1)).flatten(2)  # (B, c, 324)
+        patch = self.goal_patch(goal)
+        index = self.local_index[patch]  # (B, 9)
+        local = torch.gather(
+            padded, 2, index[:, None, :].expand(batch, self.channels, _LOCAL_PATCHES)
+        )  # (B, c, 9)
+        feats = reduced.reshape(batch, self.channels, NUM_PATCHES)
+        on_route = self.route_mask[patch][:, None, :]  # (B, 1, 256)
+        route_max = torch.where(on_route, feats, torch.full_like(feats, -torch.inf)).amax(2)
+        route_min = torch.where(on_route, feats, torch.full_like(feats, torch.inf)).amin(2)
+        return torch.cat([local.transpose(1, 2).flatten(1), route_max, route_min], dim=1)
+
+    def pooling_tables(self, reduced: torch.Tensor) -> torch.Tensor:
+        """Per image, everything :meth:`pool_at_goal` reads, for many goals per image.
+
+        Args:
+            reduced: (N, 2560) per-image features.
+
+        Returns:
+            (N, 324 + 256 + 256, 10): the zero-padded grid, then at each patch the maximum and
+            the minimum of its column from its row down (the route of a goal there).
+        """
+        n = reduced.shape[0]
+        grid = reduced.reshape(n, self.channels, PATCH_GRID, PATCH_GRID)
+        padded = functional.pad(grid, (1, 1, 1, 1)).flatten(2)  # (N, c, 324)
+        upward = grid.flip(2)  # rows from the bottom edge up
+        route_max = upward.cummax(dim=2).values.flip(2).flatten(2)  # (N, c, 256)
+        route_min = upward.cummin(dim=2).values.flip(2).flatten(2)
+        return torch.cat([padded, route_max, route_min], dim=2).transpose(1, 2)
+
+    def pool_from_tables(
+        self, tables: torch.Tensor, image_of: torch.Tensor, goal: torch.Tensor
+    ) -> torch.Tensor:
+        """:meth:`pool_at_goal` of goals (B, 256) in images ``image_of`` (B,) of ``tables``."""
+        patch = self.goal_patch(goal)
+        padded_cells = _PADDED * _PADDED
+        index = torch.cat(
+            [
+                self.local_index[patch],
+                (padded_cells + patch)[:, None],
+                (padded_cells + NUM_PATCHES + patch)[:, None],
+            ],
+            dim=1,
+        )  # (B, 11)
+        return tables[image_of[:, None], index].flatten(1)  # (B, 11 * c)
+
+    def mlp_input(self, reduced: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """(B, 2560) features and (B, W) goals -> (B, mlp input width)."""
+        parts = [reduced] if self.has_flat_features else []
+        parts.append(goal)
+        if self.has_goal_pooling:
+            parts.append(self.pool_at_goal(reduced, goal))
+        return torch.cat(parts, dim=1)
+
     def classify(self, reduced: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """(B, 2560) features and (B, W) goals -> (B, 2) logits."""
-        return cast(torch.Tensor, self.mlp(torch.cat([reduced, goal], dim=1)))
+        return cast(torch.Tensor, self.mlp(self.mlp_input(reduced, goal)))
 
     def forward(
         self, tokens: torch.Tensor, goal: torch.Tensor, image_of: torch.Tensor | None = None
@@ -99,19 +210,54 @@ class TravHead(nn.Module):
             reduced = reduced[image_of]
         return self.classify(reduced, goal)
 
+    def first_layer_weights(self) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The MLP's first layer split by input.
+
+        Returns:
+            Its columns for the flat features (H, 2560 or 0), the goal (H, W) and the pooled
+            features (H, 110 or 0).
+        """
+        weight = cast(nn.Linear, self.mlp[0]).weight
+        goal_end = self.image_width + self.goal_width
+        return (
+            weight[:, : self.image_width],
+            weight[:, self.image_width : goal_end],
+            weight[:, goal_end:],
+        )
+
     def project_images(self, reduced: torch.Tensor) -> torch.Tensor:
         """The image half of the MLP's first layer, once per image: (N, 2560) -> (N, H).
 
         Scoring many goals per image then costs only the goal half and the later layers
         (:meth:`classify_projected`); the result equals :meth:`classify` up to rounding.
+        Without flat features it is the layer's bias for every image.
         """
         first = cast(nn.Linear, self.mlp[0])
-        return reduced @ first.weight[:, : self.flat_dim].T + first.bias
+        image_weight, _, _ = self.first_layer_weights()
+        if not self.has_flat_features:
+            return first.bias.expand(reduced.shape[0], -1)
+        return reduced @ image_weight.T + first.bias
 
-    def classify_projected(self, projected: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """(B, H) rows of :meth:`project_images` and (B, W) goals -> (B, 2) logits."""
-        first = cast(nn.Linear, self.mlp[0])
-        x = projected + goal @ first.weight[:, self.flat_dim :].T
+    def classify_projected(
+        self,
+        projected: torch.Tensor,
+        goal: torch.Tensor,
+        pooled: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """(B, H) rows of :meth:`project_images` and (B, W) goals -> (B, 2) logits.
+
+        Args:
+            projected: (B, H) from :meth:`project_images`.
+            goal: (B, W) encoded goals.
+            pooled: (B, 110) :meth:`pool_at_goal` (or :meth:`pool_from_tables`) of the same
+                pairs; needed with goal pooling only.
+        """
+        _, goal_weight, pooled_weight = self.first_layer_weights()
+        x = projected + goal @ goal_weight.T
+        if self.has_goal_pooling:
+            if pooled is None:
+                raise ValueError("a head with goal pooling needs the pooled features")
+            x = x + pooled @ pooled_weight.T
         for layer in list(self.mlp)[1:]:
             x = layer(x)
         return x

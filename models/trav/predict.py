@@ -155,12 +155,21 @@ class TravPredictor:
         out = torch.empty(len(image_index))
         with torch.no_grad():
             projected = head.project_images(reduced).to(dtype)  # (N, H)
-            goal_weight = linears[0].weight[:, head.flat_dim :].T.to(dtype).contiguous()
+            _, goal_part, pooled_part = head.first_layer_weights()
+            goal_weight = goal_part.T.to(dtype).contiguous()
+            pooled_weight = pooled_part.T.to(dtype).contiguous()
+            # per image, what goal pooling reads: (N, 836, 10); pairs then only gather
+            tables = head.pooling_tables(reduced) if head.has_goal_pooling else None
             layers = [(m.weight.T.to(dtype).contiguous(), m.bias.to(dtype)) for m in linears[1:]]
             for start in range(0, len(image_index), _PAIR_CHUNK):
                 stop = start + _PAIR_CHUNK
                 x = projected[image_index[start:stop]]  # (chunk, H), a fresh copy
                 x.addmm_(goal[start:stop].to(dtype), goal_weight)
+                if tables is not None:
+                    pooled = head.pool_from_tables(
+                        tables, image_index[start:stop], goal[start:stop]
+                    )  # (chunk, 110)
+                    x.addmm_(pooled.to(dtype), pooled_weight)
                 for weight, bias in layers:
                     x = torch.addmm(bias, x.relu_(), weight)
                 out[start:stop] = torch.softmax(x.float(), dim=1)[:, TRAVERSABLE_CLASS]

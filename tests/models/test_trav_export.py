@@ -17,13 +17,16 @@ from models.trav.config import BackboneKind, GoalEncoding, TravConfig
 from models.trav.network import TravModel
 
 
-def checkpoint(folder: Path, encoding: GoalEncoding) -> TravModel:
+def checkpoint(
+    folder: Path, encoding: GoalEncoding, *, has_goal_pooling: bool = False
+) -> TravModel:
     config = TravConfig(
         backbone=BackboneKind.SMALL,
         embed_dim=64,
         hidden_dim=32,
         goal_encoding=encoding,
         freeze_backbone=False,
+        has_goal_pooling=has_goal_pooling,
     )
     model = TravModel(config, SmallEncoder(64, seed=2)).eval()
     save_trav_checkpoint(folder, model, backbone_weights=None, meta={}, stats={})
@@ -31,15 +34,19 @@ def checkpoint(folder: Path, encoding: GoalEncoding) -> TravModel:
 
 
 @pytest.mark.parametrize(
-    ("fmt", "encoding"),
+    ("fmt", "encoding", "pooling"),
     [
-        ("onnx", GoalEncoding.PATCH_DEPTH),
-        ("onnx", GoalEncoding.CAMERA_XYZ),
-        ("torchscript", GoalEncoding.PATCH_DEPTH),
+        ("onnx", GoalEncoding.PATCH_DEPTH, False),
+        ("onnx", GoalEncoding.CAMERA_XYZ, False),
+        ("torchscript", GoalEncoding.PATCH_DEPTH, False),
+        ("onnx", GoalEncoding.PATCH_DEPTH, True),
+        ("torchscript", GoalEncoding.PATCH_DEPTH, True),
     ],
 )
-def test_exported_model_equals_torch(tmp_path: Path, fmt: str, encoding: GoalEncoding) -> None:
-    model = checkpoint(tmp_path / "ck", encoding)
+def test_exported_model_equals_torch(
+    tmp_path: Path, fmt: str, encoding: GoalEncoding, pooling: bool
+) -> None:
+    model = checkpoint(tmp_path / "ck", encoding, has_goal_pooling=pooling)
     export_trav(tmp_path / "ck", format=fmt)  # type: ignore[arg-type]
     path = tmp_path / "ck" / ("trav.onnx" if fmt == "onnx" else "trav.pt")
     g = torch.Generator().manual_seed(7)

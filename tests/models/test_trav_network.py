@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -64,15 +65,74 @@ def test_patch_depth_goal_marks_the_patch_of_the_pixel() -> None:
     assert torch.equal(xyz, goal)
 
 
-def test_split_first_layer_equals_the_plain_head() -> None:
-    head = TravHead(TravConfig(hidden_dim=64)).eval()
+@pytest.mark.parametrize(("flat", "pooling"), [(True, False), (True, True), (False, True)])
+def test_split_first_layer_equals_the_plain_head(flat: bool, pooling: bool) -> None:
+    head = TravHead(
+        TravConfig(hidden_dim=64, has_flat_features=flat, has_goal_pooling=pooling)
+    ).eval()
     g = torch.Generator().manual_seed(1)
     reduced = torch.randn((5, 2560), generator=g)
-    goal = torch.randn((5, 256), generator=g)
+    goal = torch.rand((5, 256), generator=g)
     with torch.no_grad():
         plain = head.classify(reduced, goal)
-        split = head.classify_projected(head.project_images(reduced), goal)
+        pooled = head.pool_at_goal(reduced, goal) if pooling else None
+        split = head.classify_projected(head.project_images(reduced), goal, pooled)
     torch.testing.assert_close(split, plain, atol=1e-5, rtol=1e-5)
+    assert head.mlp[0].in_features == (2560 if flat else 0) + 256 + (110 if pooling else 0)
+
+
+def slow_pooling(reduced: torch.Tensor, patch: int) -> torch.Tensor:
+    """Reference: loops over the 3 x 3 neighbourhood and the route, patch by patch."""
+    grid = reduced.reshape(10, 16, 16)
+    row, col = divmod(patch, 16)
+    local = []
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            r, c = row + dr, col + dc
+            inside = 0 <= r < 16 and 0 <= c < 16
+            local.append(grid[:, r, c] if inside else torch.zeros(10))
+    route = torch.stack([grid[:, r, col] for r in range(row, 16)], dim=1)  # (10, rows)
+    return torch.cat([torch.cat(local), route.amax(1), route.amin(1)])
+
+
+@pytest.mark.parametrize("patch", [0, 15, 7 * 16 + 3, 255, 14 * 16 + 9])
+def test_goal_pooling_reads_the_goal_neighbourhood_and_its_route(patch: int) -> None:
+    head = TravHead(TravConfig(has_goal_pooling=True))
+    g = torch.Generator().manual_seed(patch)
+    reduced = torch.randn((3, 2560), generator=g)
+    goal = torch.zeros((3, 256))
+    goal[:, patch] = torch.tensor([0.7, 2.0, 3.1])
+    pooled = head.pool_at_goal(reduced, goal)
+    assert pooled.shape == (3, 110)
+    for b in range(3):
+        torch.testing.assert_close(pooled[b], slow_pooling(reduced[b], patch))
+    tables = head.pooling_tables(reduced)
+    assert tables.shape == (3, 18 * 18 + 2 * 256, 10)
+    gathered = head.pool_from_tables(tables, torch.tensor([2, 0, 1]), goal)
+    torch.testing.assert_close(gathered, pooled[[2, 0, 1]])
+
+
+def test_goal_pooling_sees_an_obstacle_on_the_route_only() -> None:
+    head = TravHead(TravConfig(has_goal_pooling=True))
+    reduced = torch.zeros((1, 10, 16, 16))
+    reduced[0, 4, 12, 5] = 9.0  # an "obstacle" channel, row 12, column 5
+    reduced = reduced.flatten(1)
+    goal = torch.zeros((3, 256))
+    goal[0, 8 * 16 + 5] = 2.5  # above it: the route runs through it
+    goal[1, 8 * 16 + 9] = 2.5  # another column
+    goal[2, 13 * 16 + 5] = 1.0  # below it: the robot does not pass it
+    pooled = head.pool_at_goal(reduced.expand(3, -1), goal)
+    route_max = pooled[:, 90:100]
+    assert route_max[:, 4].tolist() == [9.0, 0.0, 0.0]
+
+
+def test_goal_pooling_needs_the_patch_depth_encoding() -> None:
+    with pytest.raises(ConfigError, match="has_goal_pooling needs goal_encoding='patch-depth'"):
+        TravConfig(goal_encoding=GoalEncoding.CAMERA_XYZ, has_goal_pooling=True)
+    with pytest.raises(ConfigError, match="has_flat_features=False needs has_goal_pooling"):
+        TravConfig(has_flat_features=False)
+    old = TravConfig.from_dict({"backbone": "small", "embed_dim": 64})
+    assert not old.has_goal_pooling  # checkpoints written before the field: the paper's head
 
 
 def test_tiny_model_overfits_one_batch() -> None:
@@ -226,8 +286,10 @@ def test_token_cache_computes_each_image_once(tmp_path: Path) -> None:
     torch.testing.assert_close(first[0].float(), direct[0], atol=2e-3, rtol=2e-3)
 
 
-def test_reduced_cache_scores_like_the_full_model(tmp_path: Path) -> None:
-    model = TravModel(small_config(), SmallEncoder(64)).eval()
+@pytest.mark.parametrize("pooling", [False, True])
+def test_reduced_cache_scores_like_the_full_model(tmp_path: Path, pooling: bool) -> None:
+    config = replace(small_config(), has_goal_pooling=pooling, has_flat_features=not pooling)
+    model = TravModel(config, SmallEncoder(64)).eval()
     predictor = TravPredictor(model, cache_root=tmp_path, precision=Precision.FP32)
     rng = np.random.default_rng(1)
     images = {f"{i:064x}": rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for i in range(3)}
@@ -243,11 +305,13 @@ def test_reduced_cache_scores_like_the_full_model(tmp_path: Path) -> None:
     torch.testing.assert_close(fast, slow, atol=5e-3, rtol=0)
 
 
-def test_bf16_pair_scoring_matches_fp32() -> None:
+@pytest.mark.parametrize("pooling", [False, True])
+def test_bf16_pair_scoring_matches_fp32(pooling: bool) -> None:
     torch.manual_seed(0)
-    model = TravModel(
-        TravConfig(backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=64), SmallEncoder(64)
-    ).eval()
+    config = TravConfig(
+        backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=64, has_goal_pooling=pooling
+    )
+    model = TravModel(config, SmallEncoder(64)).eval()
     g = torch.Generator().manual_seed(3)
     reduced = torch.randn((4, 2560), generator=g)
     pairs = torch.randint(0, 4, (40_000,), generator=g)
