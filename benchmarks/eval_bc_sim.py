@@ -258,6 +258,9 @@ def main() -> None:
     parser.add_argument("--dataset", type=Path, help="an exported BC dataset to reuse")
     parser.add_argument("--size-px", type=int, default=112)
     parser.add_argument("--goals", type=int, default=20)
+    parser.add_argument(
+        "--goal-horizon-steps", type=int, default=40, help="l of the trained policy (steps)"
+    )
     parser.add_argument("--threads", default="1", help="OMP_NUM_THREADS for every step")
     parser.add_argument(
         "--train-args",
@@ -307,7 +310,7 @@ def main() -> None:
             [
                 *TOPOMAP, "train", "bc", "--db", str(work / "bc_sim.sqlite"), "--out",
                 str(model), "--dataset", str(dataset), "--policy.image-size-px",
-                str(args.size_px), "--policy.goal-horizon-steps", "40",
+                str(args.size_px), "--policy.goal-horizon-steps", str(args.goal_horizon_steps),
                 *args.train_args.split(),
             ],
             work / f"train_{args.name}.log",
