@@ -19,8 +19,11 @@ from typing import TYPE_CHECKING, Literal
 from topomap.planning.heuristic import Selection
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from robot.backends.base import RobotBackend
-    from robot.explorer import EdgeScorer, ExplorerConfig, GoalController, RunResult
+    from robot.backends.recording import RobotState
+    from robot.explorer import EdgeScorer, Explorer, ExplorerConfig, GoalController, RunResult
     from robot.live_view import LiveViewConfig
     from robot.report import RunReport
     from topomap.robot_config import RobotConfig
@@ -166,11 +169,12 @@ def run_sim(
 
             policy = load_policy(bc, backbone_weights)
             controller = BCGoalController(BCController(policy), f"bc:{bc.name}")
-        driven = _attach(stack, backend, robot, db, name, recording, live, scorer.name, config)
+        driven, state = _record(stack, backend, robot, recording)
         explorer = Explorer(
             driven, store, robot, scorer, controller, site=site.name, map_name=name,
             origin=site.origin, config=config, trav_path=str(trav) if trav else "oracle",
         )  # fmt: skip
+        _start_live(stack, db, name, live, scorer.name, config, state, explorer)
         result = explorer.run()
         stack.close()  # the recording is complete before the report is written
         topo = store.load_map(result.map_id, model=scorer.name)
@@ -211,42 +215,45 @@ def _recording_path(record: RecordTarget, db: str | Path, map_name: str) -> Path
     return record if isinstance(record, Path) else None
 
 
-def _attach(
-    stack: ExitStack,
-    backend: RobotBackend,
-    robot: RobotConfig,
-    db: str | Path,
-    map_name: str,
-    recording: Path | None,
-    live: LiveViewConfig | None,
-    model: str,
-    config: ExplorerConfig,
-) -> RobotBackend:
-    """Wrap ``backend`` in the MCAP recorder and start the live view, as asked; closed by ``stack``.
+def _record(
+    stack: ExitStack, backend: RobotBackend, robot: RobotConfig, recording: Path | None
+) -> tuple[RobotBackend, Callable[[], RobotState | None] | None]:
+    """Wrap ``backend`` in the MCAP recorder when asked; closed by ``stack``.
 
     Returns:
-        The backend the explorer drives.
+        The backend the explorer drives, and the recorder's latest state (None without one).
     """
     from robot.backends.recording import RecordingBackend
 
-    driven = backend
-    recorder: RecordingBackend | None = None
-    if recording is not None:
-        recorder = stack.enter_context(RecordingBackend(backend, robot, recording))
-        driven = recorder
-        logger.info("recording the run into %s", recording)
-    if live is not None:
-        import dataclasses
+    if recording is None:
+        return backend, None
+    recorder = stack.enter_context(RecordingBackend(backend, robot, recording))
+    logger.info("recording the run into %s", recording)
+    return recorder, recorder.latest_state
 
-        from robot.live_view import LiveView
 
-        live = dataclasses.replace(live, threshold=config.threshold)  # draw as the run plans
-        state = recorder.latest_state if recorder is not None else None
-        view = LiveView(
-            db, map_name, config=live, model=model, explore=config.explore, robot_state=state
-        )
-        stack.enter_context(view)
-    return driven
+def _start_live(
+    stack: ExitStack,
+    db: str | Path,
+    map_name: str,
+    live: LiveViewConfig | None,
+    model: str,
+    config: ExplorerConfig,
+    state: Callable[[], RobotState | None] | None,
+    explorer: Explorer,
+) -> None:
+    """Serve the live view of the run when asked; stopped by ``stack``."""
+    if live is None:
+        return
+    import dataclasses
+
+    from robot.live_view import LiveView
+
+    live = dataclasses.replace(live, threshold=config.threshold)  # draw as the run plans
+    view = LiveView(
+        db, map_name, config=live, model=model, robot_state=state, plan=explorer.current_plan
+    )
+    stack.enter_context(view)
 
 
 def run_ros1(
@@ -314,11 +321,12 @@ def run_ros1(
         Store.open(db, create=True) as store,
         ExitStack() as stack,
     ):
-        driven = _attach(stack, backend, robot, db, map_name, recording, live, scorer.name, config)
+        driven, state = _record(stack, backend, robot, recording)
         explorer = Explorer(
             driven, store, robot, scorer, controller, site=site, map_name=map_name,
             config=config, trav_path=str(trav),
         )  # fmt: skip
+        _start_live(stack, db, map_name, live, scorer.name, config, state, explorer)
         result = explorer.run()
         stack.close()
         topo = store.load_map(result.map_id, model=scorer.name)

@@ -183,6 +183,21 @@ class StopRecord:
 
 
 @dataclass(frozen=True, slots=True)
+class PlanSnapshot:
+    """The explorer's latest plan, published for viewers (:meth:`Explorer.current_plan`)."""
+
+    stamp_ns: int
+    """Backend time of the replan that made it."""
+    frontier: int | None
+    """The frontier node driven to; None when no reachable frontier was left."""
+    path_nodes: tuple[int, ...]
+    """Map node indices of the A* path, start to frontier; () without one."""
+    waypoint: int | None
+    """The node sent to the goal controller."""
+    path_length_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True)
 class RunResult:
     """What happened in one exploration run."""
 
@@ -343,6 +358,15 @@ class Explorer:
         self.trav_path = trav_path
         self.cameras: tuple[CameraModel, ...] = tuple(c.model() for c in robot.cameras)
         self._images: dict[int, dict[str, ImageRecord]] = {}
+        self._plan: PlanSnapshot | None = None
+
+    def current_plan(self) -> PlanSnapshot | None:
+        """The latest plan (None before the first); safe to call from another thread.
+
+        The loop replaces the immutable snapshot whole at each replan, so a reader on another
+        thread (the live view) sees one plan or the next, never a mix.
+        """
+        return self._plan
 
     def run(self) -> RunResult:
         """Explore until no reachable frontier is left, the time limit, or stale sensors."""
@@ -622,6 +646,14 @@ class Explorer:
             np.array(state.abandoned, dtype=np.int64),
         )
         state.replans += 1
+        path = decision.path
+        self._plan = PlanSnapshot(
+            stamp_ns,
+            decision.frontier,
+            tuple(int(n) for n in path.nodes) if path is not None else (),
+            decision.waypoint,
+            float(path.length_m) if path is not None else 0.0,
+        )
         if decision.is_done:
             if (
                 state.scan_turns < self.config.startup_turns

@@ -6,9 +6,9 @@ about once a second (:attr:`LiveViewConfig.refresh_s`) through its own read-only
 waits on the view. It draws visited nodes coloured by height, edges coloured by resolved state
 (the colours of the run report's map picture, :func:`edge_colours`), frontier nodes, the
 robot's pose and its latest command from what a
-:class:`~robot.backends.recording.RecordingBackend` saw, and the A* path to the frontier that
-the planner picks from the stored map at the robot's pose (:func:`topomap.planning.explore.
-plan_next`, recomputed by the view: the explorer does not publish its goal).
+:class:`~robot.backends.recording.RecordingBackend` saw, and the explorer's own latest plan
+(:meth:`robot.explorer.Explorer.current_plan`: the A* path to the frontier it drives to and the
+waypoint it gave the goal controller).
 """
 
 from __future__ import annotations
@@ -28,13 +28,12 @@ import viser
 
 from robot.backends.base import Observation
 from robot.backends.recording import RobotState
-from robot.explorer import pose_from_observation
+from robot.explorer import PlanSnapshot, pose_from_observation
 from robot.report import STATE_COLOURS
 from topomap.errors import ConfigError, StoreError
 from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternion
 from topomap.geometry.geodesy import LocalFrame
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability
-from topomap.planning.explore import ExploreConfig, nearest_visited_node, plan_next
 from topomap.store import Store
 from topomap.store.records import MapInfo
 
@@ -122,9 +121,7 @@ class _Drawn:
     map_key: bytes = b""
     is_framed: bool = False
     """The camera has been pointed at the zone (once, at the first map drawn)."""
-    robot_key: tuple[int, float, float] | None = None
-    frontier: int | None = None
-    """The frontier the view's plan heads for, kept while reachable (as the explorer does)."""
+    robot_key: tuple[int, float, float, int] | None = None
     trail: list[FloatArray] = field(default_factory=list)
 
 
@@ -133,7 +130,9 @@ class LiveView:
 
     Use as a context manager, or call :meth:`start` and :meth:`stop`::
 
-        with LiveView(db, "explore-site-11", robot_state=backend.latest_state) as view:
+        with LiveView(
+            db, "explore-site-11", robot_state=backend.latest_state, plan=explorer.current_plan
+        ) as view:
             explorer.run()
     """
 
@@ -144,8 +143,8 @@ class LiveView:
         *,
         config: LiveViewConfig | None = None,
         model: str | None = None,
-        explore: ExploreConfig | None = None,
         robot_state: Callable[[], RobotState | None] | None = None,
+        plan: Callable[[], PlanSnapshot | None] | None = None,
     ) -> None:
         """Prepare the view; nothing is served until :meth:`start`.
 
@@ -154,16 +153,17 @@ class LiveView:
             map_name: The run's map.
             config: Host, port, refresh period, threshold.
             model: Trav_θ model whose predictions resolve edge states (as the explorer plans).
-            explore: Frontier selection and robot speeds for the drawn plan.
             robot_state: The latest readings and command, e.g. ``RecordingBackend.latest_state``;
                 without it no robot or plan is drawn.
+            plan: The explorer's latest plan, ``Explorer.current_plan``; without it no plan is
+                drawn.
         """
         self.db = db
         self.map_name = map_name
         self.config = config or LiveViewConfig()
         self.model = model
-        self.explore = explore or ExploreConfig()
         self.robot_state = robot_state
+        self.plan = plan
         self.polls = 0
         """Completed polls of the store."""
         self._store: Store | None = None
@@ -325,7 +325,11 @@ class LiveView:
         T = pose_from_observation(observation, LocalFrame(info.origin), info.robot.gps_antenna_m)
         if T is None:
             return
-        key = (state.stamp_ns, state.cmd_v_mps, state.cmd_omega_radps)
+        plan = self.plan() if self.plan is not None else None
+        key = (
+            state.stamp_ns, state.cmd_v_mps, state.cmd_omega_radps,
+            plan.stamp_ns if plan is not None else -1,
+        )  # fmt: skip
         if key == self._drawn.robot_key and not is_new_map:
             return
         self._drawn.robot_key = key
@@ -336,7 +340,6 @@ class LiveView:
         if not trail or float(np.linalg.norm(trail[-1][:2] - xy)) > 0.1:
             trail.append(T[:3, 3].copy())
         server = self._viser()
-        plan_text = "Plan: none"
         with server.atomic():
             server.scene.add_frame(
                 "/robot", axes_length=0.8, axes_radius=0.04,
@@ -353,34 +356,7 @@ class LiveView:
                     "/robot_trail", np.stack([points[:-1], points[1:]], axis=1), (90, 90, 90),
                     thickness=1.0, thickness_units="screen",
                 )  # fmt: skip
-            start = nearest_visited_node(topo, xy)
-            decision = None
-            if start is not None:
-                decision = plan_next(
-                    topo, info.robot.frontiers, start, xy, yaw, self.explore, self._drawn.frontier
-                )
-            path = decision.path if decision is not None else None
-            if decision is not None and path is not None and decision.waypoint is not None:
-                self._drawn.frontier = decision.frontier
-                nodes = topo.positions[path.nodes].astype(np.float32) + np.float32(0.05)
-                server.scene.add_line_segments(
-                    "/plan/path", np.stack([nodes[:-1], nodes[1:]], axis=1), PATH_RGB,
-                    thickness=5.0, thickness_units="screen",
-                )  # fmt: skip
-                server.scene.add_icosphere(
-                    "/plan/goal", radius=0.25, color=PATH_RGB,
-                    position=topo.positions[decision.waypoint],
-                )  # fmt: skip
-                plan_text = (
-                    f"Plan: frontier node {decision.frontier} over {len(path.edges)} edges "
-                    f"({path.length_m:.1f} m), waypoint node {decision.waypoint}"
-                )
-            else:
-                self._drawn.frontier = None
-                server.scene.add_line_segments(
-                    "/plan/path", np.zeros((0, 2, 3), np.float32), PATH_RGB
-                )
-                plan_text = "Plan: no reachable frontier"
+            plan_text = self._draw_plan(server, topo, plan)
             self._set_text(
                 self._robot_text,
                 f"Robot at ({xy[0]:.1f}, {xy[1]:.1f}, {z:.1f}) m, heading "
@@ -388,6 +364,28 @@ class LiveView:
                 f"{state.cmd_omega_radps:.2f} rad/s",
             )
             self._set_text(self._plan_text, plan_text)
+
+    @staticmethod
+    def _draw_plan(server: viser.ViserServer, topo: TopoMap, plan: PlanSnapshot | None) -> str:
+        """Draw the explorer's path and waypoint; the plan's line of the status panel."""
+        nodes = np.array(plan.path_nodes if plan is not None else (), dtype=np.int64)
+        if plan is None or plan.frontier is None or plan.waypoint is None or len(nodes) < 2:
+            server.scene.add_line_segments("/plan/path", np.zeros((0, 2, 3), np.float32), PATH_RGB)
+            return "Plan: none yet" if plan is None else "Plan: no reachable frontier"
+        if int(nodes.max()) >= topo.num_nodes:  # planned on nodes this poll has not loaded
+            return f"Plan: frontier node {plan.frontier} (map loading)"
+        points = topo.positions[nodes].astype(np.float32) + np.float32(0.05)
+        server.scene.add_line_segments(
+            "/plan/path", np.stack([points[:-1], points[1:]], axis=1), PATH_RGB,
+            thickness=5.0, thickness_units="screen",
+        )  # fmt: skip
+        server.scene.add_icosphere(
+            "/plan/goal", radius=0.25, color=PATH_RGB, position=topo.positions[plan.waypoint]
+        )
+        return (
+            f"Plan: frontier node {plan.frontier} over {len(nodes) - 1} edges "
+            f"({plan.path_length_m:.1f} m), waypoint node {plan.waypoint}"
+        )
 
     @staticmethod
     def _set_text(handle: viser.GuiMarkdownHandle | None, text: str) -> None:

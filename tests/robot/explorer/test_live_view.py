@@ -24,7 +24,7 @@ from robot.backends.oracle import OracleController, OracleEdgeScorer
 from robot.backends.recording import RecordingBackend, RobotState
 from robot.backends.sim import SimBackend
 from robot.explore_cli import explore
-from robot.explorer import Explorer, ExplorerConfig, RunResult
+from robot.explorer import Explorer, ExplorerConfig, PlanSnapshot, RunResult
 from robot.live_view import (
     FRONTIER_RGB,
     STATE_RGB,
@@ -155,6 +155,7 @@ class PacedRun:
     def __init__(self, robot: RobotConfig, db: Path, mcap: Path) -> None:
         self.robot, self.db, self.mcap = robot, db, mcap
         self.paced: PacedBackend | None = None
+        self.explorer: Explorer | None = None
         self.result: RunResult | None = None
         self.error: BaseException | None = None
         self.ready = threading.Event()
@@ -178,7 +179,7 @@ class PacedRun:
                     site=site.name, map_name=MAP, origin=site.origin,
                     config=ExplorerConfig(max_duration_s=40.0),
                 )  # fmt: skip
-                self.paced = paced
+                self.paced, self.explorer = paced, explorer
                 self.ready.set()
                 self.result = explorer.run()
         except BaseException as err:
@@ -188,6 +189,9 @@ class PacedRun:
 
     def state(self) -> RobotState | None:
         return self.paced.inner.latest_state() if self.paced is not None else None
+
+    def plan(self) -> PlanSnapshot | None:
+        return self.explorer.current_plan() if self.explorer is not None else None
 
     def step(self, ticks: int) -> int:
         """Release ``ticks`` control ticks, wait until they ran; the nodes stored then."""
@@ -214,7 +218,9 @@ def test_live_view_shows_the_run_and_its_node_count_follows_the_store(
     run = PacedRun(small_robot(sim_robot), db, tmp_path / "live.mcap")
     try:
         assert run.ready.wait(60.0) and run.error is None
-        with LiveView(db, MAP, config=config, model="oracle-trav", robot_state=run.state) as view:
+        with LiveView(
+            db, MAP, config=config, model="oracle-trav", robot_state=run.state, plan=run.plan
+        ) as view:
             first = run.step(10)
             assert first >= 1
             page.goto(view.url)
@@ -230,8 +236,14 @@ def test_live_view_shows_the_run_and_its_node_count_follows_the_store(
             assert later > first
             expect(page.get_by_text(f"{later} nodes ·")).to_be_visible(timeout=TIMEOUT_MS)
             assert _shown_nodes(page) == later
-            plan = re.compile(r"Plan: (frontier node \d+|no reachable)")
-            expect(page.get_by_text(plan)).to_be_visible(timeout=TIMEOUT_MS)
+            # The panel shows the explorer's own plan (paused between ticks: it stays put).
+            plan = run.plan()
+            assert plan is not None and plan.frontier is not None
+            shown = f"Plan: frontier node {plan.frontier} over {len(plan.path_nodes) - 1} edges"
+            expect(page.get_by_text(shown)).to_be_visible(timeout=TIMEOUT_MS)
+            expect(page.get_by_text(f"waypoint node {plan.waypoint}")).to_be_visible(
+                timeout=TIMEOUT_MS
+            )
     finally:
         result = run.finish()
     assert result.nodes >= later
