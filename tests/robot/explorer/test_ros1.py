@@ -16,11 +16,13 @@ import numpy as np
 import pytest
 
 from robot.backends.oracle import OracleController, OracleEdgeScorer
+from robot.backends.recording import RecordingBackend
 from robot.backends.ros1 import INTERVENTION_TOPIC, SYSTEM_PYTHON, Ros1Backend
 from robot.explorer import Explorer, ExplorerConfig
 from robot.sim.site import Site
 from robot.sim.truth import compute_truth
 from topomap.geometry.geodesy import LocalFrame
+from topomap.ingest import Recording
 from topomap.robot_config import RobotConfig
 from topomap.store import Store
 
@@ -166,8 +168,10 @@ def test_explorer_drives_over_ros1_and_stores_nodes(
     truth = compute_truth(site)
     cameras = tuple(c.model() for c in sim_robot.cameras)
     config = ExplorerConfig(max_duration_s=20.0, is_realtime=True)
+    mcap = tmp_path / "over-ros1.mcap"
     with (
-        Ros1Backend(sim_robot, sim_over_ros) as backend,
+        Ros1Backend(sim_robot, sim_over_ros) as ros,
+        RecordingBackend(ros, sim_robot, mcap) as backend,
         Store.open(tmp_path / "ros.sqlite", create=True) as store,
     ):
         explorer = Explorer(
@@ -192,3 +196,13 @@ def test_explorer_drives_over_ros1_and_stores_nodes(
     # Only start-up stops (before the first messages arrived) are allowed.
     assert all("yet" in stop.reason for stop in result.stops)
     assert math.isfinite(float(np.abs(result.trajectory[:, :2]).max()))
+    # The run over ROS is recorded like a simulated one: a frame per camera per node, and a
+    # command and a fix per tick.
+    with Recording.open(mcap) as recording:
+        topics = recording.topics
+    for spec in sim_robot.cameras:
+        assert topics[spec.topic].count == result.nodes, spec.name
+    assert sim_robot.topics.cmd is not None and sim_robot.topics.gps is not None
+    ticks = len(result.trajectory)
+    assert topics[sim_robot.topics.cmd].count >= ticks - len(result.stops)
+    assert topics[sim_robot.topics.gps].count >= ticks - len(result.stops)
