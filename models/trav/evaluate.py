@@ -71,6 +71,24 @@ def binary_metrics(
     )
 
 
+def edge_keys(
+    maps: npt.NDArray[np.generic], edge_index: npt.NDArray[np.int64]
+) -> npt.NDArray[np.int64]:
+    """(S,) one id per (map, edge) pair: edge indices restart at 0 in every map.
+
+    Samples of several maps (a validation split) must be keyed by both before
+    :func:`edge_level` combines them, or edge 7 of one map merges with edge 7 of another.
+
+    Args:
+        maps: (S,) map name of each sample.
+        edge_index: (S,) edge index of each sample within its map.
+    """
+    _, map_id = np.unique(np.asarray(maps).astype(str), return_inverse=True)
+    pairs = np.stack([map_id.astype(np.int64), np.asarray(edge_index, dtype=np.int64)], axis=1)
+    _, keys = np.unique(pairs, axis=0, return_inverse=True)
+    return keys.reshape(-1).astype(np.int64)
+
+
 def edge_level(
     edge_index: npt.NDArray[np.int64],
     labels: npt.NDArray[np.int64],
@@ -166,6 +184,26 @@ def save_evaluation(evaluation: MapEvaluation, folder: Path) -> tuple[Path, Path
     fig.savefig(png_path, dpi=100)
     plt.close(fig)
     return json_path, png_path
+
+
+def roc_auc(labels: npt.NDArray[np.int64], probabilities: npt.NDArray[np.float64]) -> float:
+    """Area under the ROC curve: the chance that a traversable sample outranks an untraversable.
+
+    Threshold-free, so it measures the ranking that any FP-limited threshold then cuts (ties
+    count half). 0.5 when either class is absent.
+
+    Args:
+        labels: (S,) 1 traversable, 0 untraversable.
+        probabilities: (S,) predicted probability traversable.
+    """
+    from scipy.stats import rankdata
+
+    positive = np.asarray(labels) == 1
+    n_pos, n_neg = int(positive.sum()), int((~positive).sum())
+    if n_pos == 0 or n_neg == 0:
+        return 0.5
+    ranks = rankdata(np.asarray(probabilities, dtype=np.float64))
+    return float((ranks[positive].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
 def threshold_for_fp_rate(

@@ -35,8 +35,10 @@ from models.trav.config import TrainConfig, TravConfig
 from models.trav.evaluate import (
     BinaryMetrics,
     binary_metrics,
+    edge_keys,
     edge_level,
     evaluate_samples,
+    roc_auc,
     threshold_for_fp_rate,
 )
 from models.trav.network import TRAVERSABLE_CLASS, TravModel, build_backbone
@@ -300,17 +302,17 @@ def train_trav(
             dist.all_reduce(summed)
         train_loss = float(summed[0]) / max(float(summed[1]), 1.0)
         val_image = val_edge = val_at_threshold = None
-        threshold = 0.5
+        threshold, val_auc = 0.5, None
         if val_index.size:
             probs = _probabilities(trained, val, config.batch_size)
-            evaluation = evaluate_samples(
-                "val", val_index.columns["edge_index"].astype(np.int64), val_samples.labels, probs
+            val_edges = edge_keys(
+                val_index.columns["map"], val_index.columns["edge_index"].astype(np.int64)
             )
+            evaluation = evaluate_samples("val", val_edges, val_samples.labels, probs)
             val_image, val_edge = evaluation.image, evaluation.edge
-            _, edge_labels, edge_probs = edge_level(
-                val_index.columns["edge_index"].astype(np.int64), val_samples.labels, probs
-            )
+            _, edge_labels, edge_probs = edge_level(val_edges, val_samples.labels, probs)
             threshold = threshold_for_fp_rate(edge_labels, edge_probs, MAX_FP_RATE)
+            val_auc = roc_auc(edge_labels, edge_probs)
             val_at_threshold = binary_metrics(edge_labels, (edge_probs >= threshold).astype(int))
         report = EpochReport(epoch, train_loss, val_image, val_edge, time.perf_counter() - began)
         history.append(
@@ -321,6 +323,7 @@ def train_trav(
                 "val_edge": val_edge.to_dict() if val_edge else None,
                 "threshold": threshold,
                 "val_edge_at_threshold": val_at_threshold.to_dict() if val_at_threshold else None,
+                "val_edge_auc": val_auc,
                 "seconds": report.seconds,
             }
         )

@@ -20,7 +20,13 @@ from models.datasets.samples import TravSamples
 from models.datasets.trav import Split, assign_splits, load_trav_index
 from models.datasets.trav import export_trav_dataset as export
 from models.trav.config import BackboneKind, GoalEncoding, TrainConfig, TravConfig
-from models.trav.evaluate import binary_metrics, edge_level, threshold_for_fp_rate
+from models.trav.evaluate import (
+    binary_metrics,
+    edge_keys,
+    edge_level,
+    roc_auc,
+    threshold_for_fp_rate,
+)
 from models.trav.train import train_trav
 from topomap.errors import ConfigError
 from topomap.model import EdgeKind, Traversability
@@ -128,6 +134,9 @@ def test_eval_writes_confusion_png_and_json(
     run = tmp_path / "run"
     train_trav_cmd(db, run, maps="n1", backbone="small", epochs=1, batch_size=16)
     capsys.readouterr()
+    trav = json.loads((run / "config.json").read_text())["trav"]
+    # the command's defaults: the best head on the simulated validation sites
+    assert trav["has_goal_pooling"] and not trav["has_flat_features"]
     eval_trav(db, run, maps="n2,s1", json=True)
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.strip()]
     assert [d["map"] for d in lines] == ["n2", "s1"]
@@ -175,6 +184,40 @@ def test_edge_label_is_traversable_when_any_image_label_is() -> None:
         edges, edge_labels, edge_probs = edge_level(edge_index, labels, probs)
         assert edges.tolist() == [4, 9] and edge_labels.tolist() == [1, 0]
         assert edge_probs.tolist() == [0.9, 0.6]
+
+
+def test_edge_keys_tell_the_same_edge_index_of_two_maps_apart() -> None:
+    keys = edge_keys(np.array(["a", "b", "a", "b", "a"]), np.array([0, 0, 3, 0, 0]))
+    assert keys[0] == keys[4] and keys[1] == keys[3]
+    assert len({int(keys[0]), int(keys[1]), int(keys[2])}) == 3
+
+
+def test_validation_counts_the_edges_of_each_map(db: Path, tmp_path: Path) -> None:
+    out = tmp_path / "two-val"
+    with Store.open(db) as store:
+        export(store, assign_splits(["n1"], ["n2", "s1"]), out)
+    val = load_trav_index(out).select(Split.VAL)
+    pairs = set(zip(val.columns["map"].tolist(), val.columns["edge_index"].tolist(), strict=True))
+    result = train_trav(
+        out,
+        tmp_path / "run",
+        FROZEN_SMALL,
+        TrainConfig(epochs=1, batch_size=16),
+        cache_root=tmp_path / "cache",
+    )
+    val_edge = cast(dict[str, int], result.history[0]["val_edge"])
+    assert val_edge["n"] == len(pairs) > len(set(val.columns["edge_index"].tolist()))
+
+
+def test_roc_auc_counts_the_pairs_a_traversable_sample_wins() -> None:
+    rng = np.random.default_rng(4)
+    labels = rng.integers(0, 2, 60)
+    probs = np.round(rng.random(60), 1)  # ties on purpose
+    pos, neg = probs[labels == 1], probs[labels == 0]
+    wins = (pos[:, None] > neg[None, :]).sum() + 0.5 * (pos[:, None] == neg[None, :]).sum()
+    assert roc_auc(labels, probs) == pytest.approx(wins / (len(pos) * len(neg)))
+    assert roc_auc(np.array([1, 1, 0]), np.array([0.9, 0.8, 0.1])) == 1.0
+    assert roc_auc(np.ones(3, np.int64), np.array([0.1, 0.2, 0.3])) == 0.5
 
 
 def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
