@@ -169,8 +169,29 @@ def main() -> None:
         "--dense-train", default="", help="extra training sites with --obstacle-scale, e.g. 48-55"
     )
     parser.add_argument(
-        "--obstacle-scale", type=float, default=2.5, help="obstacle density of --dense-train"
+        "--dense-val", default="", help="extra validation sites with --obstacle-scale, e.g. 60-63"
     )
+    parser.add_argument(
+        "--dense-test",
+        default="",
+        help="extra test sites with --obstacle-scale, reported apart and with --test, e.g. 64-67",
+    )
+    parser.add_argument(
+        "--obstacle-scale", type=float, default=2.5, help="obstacle density of the dense sites"
+    )
+    parser.add_argument(
+        "--goal-pooling",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="features at the goal and along its route (train trav --goal-pooling)",
+    )
+    parser.add_argument(
+        "--flat-features",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="the paper's flattened per-patch features as well (train trav --flat-features)",
+    )
+    parser.add_argument("--seed", type=int, default=0, help="training seed")
     parser.add_argument("--size", default="30x30", help="site size in metres")
     parser.add_argument("--minutes", type=float, default=3.0, help="simulated drive per site")
     parser.add_argument("--robot", type=Path, default=REPO / "data/robots/sim-husky.yaml")
@@ -190,17 +211,19 @@ def main() -> None:
     db = work / "sim.sqlite"
     train, val, test = parse_sites(args.train), parse_sites(args.val), parse_sites(args.test)
     dense = parse_sites(args.dense_train)
-    overlap = (set(train) | set(val) | set(dense)) & set(test)
+    dense_val, dense_test = parse_sites(args.dense_val), parse_sites(args.dense_test)
+    fitted = set(train) | set(val) | set(dense) | set(dense_val)
+    overlap = fitted & (set(test) | set(dense_test))
     if overlap:
         sys.exit(f"test sites {sorted(overlap)} are also training or validation sites")
-    if set(dense) & (set(train) | set(val)):
-        sys.exit("--dense-train sites must differ from --train and --val sites")
+    if set(dense) & (set(train) | set(val) | set(dense_val)):
+        sys.exit("--dense-train sites must differ from the validation and --train sites")
     began = time.perf_counter()
     for site in train + val + test:
         prepare_site(work, db, site, args.size, args.minutes, args.robot)
-    for site in dense:
+    for site in dense + dense_val + dense_test:
         prepare_site(work, db, site, args.size, args.minutes, args.robot, args.obstacle_scale)
-    train = train + dense
+    train, val = train + dense, val + dense_val
     run = work / args.run
     if args.fresh_model:
         shutil.rmtree(run, ignore_errors=True)
@@ -210,6 +233,9 @@ def main() -> None:
         "--val-maps", ",".join(f"s{s}" for s in val),
         "--annotators", "oracle", "--backbone", "small", "--epochs", str(args.epochs),
         "--freeze-backbone", str(bool(args.freeze_backbone)),
+        "--goal-pooling" if args.goal_pooling else "--no-goal-pooling",
+        "--flat-features" if args.flat_features else "--no-flat-features",
+        "--seed", str(args.seed),
     ]  # fmt: skip
     if args.backbone_weights is not None:
         train_args += ["--weights", str(args.backbone_weights)]
@@ -221,34 +247,43 @@ def main() -> None:
     print(f"\nsamples (images x goals): {json.dumps(balance)}")
     print(
         f"best epoch {stats['best_epoch']}, threshold {stats['threshold']:.4f} (FP <= 5 % on "
-        f"validation sites {args.val}: {json.dumps(best.get('val_edge_at_threshold'))})"
+        f"validation sites {','.join(map(str, val))}: "
+        f"{json.dumps(best.get('val_edge_at_threshold'))}; AUC {best.get('val_edge_auc')})"
     )
     results: dict[str, object] = {"stats_best": best}
+    groups = {"test": test, "dense test": dense_test, "all test": test + dense_test}
     for name, threshold in (("validation FP<=5 % threshold", None), ("threshold 0.5", 0.5)):
         eval_args = [
             *TOPOMAP, "eval", "trav", "--db", str(db), "--model", str(run),
-            "--maps", ",".join(f"s{s}" for s in test), "--annotators", "oracle", "--json",
+            "--maps", ",".join(f"s{s}" for s in test + dense_test), "--annotators", "oracle",
+            "--json",
         ]  # fmt: skip
         if threshold is not None:
             eval_args += ["--threshold", str(threshold), "--out", str(run / "eval-0.5")]
         out = run_step(eval_args, work / f"{args.run}.eval.log")
         per_map = [json.loads(line) for line in out.splitlines() if line.startswith("{")]
         print(f"\nat the {name}:")
-        print(f"{'site':>8} {'edges':>6} {'untrav':>6} {'acc':>7} {'F1':>7} {'FP rate':>8}")
+        print(f"{'site':>10} {'edges':>6} {'untrav':>6} {'acc':>7} {'F1':>7} {'FP rate':>8}")
         for result in per_map:
             (tn, fp), _ = result["confusion"]
             print(
-                f"{result['map']:>8} {result['n']:>6} {tn + fp:>6} {result['accuracy']:>7.1%} "
+                f"{result['map']:>10} {result['n']:>6} {tn + fp:>6} {result['accuracy']:>7.1%} "
                 f"{result['f1']:>7.1%} {result['fp_rate']:>8.1%}"
             )
-        pooled = _pooled(per_map)
-        print(
-            f"{'pooled':>8} {pooled['n']:>6} {pooled['negatives']:>6} "
-            f"{pooled['accuracy']:>7.1%} {pooled['f1']:>7.1%} {pooled['fp_rate']:>8.1%}"
-        )
-        met = pooled["accuracy"] >= 0.90 and pooled["fp_rate"] <= 0.05
-        print(f"targets (accuracy >= 90 %, FP rate <= 5 %): {'met' if met else 'NOT met'}")
-        results[name] = {"per_map": per_map, "pooled": pooled}
+        summary: dict[str, object] = {"per_map": per_map}
+        for group, sites in groups.items():
+            if not sites or (group == "all test" and not (test and dense_test)):
+                continue
+            names = {f"s{s}" for s in sites}
+            pooled = _pooled([r for r in per_map if r["map"] in names])
+            met = pooled["accuracy"] >= 0.90 and pooled["fp_rate"] <= 0.05
+            print(
+                f"{group:>10} {pooled['n']:>6} {pooled['negatives']:>6} "
+                f"{pooled['accuracy']:>7.1%} {pooled['f1']:>7.1%} {pooled['fp_rate']:>8.1%}  "
+                f"targets (acc >= 90 %, FP <= 5 %) {'met' if met else 'NOT met'}"
+            )
+            summary[group] = pooled
+        results[name] = summary
     (run / "sim_result.json").write_text(json.dumps(results, indent=2))
     print(f"total {time.perf_counter() - began:.0f} s")
 

@@ -30,21 +30,34 @@ def _annotators(text: str) -> list[str] | None:
 
 
 def _trav_config(
-    backbone: BackboneKind, goal_encoding: GoalEncoding, freeze_backbone: bool | None = None
+    backbone: BackboneKind,
+    goal_encoding: GoalEncoding,
+    freeze_backbone: bool | None = None,
+    *,
+    goal_pooling: bool = True,
+    flat_features: bool = False,
 ) -> object:
     from models.trav.config import TravConfig
 
+    pooling = goal_pooling and goal_encoding is GoalEncoding.PATCH_DEPTH
+    if goal_pooling and not pooling:
+        logger.info("goal pooling needs the patch-depth goal; training without it")
+    flat = flat_features or not pooling
     if backbone is BackboneKind.SMALL:
         return TravConfig(
             backbone=backbone,
             embed_dim=64,
             goal_encoding=goal_encoding,
             freeze_backbone=bool(freeze_backbone),
+            has_goal_pooling=pooling,
+            has_flat_features=flat,
         )
     return TravConfig(
         backbone=backbone,
         goal_encoding=goal_encoding,
         freeze_backbone=True if freeze_backbone is None else freeze_backbone,
+        has_goal_pooling=pooling,
+        has_flat_features=flat,
     )
 
 
@@ -63,6 +76,8 @@ def train_trav_dataset(
     cache: Path | None = None,
     resume: bool = True,
     freeze_backbone: bool | None = None,
+    goal_pooling: bool = True,
+    flat_features: bool = False,
 ) -> None:
     """Train Trav_θ on an exported dataset folder (no store needed).
 
@@ -87,6 +102,10 @@ def train_trav_dataset(
         resume: Continue an interrupted run in OUT.
         freeze_backbone: Keep the backbone fixed and train the head on cached tokens (default:
             frozen for dinov2-s14, trained end to end for small).
+        goal_pooling: Also feed the MLP the features at the goal's patches and along its route
+            (patch-depth only; best on the simulated validation sites).
+        flat_features: Also feed it the flattened 2560 per-patch features (the paper's; always
+            on without goal pooling).
     """
     from tqdm import tqdm
 
@@ -96,7 +115,13 @@ def train_trav_dataset(
     from models.trav.train import train_trav as run_training
 
     rank, world, _ = distributed_context()
-    trav = _trav_config(BackboneKind(backbone), GoalEncoding(goal_encoding), freeze_backbone)
+    trav = _trav_config(
+        BackboneKind(backbone),
+        GoalEncoding(goal_encoding),
+        freeze_backbone,
+        goal_pooling=goal_pooling,
+        flat_features=flat_features,
+    )
     assert isinstance(trav, TravConfig)
     config = TrainConfig(
         epochs=epochs,
@@ -154,6 +179,8 @@ def train_trav(
     seed: int = 0,
     resume: bool = True,
     freeze_backbone: bool | None = None,
+    goal_pooling: bool = True,
+    flat_features: bool = False,
 ) -> None:
     """Train Trav_θ on the labelled edges of maps in the store.
 
@@ -181,6 +208,10 @@ def train_trav(
         resume: Continue an interrupted run in OUT (its dataset export is reused).
         freeze_backbone: Keep the backbone fixed and train the head on cached tokens (default:
             frozen for dinov2-s14, trained end to end for small).
+        goal_pooling: Also feed the MLP the features at the goal's patches and along its route
+            (patch-depth only; best on the simulated validation sites).
+        flat_features: Also feed it the flattened 2560 per-patch features (the paper's; always
+            on without goal pooling).
     """
     from torch import distributed as dist
 
@@ -218,6 +249,8 @@ def train_trav(
         seed=seed,
         resume=resume,
         freeze_backbone=freeze_backbone,
+        goal_pooling=goal_pooling,
+        flat_features=flat_features,
     )
 
 
