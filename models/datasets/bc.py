@@ -56,6 +56,10 @@ FORMAT_VERSION = 1
 """Version of the folder layout; loading another raises :class:`BCDatasetError`."""
 MAX_GAP_PERIODS = 1.5
 """Consecutive ticks further apart than this many periods start a new episode."""
+DETOUR_RATIO = 1.1
+"""A hindsight goal is a detour when the path driven to it is over this times the straight line."""
+DETOUR_MIN_M = 1.5
+"""... and it is at least this far (nearer goals are too short to tell a detour)."""
 
 
 class BCDatasetError(TopomapError):
@@ -543,7 +547,11 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     that far (horizontally) from the robot at t, the way a deployed controller never sees a
     goal inside its arrival radius. Without it, a robot waiting or turning on the spot gives
     goals on top of itself labelled with whatever it did then, which teaches stopping near a
-    goal; windows with no such offset in 1..l keep the uniform draw. With ``goal_noise_m``
+    goal; windows with no such offset in 1..l keep the uniform draw. With ``detour_weight`` w
+    > 0, an offset whose driven path from t to t + k is over ``detour_ratio`` (default
+    :data:`DETOUR_RATIO`) times the straight line to its goal, at least :data:`DETOUR_MIN_M`
+    away, is drawn 1 + w times as often as the others: goals behind an obstacle, which the robot
+    must drive around rather than toward. With ``goal_noise_m``
     > 0, Gaussian noise of that standard deviation moves the goal horizontally (x, y).
 
     Items (h = history_len, ℓ = action_horizon, S = image side, M = cameras):
@@ -564,6 +572,8 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         past_action_dropout: float = 0.0,
         min_goal_m: float = 0.0,
         goal_noise_m: float = 0.0,
+        detour_weight: float = 0.0,
+        detour_ratio: float = DETOUR_RATIO,
     ) -> None:
         missing = [c for c in config.cameras if c not in files.images]
         if missing:
@@ -576,6 +586,8 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         self.past_action_dropout = past_action_dropout
         self.min_goal_m = min_goal_m
         self.goal_noise_m = goal_noise_m
+        self.detour_weight = detour_weight
+        self.detour_ratio = detour_ratio
         self.seed = seed
         self.epoch = 0
         chosen = range(files.num_episodes) if episodes is None else episodes
@@ -587,6 +599,8 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         ]
         self._times = np.concatenate(times) if times else np.zeros(0, np.int64)
         frames = files.frames
+        steps_m = np.linalg.norm(np.diff(frames.positions[:, :2], axis=0), axis=1)
+        self._travel_m = np.concatenate([[0.0], np.cumsum(steps_m)])  # (N,) path length so far
         self._deltas = delta_pose_from_velocity(
             frames.velocities[:, 0], frames.velocities[:, 1], 1.0 / files.fps
         ).reshape(-1, DELTA_POSE_DIM)
@@ -604,12 +618,24 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
         Returns:
             (K,) increasing offsets; empty when the robot stays that close for the whole horizon.
         """
+        return self._goal_candidates(index)[0]
+
+    def detour_offsets(self, index: int) -> npt.NDArray[np.int64]:
+        """Those of :meth:`goal_offsets` whose driven path is a detour (see the class)."""
+        offsets, is_detour = self._goal_candidates(index)
+        return offsets[is_detour]
+
+    def _goal_candidates(self, index: int) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.bool_]]:
         frames = self.files.frames
         t = int(self._times[index])
         stop = int(frames.spans[frames.episode_of[t], 1])
-        ahead = frames.positions[t + 1 : min(stop, t + 1 + self.config.goal_horizon_steps), :2]
-        distance_m = np.linalg.norm(ahead - frames.positions[t, :2], axis=1)  # (K,)
-        return (np.nonzero(distance_m >= self.min_goal_m)[0] + 1).astype(np.int64)
+        end = min(stop, t + 1 + self.config.goal_horizon_steps)
+        ahead = frames.positions[t + 1 : end, :2]
+        straight_m = np.linalg.norm(ahead - frames.positions[t, :2], axis=1)  # (K,)
+        driven_m = self._travel_m[t + 1 : end] - self._travel_m[t]  # (K,)
+        keep = straight_m >= self.min_goal_m
+        is_detour = (driven_m > self.detour_ratio * straight_m) & (straight_m >= DETOUR_MIN_M)
+        return (np.nonzero(keep)[0] + 1).astype(np.int64), is_detour[keep]
 
     def window(
         self,
@@ -681,10 +707,11 @@ class BCWindows(torch.utils.data.Dataset[dict[str, torch.Tensor]]):
     def __getitem__(self, index: int) -> dict[str, torch.Tensor]:
         rng = np.random.default_rng([self.seed, self.epoch, index])
         k = int(rng.integers(1, self.config.goal_horizon_steps + 1))
-        if self.min_goal_m > 0:
-            offsets = self.goal_offsets(index)
+        if self.min_goal_m > 0 or self.detour_weight > 0:
+            offsets, is_detour = self._goal_candidates(index)
             if len(offsets):
-                k = int(offsets[rng.integers(len(offsets))])
+                weights = 1.0 + self.detour_weight * is_detour
+                k = int(rng.choice(offsets, p=weights / weights.sum()))
         hide = self.past_action_dropout > 0 and bool(rng.random() < self.past_action_dropout)
         noise = None
         if self.goal_noise_m > 0:

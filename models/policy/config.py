@@ -217,6 +217,9 @@ class TrainConfig:
     sees a closer goal; goals on top of a waiting or turning robot teach it to stop near one."""
     goal_noise_m: float = 0.0
     """Augmentation: standard deviation of Gaussian noise on the training goals' x and y."""
+    detour_weight: float = 0.0
+    """Hindsight goals reached by a detour (path over 1.1 times the straight line, goal at
+    least 1.5 m away: an obstacle in between) are drawn 1 + this times as often as others."""
 
     def __post_init__(self) -> None:
         if self.epochs < 1 or self.batch_size < 1:
@@ -234,7 +237,7 @@ class TrainConfig:
             raise ConfigError(
                 f"TrainConfig.backbone_lr_scale={self.backbone_lr_scale!r} must be positive"
             )
-        for name in ("min_goal_m", "goal_noise_m"):
+        for name in ("min_goal_m", "goal_noise_m", "detour_weight"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigError(f"TrainConfig.{name}={value!r} must be >= 0")

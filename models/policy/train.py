@@ -197,6 +197,7 @@ def train_bc_policy(
         files, config, train_eps, include_flagged=train.include_flagged, seed=train.seed,
         tokens=tokens, past_action_dropout=train.past_action_dropout,
         min_goal_m=train.min_goal_m, goal_noise_m=train.goal_noise_m,
+        detour_weight=train.detour_weight,
     )  # fmt: skip
     val_set = BCWindows(
         files, config, val_eps, include_flagged=False, seed=train.seed + 1, tokens=tokens,

@@ -224,3 +224,37 @@ def test_goal_noise_moves_only_the_horizontal_goal(exported: Exported) -> None:
         moved.append(float(np.hypot(*shift[:2])))
         assert torch.equal(a["actions"], b["actions"])
     assert 0.05 < float(np.mean(moved)) < 1.0
+
+
+def test_detour_weight_draws_goals_reached_around_a_bend_more_often(exported: Exported) -> None:
+    files = load_bc_dataset(exported[0])
+    cfg = tiny_config(goal_horizon_steps=30)
+    frames = files.frames
+    travel = np.concatenate(
+        [[0.0], np.cumsum(np.linalg.norm(np.diff(frames.positions[:, :2], axis=0), axis=1))]
+    )
+    # The test drive bends gently (arcs of 1 rad): a detour here is a path 2 % over the chord.
+    plain = BCWindows(files, cfg, detour_ratio=1.02)
+    weighted = BCWindows(files, cfg, detour_weight=20.0, detour_ratio=1.02)
+    counts, expected_counts = [], []
+    for windows, weight in ((plain, 0.0), (weighted, 20.0)):
+        hits, mean_hits = 0, 0.0
+        for i in range(len(windows)):
+            t = int(windows._times[i])
+            stop = int(frames.spans[frames.episode_of[t], 1])
+            # Brute force: the path driven from t to t + k against the straight line.
+            expected = []
+            for k in range(1, min(30, stop - 1 - t) + 1):
+                straight = math.dist(frames.positions[t + k, :2], frames.positions[t, :2])
+                if straight >= 1.5 and travel[t + k] - travel[t] > 1.02 * straight:
+                    expected.append(k)
+            assert windows.detour_offsets(i).tolist() == expected
+            hits += int(windows[i]["goal_k"]) in expected
+            n, d = len(windows.goal_offsets(i)), len(expected)
+            mean_hits += (1 + weight) * d / ((1 + weight) * d + n - d)
+        counts.append(hits)
+        expected_counts.append(mean_hits)
+    assert 0 < counts[0] < counts[1]
+    assert expected_counts[1] > expected_counts[0] + 8  # the weighting matters here
+    for hits, mean_hits in zip(counts, expected_counts, strict=True):
+        assert abs(hits - mean_hits) < 3 * max(mean_hits, 1.0) ** 0.5 + 1

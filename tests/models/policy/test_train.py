@@ -158,7 +158,7 @@ def test_every_epoch_keeps_its_checkpoint(tmp_path: Path, exported: Exported) ->
     assert info["epoch"] == 1
 
 
-@pytest.mark.parametrize("field", ["min_goal_m", "goal_noise_m"])
+@pytest.mark.parametrize("field", ["min_goal_m", "goal_noise_m", "detour_weight"])
 def test_negative_goal_settings_are_refused_by_name(field: str) -> None:
     with pytest.raises(ConfigError, match=rf"TrainConfig.{field}=-0.1 must be >= 0"):
         TrainConfig(**{field: -0.1})  # type: ignore[arg-type]
