@@ -187,6 +187,7 @@ def eval_bc(
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
     trials_out: Path | None = None,
     chunk_blend_decay: float | None = None,
+    straight_edges: bool = False,
 ) -> None:
     """Closed-loop evaluation of π_θ in the simulator on one procedural site.
 
@@ -211,6 +212,8 @@ def eval_bc(
             JSON to this file, for failure analysis.
         chunk_blend_decay: Blend the actions the last chunks predicted for each tick, weighted
             exp(-decay * age) (ACT's temporal ensembling; default: the newest chunk's first).
+        straight_edges: Only goals whose straight line from the start is ground-truth
+            traversable (default: any goal the safe route reaches, detours included).
     """
     os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo reads it on first import, below
     from models.policy.evaluate import EvalConfig, evaluate_in_sim
@@ -220,7 +223,7 @@ def eval_bc(
     policy = load_policy(model, weights)
     config = EvalConfig(
         sim_seed=sim, goals=goals, goal_radius_m=goal_radius_m, timeout_s=timeout_s,
-        chunk_blend_decay=chunk_blend_decay,
+        chunk_blend_decay=chunk_blend_decay, has_straight_edge=straight_edges,
     )  # fmt: skip
     result = evaluate_in_sim(policy, load_robot_config(robot), config)
     if trials_out is not None:

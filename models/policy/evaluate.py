@@ -27,6 +27,7 @@ from topomap.robot_config import RobotConfig
 
 if TYPE_CHECKING:
     from robot.sim.husky import SimHusky
+    from robot.sim.truth import TruthGrid
 
 FloatArray = npt.NDArray[np.float64]
 logger = logging.getLogger(__name__)
@@ -48,6 +49,10 @@ class EvalConfig:
     """Side of the square site."""
     chunk_blend_decay: float | None = None
     """The controller's chunk blending (:class:`ControllerConfig`); None: first action only."""
+    has_straight_edge: bool = False
+    """Only goals whose straight segment from the start is ground-truth traversable (a map edge
+    the robot can drive straight along). False: any goal 3-6 m away that the planner's safe
+    route reaches, detours around obstacles included (up to several times the straight line)."""
 
     def __post_init__(self) -> None:
         if self.goals < 1:
@@ -160,6 +165,8 @@ def evaluate_in_sim(
         straight = float(np.linalg.norm(goal - start))
         if not config.min_goal_m <= straight <= config.max_goal_m:
             continue
+        if config.has_straight_edge and not _is_segment_traversable(truth, start, goal):
+            continue
         route_m = float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum())
         ahead = path[min(len(path) - 1, max(1, round(1.0 / truth.cell_m)))]
         yaw = math.atan2(ahead[1] - start[1], ahead[0] - start[0])
@@ -191,6 +198,13 @@ def evaluate_in_sim(
         latency_p95_ms=float(np.percentile(ms, 95)),
         trials=trials,
     )
+
+
+def _is_segment_traversable(truth: TruthGrid, start: FloatArray, goal: FloatArray) -> bool:
+    """Whether the robot's centre may be everywhere on the segment ``start`` -> ``goal`` (2,)."""
+    samples = max(2, math.ceil(float(np.linalg.norm(goal - start)) / (0.5 * truth.cell_m)) + 1)
+    points = start + np.linspace(0.0, 1.0, samples)[:, None] * (goal - start)  # (S, 2)
+    return bool(truth.is_traversable(points).all())
 
 
 def _run_trial(

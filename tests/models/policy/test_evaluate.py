@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 from bc_factories import sim_robot, tiny_config
 
-from models.policy.evaluate import EvalConfig, evaluate_in_sim
+from models.policy.evaluate import EvalConfig, TrialOutcome, evaluate_in_sim
 from models.policy.network import build_backbone
 from models.policy.policy import BCPolicy
 from topomap.errors import ConfigError
@@ -58,3 +59,26 @@ def test_a_site_gives_the_same_trials_however_long_each_ran() -> None:
     assert [(t.start_xy, t.goal_xy) for t in trials[0]] == [
         (t.start_xy, t.goal_xy) for t in trials[1]
     ]
+
+
+def test_straight_edge_goals_have_a_traversable_straight_line() -> None:
+    from robot.sim.site import SiteConfig, generate_site
+    from robot.sim.truth import compute_truth
+
+    truth = compute_truth(generate_site(502, SiteConfig(size_x_m=20.0, size_y_m=20.0)))
+
+    def is_free(trial: TrialOutcome) -> bool:
+        start, goal = np.array(trial.start_xy), np.array(trial.goal_xy)
+        points = start + np.linspace(0.0, 1.0, 200)[:, None] * (goal - start)
+        return bool(truth.is_traversable(points).all())
+
+    cfg = tiny_config()
+    policy = BCPolicy(cfg, build_backbone(cfg))
+    route = evaluate_in_sim(policy, sim_robot(), EvalConfig(sim_seed=502, goals=1, timeout_s=0.2))
+    assert not is_free(route.trials[0])  # site 502's first route goal lies behind an obstacle
+    edges = evaluate_in_sim(
+        policy,
+        sim_robot(),
+        EvalConfig(sim_seed=502, goals=3, timeout_s=0.2, has_straight_edge=True),
+    )
+    assert all(is_free(t) for t in edges.trials)
