@@ -6,6 +6,8 @@ DINOv2 ViT-S/14 with random weights (same cost as the real ones) and the paper's
 
 * cache:   2560-d conv output per image read from the on-disk cache, then per pair only the goal
            half of the MLP's first layer and the rest of the MLP (``TravPredictor.score_pairs``);
+* pooled:  the same with the ``train trav`` default head (goal pooling, no flat features): per
+           pair also 110 features gathered from per-image tables;
 * tokens:  the head on cached backbone tokens, once per pair (1x1 convs recomputed per pair);
 * full:    backbone + head per pair (no cache at all), bf16 autocast;
 * and the backbone alone in fp32 vs bf16 autocast (images/s, batch 16).
@@ -78,6 +80,23 @@ def main() -> None:
     cached_rate = args.pairs / cached_s
     print(f"cache:  {cached_rate:12,.0f} edges/s  ({args.pairs:,} pairs, {args.images} images)")
 
+    pooled_model = TravModel(
+        TravConfig(has_goal_pooling=True, has_flat_features=False), encoder
+    ).eval()
+    pooled_predictor = TravPredictor(pooled_model)
+    with torch.no_grad():
+        pooled_reduced = pooled_model.head.reduce_tokens(tokens.float())
+    # patch-depth goals as the data has them: one patch holds the depth
+    one_hot = torch.zeros_like(goals)
+    one_hot[torch.arange(args.pairs), goals.argmax(1)] = goals.amax(1)
+    pooled_s = _timed(
+        lambda: pooled_predictor.score_pairs(pooled_reduced, image_of, one_hot), repeat=3
+    )
+    pooled_rate = args.pairs / pooled_s
+    print(
+        f"pooled: {pooled_rate:12,.0f} edges/s  ratio pooled/cache {pooled_rate / cached_rate:.2f}x"
+    )
+
     n_tok = min(args.pairs, 4096)
 
     def from_tokens() -> None:
@@ -100,6 +119,8 @@ def main() -> None:
     full_rate = n_full / _timed(full)
     print(f"full:   {full_rate:12,.1f} edges/s  ratio cache/full {cached_rate / full_rate:,.0f}x")
     print(f"target >= 100,000 edges/s from the cache: {'met' if cached_rate >= 1e5 else 'MISSED'}")
+    met = "met" if pooled_rate >= 1e5 else "MISSED"
+    print(f"target >= 100,000 edges/s from the cache, goal-pooling head: {met}")
 
 
 if __name__ == "__main__":

@@ -15,6 +15,10 @@ done in WORK (a recording, a map in the store, a checkpoint) are reused, so a re
 repeats what is missing; ``--fresh-model`` retrains. ``--dense-train`` adds training sites
 recorded with ``--obstacle-scale`` times the trees, logs and rocks (more untraversable edges);
 ``--backbone-weights`` trains from another small-backbone file than the shipped one.
+``--dense-val`` and ``--dense-test`` add such dense sites to the validation sites (so the
+threshold is set on hundreds of untraversable edges) and to the report (pooled apart as "dense
+test" and with ``--test`` as "all test"). ``--goal-pooling`` (default) and ``--flat-features``
+choose the head (``topomap train trav``'s options of the same names).
 
 Measured 2026-12-15 on the 2-core CPU (load 6-8 from other jobs), reusing /tmp/simeval2
 (sites 31-47 at 30x30 m, 3 min each; train 31-38, val 39,40,45,46, test 41-44; 10 epochs;
@@ -58,6 +62,62 @@ the FP rate, and its best validation epoch was the third. Commands::
     (RANDOM: ``save_small_encoder(SmallEncoder(64), RANDOM)``, the seeded random init)
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pre1-dense12 \\
         --dense-train 48-59 --obstacle-scale 2.5
+
+Two faults in the scoring behind the table above, fixed 2026-12-15 (``models/trav``): the
+training loop's validation merged the edges of different maps that share an edge index (so the
+"thr" threshold and the chosen epoch came from merged edges: the four validation sites counted
+617 edges with 46 untraversable, where they hold 1,660 with 93), and an edge's label was its last sample's image-level label instead of
+Definition 2's "traversable if any image is" (10 of 192 test edges wrongly untraversable; 182
+now). The rows above are left as measured; ``topomap eval trav`` scored each map on its own, so
+their 0.5 columns hold, but their thresholds do not.
+
+Fixed protocol, 2026-12-15, same store: train 31-38 + dense 48-59 (12,957 samples, 986
+untraversable); validation 39,40,45,46 + dense 60-63 (3,340 edges, 291 untraversable); test 41-44 (1,954 edges, 182 untraversable) and
+dense test 64-67 (1,681 edges, 237 untraversable; dense = ``--obstacle-scale 2.5``); frozen
+pre-trained small backbone, 10 epochs, checkpoint = best validation accuracy at its FP <= 5 %
+threshold. acc / FP in %, edge level (Definition 2), pooled over the sites of each group:
+
+=====================================  =====  ======  ===========  ===========  ===========
+run                                    val    thr     test         dense test   all test
+                                       AUC                         (64-67)      (3,635 edges)
+=====================================  =====  ======  ===========  ===========  ===========
+``base``: the paper's head (flat,      0.896  0.977   56.3 / 9.3   45.6 / 3.0   51.4 / 5.7
+no pooling), at thr
+``base`` at 0.5                                       92.7 / 30.8  86.6 / 19.0  89.8 / 24.1
+``pool``: goal pooling, no flat        0.920  0.792   72.0 / 7.7   54.8 / 0.4   64.0 / 3.6
+(``train trav`` default), at thr
+``pool`` at 0.5                                       92.6 / 17.0  85.8 / 3.8   89.5 / 9.5
+=====================================  =====  ======  ===========  ===========  ===========
+
+``pool`` per site at thr 0.792: s41 72.1 / 15.8, s42 65.6 / 4.8, s43 79.6 / 0.0, s44 70.3 /
+9.3, s64 56.6 / 1.7, s65 59.5 / 0.0, s66 53.2 / 0.0, s67 49.1 / 0.0; F1 pooled 81.9 (test),
+64.3 (dense test), 74.6 (all). At 0.5: s41 94.7 / 31.6, s42 90.6 / 21.0, s43 97.2 / 0.0, s44
+87.6 / 14.0, s64 85.8 / 5.0, s65 89.6 / 3.4, s66 88.3 / 4.9, s67 78.3 / 2.8; F1 95.8, 91.1,
+93.8. **The target (accuracy >= 90 % and FP <= 5 % at the validation threshold) is not met**:
+goal pooling cuts the FP rate at 0.5 from 24.1 to 9.5 % at the same accuracy and raises
+accuracy at the validation threshold from 51.4 to 64.0 %, but at FP <= 5 % it still calls
+about a third of the traversable edges untraversable.
+
+Where the errors are (``pool``, test 41-44; reasons from the site's ground truth, not
+committed code): the 19 untraversable neighbour edges (visited to visited) and every
+untraversable edge whose goal is safe but blocked or hidden in view are all caught at the
+threshold; all 14 false positives are frontier edges whose frontier node lies on unsafe ground
+(on a slope over 20 deg, in water, or within the robot's clearance of a trunk or rock, its
+height interpolated from visited nodes), 127 of the 163 untraversable frontier edges. On the
+validation sites the edge AUC is 0.993 for neighbour edges and 0.858 for frontier edges, so
+the frontier goals set the threshold. A threshold per edge kind chosen on validation (two
+thresholds, so not the target's protocol) reaches 85.0 / 7.1 (test) and 81.2 / 3.6 (all
+test). Bigger levers than more of these sites: tell the network the target is a frontier node,
+or keep frontier candidates off ground the map already knows to be unsafe.
+Commands (``base`` and later runs reuse ``pool``'s exported dataset when copied to
+WORK/RUN/dataset; otherwise each run exports and caches its own)::
+
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pool \\
+        --train 31-38 --dense-train 48-59 --val 39,40,45,46 --dense-val 60-63 \\
+        --test 41-44 --dense-test 64-67 --epochs 10
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run base \\
+        --train 31-38 --dense-train 48-59 --val 39,40,45,46 --dense-val 60-63 \\
+        --test 41-44 --dense-test 64-67 --epochs 10 --no-goal-pooling --flat-features
 """
 
 from __future__ import annotations
