@@ -66,16 +66,17 @@ the FP rate, and its best validation epoch was the third. Commands::
 Two faults in the scoring behind the table above, fixed 2026-12-15 (``models/trav``): the
 training loop's validation merged the edges of different maps that share an edge index (so the
 "thr" threshold and the chosen epoch came from merged edges: the four validation sites counted
-617 edges with 46 untraversable, where they hold 1,660 with 93), and an edge's label was its last sample's image-level label instead of
-Definition 2's "traversable if any image is" (10 of 192 test edges wrongly untraversable; 182
-now). The rows above are left as measured; ``topomap eval trav`` scored each map on its own, so
-their 0.5 columns hold, but their thresholds do not.
+617 edges with 46 untraversable, where they hold 1,660 with 93), and an edge's label was its
+last sample's image-level label instead of Definition 2's "traversable if any image is" (10 of
+192 test edges wrongly untraversable; 182 now). The rows above are left as measured; ``topomap
+eval trav`` scored each map on its own, so their 0.5 columns hold, but their thresholds do not.
 
 Fixed protocol, 2026-12-15, same store: train 31-38 + dense 48-59 (12,957 samples, 986
-untraversable); validation 39,40,45,46 + dense 60-63 (3,340 edges, 291 untraversable); test 41-44 (1,954 edges, 182 untraversable) and
-dense test 64-67 (1,681 edges, 237 untraversable; dense = ``--obstacle-scale 2.5``); frozen
-pre-trained small backbone, 10 epochs, checkpoint = best validation accuracy at its FP <= 5 %
-threshold. acc / FP in %, edge level (Definition 2), pooled over the sites of each group:
+untraversable); validation 39,40,45,46 + dense 60-63 (3,340 edges, 291 untraversable); test
+41-44 (1,954 edges, 182 untraversable) and dense test 64-67 (1,681 edges, 237 untraversable;
+dense = ``--obstacle-scale 2.5``); frozen pre-trained small backbone, 10 epochs, checkpoint =
+best validation accuracy at its FP <= 5 % threshold. acc / FP in %, edge level (Definition 2),
+pooled over the sites of each group:
 
 =====================================  =====  ======  ===========  ===========  ===========
 run                                    val    thr     test         dense test   all test
