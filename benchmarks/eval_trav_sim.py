@@ -69,7 +69,9 @@ training loop's validation merged the edges of different maps that share an edge
 617 edges with 46 untraversable, where they hold 1,660 with 93), and an edge's label was its
 last sample's image-level label instead of Definition 2's "traversable if any image is" (10 of
 192 test edges wrongly untraversable; 182 now). The rows above are left as measured; ``topomap
-eval trav`` scored each map on its own, so their 0.5 columns hold, but their thresholds do not.
+eval trav`` scored each map on its own, so their 0.5 columns hold up to the label fault
+(``pre1-dense`` at 0.5 with the fixed labels: 89.4 / 23.1, 182 untraversable), but their
+thresholds do not.
 
 Fixed protocol, 2026-12-15, same store: train 31-38 + dense 48-59 (12,957 samples, 986
 untraversable); validation 39,40,45,46 + dense 60-63 (3,340 edges, 291 untraversable); test
