@@ -55,6 +55,7 @@ from topomap.planning.explore import (
     nearest_visited_node,
     needs_alignment,
     plan_next,
+    second_try_edges,
 )
 from topomap.robot_config import RobotConfig
 from topomap.store import Store
@@ -279,6 +280,12 @@ class _Run:
     """Candidate frontier nodes added for unreachable cells."""
     edge_failures: dict[int, int] = field(default_factory=dict)
     """Edge -> timeouts and interventions on it so far."""
+    marked: set[int] = field(default_factory=set)
+    """Edges this run marked untraversable (and has not given another try since)."""
+    second_tries: set[int] = field(default_factory=set)
+    """Edges given another try after their mark (each gets one)."""
+    frontier_failures: dict[int, int] = field(default_factory=dict)
+    """Frontier node -> failed last hops into it so far."""
     abandoned: list[int] = field(default_factory=list)
     """Frontier nodes the robot failed to drive into (intervention or timeout on the last hop)."""
 
@@ -587,11 +594,18 @@ class Explorer:
         state.edge_failures[edge] = failures
         if is_marked_after_failure(is_driven, failures, self.config.explore):
             self.store.add_runtime_mark(state.map_id, edge, Traversability.UNTRAVERSABLE, reason)
+            state.marked.add(edge)
         else:
             logger.info("driven edge %d failed (%d so far): not marked yet", edge, failures)
         return is_driven
 
     def _abandon_frontier(self, state: _Run, frontier: int) -> None:
+        """Count a failed last hop into ``frontier``; abandon it at its strikes."""
+        failures = state.frontier_failures.get(frontier, 0) + 1
+        state.frontier_failures[frontier] = failures
+        if failures < self.config.explore.frontier_strikes:
+            logger.info("last hop into frontier node %d failed (%d so far)", frontier, failures)
+            return
         state.abandoned.append(frontier)
         state.frontier = None
         logger.info("frontier node %d abandoned: its cell may get another point", frontier)
@@ -669,6 +683,8 @@ class Explorer:
                 return True
             if self._retry_frontiers(state, topo, decision, stamp_ns):
                 return True
+            if self._second_tries(state, topo, start, xy, yaw):
+                return True
             logger.info("no reachable frontier left (%d active in the zone)", len(decision.active))
             return False
         assert decision.waypoint is not None and decision.edge is not None
@@ -683,6 +699,33 @@ class Explorer:
         state.goal = _Goal(target, stamp_ns, decision.waypoint, decision.edge, is_aligning)
         self.controller.reset()
         return True
+
+    def _second_tries(
+        self, state: _Run, topo: TopoMap, start: int, xy: FloatArray, yaw: float
+    ) -> bool:
+        """Give the run's own marks on the way to a frontier another try; False when none."""
+        if not self.config.explore.has_second_tries:
+            return False
+        candidates = np.array(sorted(state.marked - state.second_tries), dtype=np.int64)
+        edges = second_try_edges(
+            topo,
+            self.robot.frontiers,
+            start,
+            xy,
+            yaw,
+            self.config.explore,
+            candidates,
+            np.array(state.abandoned, dtype=np.int64),
+        )
+        for edge in edges.tolist():
+            self.store.add_runtime_mark(
+                state.map_id, edge, Traversability.TRAVERSABLE, "second try after a failure"
+            )
+            state.marked.discard(edge)
+            state.second_tries.add(edge)
+        if len(edges):
+            logger.info("no frontier reachable: edges %s marked by failures get another try", edges)
+        return bool(len(edges))
 
     def _retry_frontiers(
         self, state: _Run, topo: TopoMap, decision: Decision, stamp_ns: int

@@ -69,16 +69,23 @@ class ExploreConfig:
     untraversable only after this many failures on it (timeouts or interventions); any other
     edge after the first. Marking a driven edge at once can cut the map in two where π_θ
     failed once in a tight passage it had already come through."""
+    has_second_tries: bool = True
+    """When no frontier is reachable any more, edges the run itself marked untraversable get one
+    more try each, those on the path to the frontier they would open (:func:`second_try_edges`):
+    π_θ fails at random, and one failure in a passage otherwise cuts off the region behind it."""
+    frontier_strikes: int = 2
+    """A frontier node is abandoned (no longer a candidate; its cell may get another point)
+    after this many failed last hops into it. Each failure marks the edge it was driven over, so
+    the next try comes over another edge, from another side."""
 
     def __post_init__(self) -> None:
         for name in ("max_speed_mps", "max_turn_radps", "arrival_radius_m", "goal_timeout_s"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"ExploreConfig.{name}={value!r} must be a positive number")
-        if self.driven_edge_strikes < 1:
-            raise ConfigError(
-                f"ExploreConfig.driven_edge_strikes={self.driven_edge_strikes!r} must be >= 1"
-            )
+        for name in ("driven_edge_strikes", "frontier_strikes"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"ExploreConfig.{name}={getattr(self, name)!r} must be >= 1")
         if not (0 < self.align_within_rad <= self.align_above_rad):
             raise ConfigError(
                 f"ExploreConfig.align_within_rad={self.align_within_rad!r} must be > 0 and at "
@@ -205,10 +212,10 @@ def plan_next(
 
     The path never leaves the zone: nodes outside it are dropped from the planning graph.
 
-    ``abandoned`` (a,) are frontier nodes the robot failed to drive into (an intervention or a
-    goal timeout on the last hop): they are not candidates, as if unreachable, so that one bad
-    point does not cost an intervention per edge into it; :func:`frontiers_to_retry` gives their
-    cells another point.
+    ``abandoned`` (a,) are frontier nodes the robot failed to drive into
+    (``config.frontier_strikes`` interventions or goal timeouts on the last hop): they are not
+    candidates, as if unreachable, so that one bad point does not cost an intervention per edge
+    into it; :func:`frontiers_to_retry` gives their cells another point.
 
     ``current_frontier`` is the frontier the robot is already heading for. It is kept while it
     is still an active, reachable candidate, and only the path to it is replanned. Without this
@@ -243,6 +250,36 @@ def plan_next(
     within = np.flatnonzero(distances <= config.arrival_radius_m)
     hop = min(int(within[-1]) + 2, len(path.nodes) - 1) if len(within) else 1
     return Decision(frontier, path, candidates, active, hop)
+
+
+def second_try_edges(
+    topo: TopoMap,
+    frontiers: FrontierConfig,
+    start: int,
+    xy_m: FloatArray,
+    yaw_rad: float,
+    config: ExploreConfig,
+    marked: IndexArray,
+    abandoned: IndexArray | None = None,
+) -> IndexArray:
+    """Of the run's own untraversable marks ``marked`` (m,), those (k,) worth another try.
+
+    The frontier is planned as :func:`plan_next` would if the ``marked`` edges were traversable
+    again; the marked edges on the path to it are returned (sorted), none when no frontier
+    would be reachable even so.
+    """
+    marked = np.asarray(marked, dtype=np.int64)
+    if len(marked) == 0:
+        return marked
+    states = topo.edge_states.copy()
+    states[marked] = Traversability.TRAVERSABLE.code
+    decision = plan_next(
+        topo.with_edge_states(states), frontiers, start, xy_m, yaw_rad, config, None, abandoned
+    )
+    if decision.path is None:
+        return np.zeros(0, dtype=np.int64)
+    found: IndexArray = np.intersect1d(decision.path.edges, marked).astype(np.int64)
+    return found
 
 
 def frontiers_to_retry(topo: TopoMap, decision: Decision, frontiers: FrontierConfig) -> IndexArray:
