@@ -2,14 +2,14 @@
 
 Run by hand (the numbers of issue 7's "must show")::
 
-    # everything from scratch: clean drives of sites 1-13, DART drives of sites 14-30
+    # everything from scratch: clean drives of sites 1-13, DART drives of sites 14-30, 68-87
     .venv/bin/python benchmarks/eval_bc_sim.py --work runs/bcsim --train 1-13 \\
-        --dart-sites 14-30 --val 500-502 --test 1000-1002 --goals 20
+        --dart-sites 14-30,68-87 --val 500-502 --test 1000-1002 --goals 20
 
-    # how runs/bc-final was made: reuse the clean dataset (and the DART drives, the store and
-    # the combined dataset in WORK when present)
+    # how runs/bc-final was made (as runs/bc-more, then moved): reuse the clean dataset (and
+    # the DART drives, the store and the combined dataset in WORK when present)
     .venv/bin/python benchmarks/eval_bc_sim.py --work runs --dataset runs/bc_data112 \\
-        --val 500-502 --test 1000-1002 --goals 20
+        --dart-sites 14-30,68-87 --name bc-more --val 500-502 --test 1000-1002 --goals 20
 
 Every training site is driven ``--parts`` times by the simulator's expert (``topomap sim
 record``, ``--minutes`` each, three cameras), ingested into one store as map ``sim-site<N>``
@@ -53,7 +53,65 @@ one thread, load average about 7 on the 2 cores): p50 10.4 ms, p95 13.7 ms in fp
 17.5 ms), under the 100 ms target. Remaining failures: timeouts with the robot stalled 0.7-1 m
 from the goal (it passes the goal with a lateral offset and does not turn back) and collisions
 2-4 s into a trial. Site-to-site spread is large (site 502: 0.35-0.85), so 20 goals on 3 sites
-separate settings only roughly.
+separate settings only roughly. (That bc-final is now ``runs/bc-final-s2``.)
+
+**Paired trials** (from commit 388450d on): the robot's sensor noise draws from a generator of
+its own, so a site's 20 starts and goals are the same for every policy (before, a trial's noise
+draws shifted the next trials' starts, and the numbers above compare policies on different
+trials). ``--trials-out`` / ``WORK/eval_NAME_SITE.json`` keep every trial. Validation, success
+per site and pooled (collisions, mean time to goal over successes):
+
+=========================================================  ====  ====  ====  ===============
+setting (on the paired trials)                               500   501   502  pooled, col, t
+=========================================================  ====  ====  ====  ===============
+bc-final-s2 (the bc-final above, re-run)                    0.85  0.95  0.75  0.85, 9, 8.1 s
++ DART of 68-87, l = 60, goals >= 0.5 m (bc-l60)            0.85  0.90  0.70  0.82, 6, 8.5 s
+the same + detour goals drawn 4x as often (bc-detour)       0.65  0.75  0.70  0.70, 6, 8.7 s
++ DART of 68-87, bc-final-s2's settings (bc-more, kept)     0.85  0.95  0.75  0.85, 6, 7.4 s
+=========================================================  ====  ====  ====  ===============
+
+("DART of 68-87": 3 DART drives of 60 s on each of 20 new sites 68-87, on top of 14-30; goals
+>= 0.5 m: ``--train.min-goal-m 0.5``; detour goals: ``--train.detour-weight 3``.)
+
+Commands: ``--dataset runs/bc_data112 --dart-sites 14-30,68-87 --val 500-502 --test ''`` with
+``--name bc-l60 --goal-horizon-steps 60 --train-args '--train.min-goal-m 0.5'``, ``--name
+bc-detour --goal-horizon-steps 60 --train-args '--train.min-goal-m 0.5 --train.detour-weight
+3'`` and ``--name bc-more``; bc-final-s2 with ``--dart-sites '' --no-train --name
+bc-final-s2 --test ''``. Recording the 60 new DART drives (``--dart-sites 14-30,68-87``, 4 of
+111 DART drives collided and are left out) took 20 min, the export of 49,011 frames 2.5 min,
+training 5.5-7 min, each validation site about a minute.
+
+Failure analysis (the trials files): of bc-final-s2's 60 validation trials, the 8 whose safe
+route is over 1.1 times the straight line to the goal all failed, and 1 of the other 52: the
+policy turns toward the goal at once and hits the log or trunk between (replayed step by step:
+collisions 2-4 s in, the robot 0.6-0.7 m from the obstacle's centre line, still turning toward
+the goal). bc-more fails on exactly the same 9 trials. Neither a longer goal horizon (l = 60,
+so that 21 % instead of 8 % of the hindsight goals 3 m or further lie behind a bend) nor drawing
+such detour goals more often taught the detours; drawing them more often made the policy wander
+(timeouts). The remaining failures are these detour goals, up to 4.8 times the straight line
+(a 28.8 m route to a goal 5.9 m away): the evaluation draws its goals from the safe route
+planner, while issue 7 asks for goals "along ground-truth-traversable edges". ``--eval-args=
+--straight-edges`` draws only goals whose straight segment from the start is ground-truth
+traversable (a map edge): validation bc-final-s2 1.00 / 1.00 / 0.95 (0.98, 0 collisions), bc-more
+1.00 / 1.00 / 1.00 (1.00, 0 collisions, 7.3 s).
+
+Kept: bc-more (ties bc-final-s2 on validation success with the same failures, fewer collisions
+and faster, with DART drives of 37 sites instead of 17), now ``runs/bc-final`` (swapped in
+atomically; defaults of this script now ``--dart-sites 14-30,68-87``). Test sites 1000 / 1001 /
+1002, once, paired trials (``--dart-sites '' --no-train --name bc-final --val '' --test
+1000-1002``): success 0.90 / 0.90 / 0.95, collisions 1 / 2 / 0, mean time to goal 7.5 / 9.5 /
+7.5 s; pooled 55/60 = 0.92, 3 collisions, 8.2 s: the 85 % target is met. 9 of the 60 test
+trials are detours (route over 1.1 x straight), 5 of them reached; 4 of the 5 failures are
+detours. With ``--eval-args=--straight-edges``: 1.00 / 1.00 / 0.95, 0 collisions, 7.0 / 9.6 / 7.6
+s; pooled 59/60 = 0.98, 8.1 s.
+For context only (run after the choice, which it did not inform): bc-final-s2 on the same
+paired test trials gives 0.90 / 0.70 / 1.00, collisions 1 / 5 / 0 (pooled 52/60 = 0.87, 6
+collisions, 9.2 s; ``--name bc-final-s2 --val '' --test 1000-1002``), so part of the step from
+the 0.83 above is the other trial draw, and the kept model adds 3 goals and halves the
+collisions on the same trials.
+Control-step latency of the kept bc-final (``benchmarks/bench_bc.py --steps 20 --model
+runs/bc-final``, one thread, load average about 6 on the 2 cores): p50 4.3 ms, p95 8.4 ms in
+fp32 (bf16 5.7 / 8.4 ms), under the 100 ms target.
 """
 
 from __future__ import annotations
@@ -272,7 +330,7 @@ def main() -> None:
     )
     parser.add_argument("--name", default="bc-final", help="run folder under WORK")
     parser.add_argument(
-        "--dart-sites", default="14-30", help="sites driven with DART noise ('' for none)"
+        "--dart-sites", default="14-30,68-87", help="sites driven with DART noise ('' for none)"
     )
     parser.add_argument("--dart-parts", type=int, default=3, help="noisy drives per DART site")
     parser.add_argument(

@@ -140,6 +140,10 @@ def test_default_policy_trains_on_the_frozen_pretrained_backbone() -> None:
     assert not any(p.requires_grad for p in backbone.parameters())
     assert len(parameter_groups(policy, TrainConfig())) == 1  # only reduction and fusion learn
     assert not cfg.has_motion_history
+    # Uniform hindsight goals: the minimum distance and detour weighting drove no better on the
+    # validation sites (benchmarks/eval_bc_sim.py), so they stay off by default.
+    train = TrainConfig()
+    assert (train.min_goal_m, train.detour_weight, train.goal_noise_m) == (0.0, 0.0, 0.0)
 
 
 def test_every_epoch_keeps_its_checkpoint(tmp_path: Path, exported: Exported) -> None:
