@@ -55,7 +55,7 @@ from topomap.planning.explore import (
     nearest_visited_node,
     needs_alignment,
     plan_next,
-    second_try_edges,
+    second_try,
 )
 from topomap.robot_config import RobotConfig
 from topomap.store import Store
@@ -284,6 +284,8 @@ class _Run:
     """Edges this run marked untraversable (and has not given another try since)."""
     second_tries: set[int] = field(default_factory=set)
     """Edges given another try after their mark (each gets one)."""
+    final_abandoned: set[int] = field(default_factory=set)
+    """Frontier nodes reopened once: abandoned for good when they fail again."""
     frontier_failures: dict[int, int] = field(default_factory=dict)
     """Frontier node -> failed last hops into it so far."""
     abandoned: list[int] = field(default_factory=list)
@@ -703,29 +705,38 @@ class Explorer:
     def _second_tries(
         self, state: _Run, topo: TopoMap, start: int, xy: FloatArray, yaw: float
     ) -> bool:
-        """Give the run's own marks on the way to a frontier another try; False when none."""
+        """Try once more what the run's own failures ruled out; False when nothing is left."""
         if not self.config.explore.has_second_tries:
             return False
-        candidates = np.array(sorted(state.marked - state.second_tries), dtype=np.int64)
-        edges = second_try_edges(
+        chance = second_try(
             topo,
             self.robot.frontiers,
             start,
             xy,
             yaw,
             self.config.explore,
-            candidates,
+            np.array(sorted(state.marked - state.second_tries), dtype=np.int64),
             np.array(state.abandoned, dtype=np.int64),
+            np.array(sorted(state.final_abandoned), dtype=np.int64),
         )
-        for edge in edges.tolist():
+        if chance is None:
+            return False
+        for edge in chance.edges.tolist():
             self.store.add_runtime_mark(
                 state.map_id, edge, Traversability.TRAVERSABLE, "second try after a failure"
             )
             state.marked.discard(edge)
             state.second_tries.add(edge)
-        if len(edges):
-            logger.info("no frontier reachable: edges %s marked by failures get another try", edges)
-        return bool(len(edges))
+        if chance.is_reopened_frontier:
+            state.abandoned.remove(chance.frontier)
+            state.final_abandoned.add(chance.frontier)
+            state.frontier_failures[chance.frontier] = 0
+        logger.info(
+            "no frontier reachable: another try for frontier node %d%s over edges %s",
+            chance.frontier, " (reopened)" if chance.is_reopened_frontier else "",
+            chance.edges.tolist(),
+        )  # fmt: skip
+        return True
 
     def _retry_frontiers(
         self, state: _Run, topo: TopoMap, decision: Decision, stamp_ns: int

@@ -70,9 +70,10 @@ class ExploreConfig:
     edge after the first. Marking a driven edge at once can cut the map in two where π_θ
     failed once in a tight passage it had already come through."""
     has_second_tries: bool = True
-    """When no frontier is reachable any more, edges the run itself marked untraversable get one
-    more try each, those on the path to the frontier they would open (:func:`second_try_edges`):
-    π_θ fails at random, and one failure in a passage otherwise cuts off the region behind it."""
+    """When no frontier is reachable any more, what the run ruled out after its own failures
+    (its untraversable marks, its abandoned frontier nodes) gets one more try each, on the way to
+    the frontier they would reopen (:func:`second_try`): π_θ fails at random, and one failure in
+    a passage otherwise cuts off the region behind it for the rest of the run."""
     frontier_strikes: int = 2
     """A frontier node is abandoned (no longer a candidate; its cell may get another point)
     after this many failed last hops into it. Each failure marks the edge it was driven over, so
@@ -252,7 +253,19 @@ def plan_next(
     return Decision(frontier, path, candidates, active, hop)
 
 
-def second_try_edges(
+@dataclass(frozen=True, slots=True)
+class SecondTry:
+    """What the run ruled out after its own failures and now tries once more."""
+
+    frontier: int
+    """The frontier the reopened way leads to."""
+    edges: IndexArray
+    """(k,) the run's untraversable marks on the path to it, reopened."""
+    is_reopened_frontier: bool
+    """The frontier itself had been abandoned (after its failed last hops) and is reopened."""
+
+
+def second_try(
     topo: TopoMap,
     frontiers: FrontierConfig,
     start: int,
@@ -260,26 +273,31 @@ def second_try_edges(
     yaw_rad: float,
     config: ExploreConfig,
     marked: IndexArray,
-    abandoned: IndexArray | None = None,
-) -> IndexArray:
-    """Of the run's own untraversable marks ``marked`` (m,), those (k,) worth another try.
+    abandoned: IndexArray,
+    final: IndexArray | None = None,
+) -> SecondTry | None:
+    """One more try at what the run's own failures ruled out, or None when nothing is left.
 
-    The frontier is planned as :func:`plan_next` would if the ``marked`` edges were traversable
-    again; the marked edges on the path to it are returned (sorted), none when no frontier
-    would be reachable even so.
+    The frontier is planned as :func:`plan_next` would if the run's own untraversable marks
+    ``marked`` (m,) were traversable again and its ``abandoned`` (a,) frontier nodes were
+    candidates again, except those in ``final`` (f,) (abandoned after their second try). The
+    marks on the path to that frontier, and the frontier itself if it was abandoned, get the
+    try; None when no frontier would be reachable even so, or nothing of the run's is in the
+    way.
     """
     marked = np.asarray(marked, dtype=np.int64)
-    if len(marked) == 0:
-        return marked
     states = topo.edge_states.copy()
     states[marked] = Traversability.TRAVERSABLE.code
     decision = plan_next(
-        topo.with_edge_states(states), frontiers, start, xy_m, yaw_rad, config, None, abandoned
+        topo.with_edge_states(states), frontiers, start, xy_m, yaw_rad, config, None, final
     )
-    if decision.path is None:
-        return np.zeros(0, dtype=np.int64)
-    found: IndexArray = np.intersect1d(decision.path.edges, marked).astype(np.int64)
-    return found
+    if decision.path is None or decision.frontier is None:
+        return None
+    edges: IndexArray = np.intersect1d(decision.path.edges, marked).astype(np.int64)
+    is_reopened = bool(np.isin(decision.frontier, abandoned))
+    if len(edges) == 0 and not is_reopened:
+        return None
+    return SecondTry(decision.frontier, edges, is_reopened)
 
 
 def frontiers_to_retry(topo: TopoMap, decision: Decision, frontiers: FrontierConfig) -> IndexArray:

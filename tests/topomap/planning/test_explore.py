@@ -18,7 +18,7 @@ from topomap.planning.explore import (
     mark_untraversable,
     needs_alignment,
     plan_next,
-    second_try_edges,
+    second_try,
     select_frontier,
     zone_nodes,
 )
@@ -328,25 +328,40 @@ def test_a_driven_edge_is_marked_only_after_its_strikes_any_other_at_once() -> N
         ExploreConfig(driven_edge_strikes=0)
 
 
-def test_second_tries_are_the_marked_edges_on_the_way_to_the_frontier_they_reopen() -> None:
+def test_a_second_try_reopens_the_runs_own_marks_on_the_way_to_a_frontier() -> None:
     topo = _map([(0.0, 0.0), (1.0, 0.0)])
     frontier_edges = np.flatnonzero(topo.edge_kinds == EdgeKind.FRONTIER.code)
     states = topo.edge_states.copy()
     for edge in frontier_edges:
         states = mark_untraversable(states, int(edge))
     blocked = topo.with_edge_states(states)
-    here = np.array([1.0, 0.0])
+    here, none = np.array([1.0, 0.0]), np.zeros(0, np.int64)
     assert plan_next(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig()).is_done
     # The robot marked every frontier edge itself: the one into the frontier it would choose
     # gets another try, and only that one.
-    again = second_try_edges(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig(), frontier_edges)
-    assert len(again) == 1 and int(again[0]) in frontier_edges.tolist()
+    chance = second_try(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig(), frontier_edges, none)
+    assert chance is not None and not chance.is_reopened_frontier
+    assert len(chance.edges) == 1 and int(chance.edges[0]) in frontier_edges.tolist()
     reopened = states.copy()
-    reopened[again] = Traversability.TRAVERSABLE.code
+    reopened[chance.edges] = Traversability.TRAVERSABLE.code
     decision = plan_next(topo.with_edge_states(reopened), FRONTIERS, 1, here, 0.0, ExploreConfig())
-    assert decision.path is not None and int(again[0]) in decision.path.edges.tolist()
+    assert decision.frontier == chance.frontier
+    assert decision.path is not None and int(chance.edges[0]) in decision.path.edges.tolist()
     # Marks the run did not make (predictions, labels) are not its to retry.
-    none = second_try_edges(
-        blocked, FRONTIERS, 1, here, 0.0, ExploreConfig(), np.zeros(0, np.int64)
+    assert second_try(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig(), none, none) is None
+
+
+def test_a_second_try_reopens_an_abandoned_frontier_once() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)])
+    here, none = np.array([1.0, 0.0]), np.zeros(0, np.int64)
+    frontier_nodes = np.flatnonzero(topo.frontier_mask)
+    abandoned = frontier_nodes.astype(np.int64)
+    assert plan_next(topo, FRONTIERS, 1, here, 0.0, ExploreConfig(), None, abandoned).is_done
+    chance = second_try(topo, FRONTIERS, 1, here, 0.0, ExploreConfig(), none, abandoned)
+    assert chance is not None and chance.is_reopened_frontier and len(chance.edges) == 0
+    assert chance.frontier in frontier_nodes.tolist()
+    # Abandoned again after its second try: for good.
+    assert (
+        second_try(topo, FRONTIERS, 1, here, 0.0, ExploreConfig(), none, abandoned, abandoned)
+        is None
     )
-    assert len(none) == 0
