@@ -90,16 +90,22 @@ no pooling), at thr
 ``pool``: goal pooling, no flat        0.920  0.792   72.0 / 7.7   54.8 / 0.4   64.0 / 3.6
 (``train trav`` default), at thr
 ``pool`` at 0.5                                       92.6 / 17.0  85.8 / 3.8   89.5 / 9.5
+``pool-s1``: as ``pool``, ``--seed 1``  0.921  0.947   73.7 / 7.7   57.4 / 0.0   66.2 / 3.3
+(stopped after 7 epochs, best 1), thr
+``pool-s1`` at 0.5                                    94.6 / 21.4  89.8 / 10.1  92.4 / 15.0
 =====================================  =====  ======  ===========  ===========  ===========
 
-``pool`` per site at thr 0.792: s41 72.1 / 15.8, s42 65.6 / 4.8, s43 79.6 / 0.0, s44 70.3 /
-9.3, s64 56.6 / 1.7, s65 59.5 / 0.0, s66 53.2 / 0.0, s67 49.1 / 0.0; F1 pooled 81.9 (test),
-64.3 (dense test), 74.6 (all). At 0.5: s41 94.7 / 31.6, s42 90.6 / 21.0, s43 97.2 / 0.0, s44
-87.6 / 14.0, s64 85.8 / 5.0, s65 89.6 / 3.4, s66 88.3 / 4.9, s67 78.3 / 2.8; F1 95.8, 91.1,
-93.8. **The target (accuracy >= 90 % and FP <= 5 % at the validation threshold) is not met**:
-goal pooling cuts the FP rate at 0.5 from 24.1 to 9.5 % at the same accuracy and raises
-accuracy at the validation threshold from 51.4 to 64.0 %, but at FP <= 5 % it still calls
-about a third of the traversable edges untraversable.
+``pool`` per site at thr 0.792: s41 72.1 / 15.8, s42 65.6 / 4.8, s43 79.6 / 0.0, s44 70.3 / 9.3,
+s64 56.6 / 1.7, s65 59.5 / 0.0, s66 53.2 / 0.0, s67 49.1 / 0.0; F1 pooled 81.9 (test), 64.3
+(dense test), 74.6 (all). At 0.5: s41 94.7 / 31.6, s42 90.6 / 21.0, s43 97.2 / 0.0, s44 87.6 /
+14.0, s64 85.8 / 5.0, s65 89.6 / 3.4, s66 88.3 / 4.9, s67 78.3 / 2.8; F1 95.8, 91.1, 93.8. The
+two seeds differ by about 2 points at the threshold and pick different operating points at 0.5
+(seed noise). ``runs/trav-final`` is ``pool`` (seed 0, the complete run; ``pool-s1``'s
+validation score, 62.4 against 60.8 % at its threshold, is within that noise). **The target
+(accuracy >= 90 % and FP <= 5 % at the validation threshold) is not met**: goal pooling cuts the
+FP rate at 0.5 from 24.1 to 9.5 % at the same accuracy and raises accuracy at the validation
+threshold from 51.4 to 64.0 %, but at FP <= 5 % it still calls about a third of the traversable
+edges untraversable.
 
 Where the errors are (``pool``, test 41-44; reasons from the site's ground truth, not
 committed code): the 19 untraversable neighbour edges (visited to visited) and every
@@ -118,6 +124,10 @@ WORK/RUN/dataset; otherwise each run exports and caches its own)::
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pool \\
         --train 31-38 --dense-train 48-59 --val 39,40,45,46 --dense-val 60-63 \\
         --test 41-44 --dense-test 64-67 --epochs 10
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run pool-s1 \\
+        --train 31-38 --dense-train 48-59 --val 39,40,45,46 --dense-val 60-63 \\
+        --test 41-44 --dense-test 64-67 --epochs 10 --seed 1
+    (stopped by hand after epoch 6 for time, then ``topomap eval trav`` on its checkpoint)
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run base \\
         --train 31-38 --dense-train 48-59 --val 39,40,45,46 --dense-val 60-63 \\
         --test 41-44 --dense-test 64-67 --epochs 10 --no-goal-pooling --flat-features
