@@ -107,17 +107,18 @@ FP rate at 0.5 from 24.1 to 9.5 % at the same accuracy and raises accuracy at th
 threshold from 51.4 to 64.0 %, but at FP <= 5 % it still calls about a third of the traversable
 edges untraversable.
 
-Where the errors are (``pool``, test 41-44; reasons from the site's ground truth, not
-committed code): the 19 untraversable neighbour edges (visited to visited) and every
-untraversable edge whose goal is safe but blocked or hidden in view are all caught at the
-threshold; all 14 false positives are frontier edges whose frontier node lies on unsafe ground
-(on a slope over 20 deg, in water, or within the robot's clearance of a trunk or rock, its
-height interpolated from visited nodes), 127 of the 163 untraversable frontier edges. On the
-validation sites the edge AUC is 0.993 for neighbour edges and 0.858 for frontier edges, so
-the frontier goals set the threshold. A threshold per edge kind chosen on validation (two
-thresholds, so not the target's protocol) reaches 85.0 / 7.1 (test) and 81.2 / 3.6 (all
-test). Bigger levers than more of these sites: tell the network the target is a frontier node,
-or keep frontier candidates off ground the map already knows to be unsafe.
+Where the errors are (``pool``, test 41-44; reasons from the site's ground truth, not committed
+code): the 19 untraversable neighbour edges (visited to visited) and every untraversable edge
+whose goal is safe but blocked or hidden in view are all caught at the threshold; all 14 false
+positives are frontier edges whose frontier node lies on unsafe ground (on a slope over 20 deg,
+in water, or within the robot's clearance of a trunk or rock, its height interpolated from
+visited nodes), the case of 127 of the 163 untraversable frontier edges. On the validation sites
+the edge AUC is 0.993 for neighbour edges and 0.858 for frontier edges, so the frontier goals
+set the threshold. A threshold per edge kind chosen on validation (two thresholds, so not the
+target's protocol) reaches 85.0 / 7.1 (test) and 81.2 / 3.6 (all test). A bigger lever than more
+of these sites: tell the network whether the target is a frontier node (neighbour edges are
+nearly solved).
+
 Commands (``base`` and later runs reuse ``pool``'s exported dataset when copied to
 WORK/RUN/dataset; otherwise each run exports and caches its own)::
 
