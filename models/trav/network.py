@@ -122,6 +122,18 @@ class TravHead(nn.Module):
         self.route_mask: torch.Tensor
         self.register_buffer("local_index", _local_index(), persistent=False)
         self.register_buffer("route_mask", _route_mask(), persistent=False)
+        self.table_index: torch.Tensor
+        """(256, 11) rows of :meth:`pooling_tables` that a goal in each patch reads."""
+        padded_cells = _PADDED * _PADDED
+        patches = torch.arange(NUM_PATCHES)[:, None]
+        self.register_buffer(
+            "table_index",
+            torch.cat(
+                [_local_index(), padded_cells + patches, padded_cells + NUM_PATCHES + patches],
+                dim=1,
+            ),
+            persistent=False,
+        )
 
     def reduce_tokens(self, tokens: torch.Tensor) -> torch.Tensor:
         """(B, 256, C) tokens -> (B, 2560) flattened per-patch features."""
@@ -167,23 +179,17 @@ class TravHead(nn.Module):
         upward = grid.flip(2)  # rows from the bottom edge up
         route_max = upward.cummax(dim=2).values.flip(2).flatten(2)  # (N, c, 256)
         route_min = upward.cummin(dim=2).values.flip(2).flatten(2)
-        return torch.cat([padded, route_max, route_min], dim=2).transpose(1, 2)
+        return torch.cat([padded, route_max, route_min], dim=2).transpose(1, 2).contiguous()
 
     def pool_from_tables(
         self, tables: torch.Tensor, image_of: torch.Tensor, goal: torch.Tensor
     ) -> torch.Tensor:
         """:meth:`pool_at_goal` of goals (B, 256) in images ``image_of`` (B,) of ``tables``."""
-        patch = self.goal_patch(goal)
-        padded_cells = _PADDED * _PADDED
-        index = torch.cat(
-            [
-                self.local_index[patch],
-                (padded_cells + patch)[:, None],
-                (padded_cells + NUM_PATCHES + patch)[:, None],
-            ],
-            dim=1,
-        )  # (B, 11)
-        return tables[image_of[:, None], index].flatten(1)  # (B, 11 * c)
+        n_rows, channels = tables.shape[1], tables.shape[2]
+        index = self.table_index.index_select(0, self.goal_patch(goal))  # (B, 11)
+        rows = (image_of[:, None] * n_rows + index).reshape(-1)
+        flat = tables.reshape(-1, channels)  # a view: tables are contiguous
+        return flat.index_select(0, rows).reshape(len(image_of), -1)  # (B, 11 * c)
 
     def mlp_input(self, reduced: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """(B, 2560) features and (B, W) goals -> (B, mlp input width)."""
