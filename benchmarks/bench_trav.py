@@ -11,6 +11,10 @@ DINOv2 ViT-S/14 with random weights (same cost as the real ones) and the paper's
 * tokens:  the head on cached backbone tokens, once per pair (1x1 convs recomputed per pair);
 * full:    backbone + head per pair (no cache at all), bf16 autocast;
 * and the backbone alone in fp32 vs bf16 autocast (images/s, batch 16).
+
+Measured 2026-12-15, 2 threads, load 4-6 from other jobs: cache 131,580 edges/s (target met),
+pooled 87,415 edges/s (ratio pooled/cache 0.66x: the 100k target is missed by the goal-pooling
+head; per pair it also gathers 110 features and multiplies them into the 512 hidden units).
 """
 
 from __future__ import annotations
