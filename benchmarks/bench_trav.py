@@ -13,8 +13,11 @@ DINOv2 ViT-S/14 with random weights (same cost as the real ones) and the paper's
 * and the backbone alone in fp32 vs bf16 autocast (images/s, batch 16).
 
 Measured 2026-12-15, 2 threads, load 4-6 from other jobs: cache 131,580 edges/s (target met),
-pooled 87,415 edges/s (ratio pooled/cache 0.66x: the 100k target is missed by the goal-pooling
+pooled 87,415 edges/s (ratio pooled/cache 0.66x: the 100k target was missed by the goal-pooling
 head; per pair it also gathers 110 features and multiplies them into the 512 hidden units).
+Then a patch-depth goal, one-hot, became one scaled weight row per pair instead of a 256 x 512
+product (``score_pairs``); same machine, two simulations running beside it: cache 196,114
+edges/s, pooled 143,595 edges/s (0.73x), both targets met.
 """
 
 from __future__ import annotations

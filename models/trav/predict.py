@@ -20,7 +20,7 @@ import numpy.typing as npt
 import torch
 from torch import nn
 
-from models.backbones.base import PatchEncoder, weights_digest
+from models.backbones.base import NUM_PATCHES, PatchEncoder, weights_digest
 from models.checkpoint import load_trav_checkpoint
 from models.datasets.trav import TravIndex
 from models.features import FeatureCache, cached_tokens, encode_images, tokens_namespace
@@ -161,10 +161,21 @@ class TravPredictor:
             # per image, what goal pooling reads: (N, 836, 10); pairs then only gather
             tables = head.pooling_tables(reduced) if head.has_goal_pooling else None
             layers = [(m.weight.T.to(dtype).contiguous(), m.bias.to(dtype)) for m in linears[1:]]
+            # A patch-depth goal is one-hot (its depth at one patch): its share of the first
+            # layer is one row of the weights, scaled, instead of a (256 x H) product.
+            is_one_hot = goal.shape[1] == goal_weight.shape[0] == NUM_PATCHES and bool(
+                (goal != 0).sum(dim=1).le(1).all()
+            )
             for start in range(0, len(image_index), _PAIR_CHUNK):
                 stop = start + _PAIR_CHUNK
                 x = projected[image_index[start:stop]]  # (chunk, H), a fresh copy
-                x.addmm_(goal[start:stop].to(dtype), goal_weight)
+                chunk_goal = goal[start:stop]
+                if is_one_hot:
+                    patch = chunk_goal.argmax(dim=1)
+                    depth = chunk_goal.gather(1, patch[:, None]).to(dtype)  # (chunk, 1)
+                    x.add_(goal_weight.index_select(0, patch) * depth)
+                else:
+                    x.addmm_(chunk_goal.to(dtype), goal_weight)
                 if tables is not None:
                     pooled = head.pool_from_tables(
                         tables, image_index[start:stop], goal[start:stop]

@@ -306,6 +306,27 @@ def test_reduced_cache_scores_like_the_full_model(tmp_path: Path, pooling: bool)
 
 
 @pytest.mark.parametrize("pooling", [False, True])
+def test_one_hot_goals_score_like_the_plain_head(pooling: bool) -> None:
+    # Patch-depth goals are one-hot: score_pairs takes one weight row per pair for them.
+    torch.manual_seed(0)
+    config = TravConfig(
+        backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=64, has_goal_pooling=pooling
+    )
+    model = TravModel(config, SmallEncoder(64)).eval()
+    g = torch.Generator().manual_seed(4)
+    reduced = torch.randn((4, 2560), generator=g)
+    pairs = torch.randint(0, 4, (5_000,), generator=g)
+    goal = torch.zeros((5_000, 256))
+    goal[torch.arange(5_000), torch.randint(0, 256, (5_000,), generator=g)] = (
+        torch.rand(5_000, generator=g) * 3 + 0.1
+    )
+    fast = TravPredictor(model, precision=Precision.FP32).score_pairs(reduced, pairs, goal)
+    with torch.no_grad():
+        plain = torch.softmax(model.head.classify(reduced[pairs], goal), 1)[:, 1]
+    torch.testing.assert_close(fast, plain, atol=1e-5, rtol=0)
+
+
+@pytest.mark.parametrize("pooling", [False, True])
 def test_bf16_pair_scoring_matches_fp32(pooling: bool) -> None:
     torch.manual_seed(0)
     config = TravConfig(
