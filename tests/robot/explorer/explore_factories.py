@@ -44,11 +44,13 @@ def explore_small(
     goal_timeout_s: float = 30.0,
     max_duration_s: float = 900.0,
     faults: SimFaults | None = None,
+    has_second_tries: bool = True,
 ) -> tuple[RunResult, SimBackend]:
     site = small_site()
     robot = small_robot(robot)
     config = ExplorerConfig(
-        explore=ExploreConfig(goal_timeout_s=goal_timeout_s), max_duration_s=max_duration_s
+        explore=ExploreConfig(goal_timeout_s=goal_timeout_s, has_second_tries=has_second_tries),
+        max_duration_s=max_duration_s,
     )
     with (
         SimBackend(site, robot, seed=0, faults=faults) as backend,

@@ -110,8 +110,11 @@ def test_goal_timeouts_mark_edges_untraversable_and_trigger_replans(
 ) -> None:
     # With a timeout shorter than any drive, every waypoint times out: each timeout marks the
     # edge toward it (a runtime mark in the store; a DRIVEN edge at its third), the next plan
-    # avoids it, and the run ends when no frontier is reachable any more.
-    result, _ = explore_small(sim_robot, tmp_path / "t.sqlite", goal_timeout_s=0.5)
+    # avoids it, and the run ends when no frontier is reachable any more (without second tries,
+    # which would reopen marks: planning/test_explore.py tests those).
+    result, _ = explore_small(
+        sim_robot, tmp_path / "t.sqlite", goal_timeout_s=0.5, has_second_tries=False
+    )
     assert result.end is EndReason.EXPLORED
     assert len(result.timeouts) >= 3
     assert result.replans >= len(result.timeouts)
