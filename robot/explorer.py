@@ -259,6 +259,8 @@ class _Run:
     recording_id: int | None = None
     """The run's recording row, created with the first node and extended with each next one."""
     last_node_xy: FloatArray | None = None
+    is_put_back: bool = False
+    """An intervention moved the robot since the last tick."""
     connect_previous: bool = True
     goal: _Goal | None = None
     frontier: int | None = None
@@ -458,6 +460,13 @@ class Explorer:
                 state.force_node = True
             if state.goal is not None:
                 self._check_goal(state, xy, obs.stamp_ns)
+            if state.is_put_back and state.built is not None:
+                # Put back on ground driven before: spacing counts from the nearest node there,
+                # or every put-back adds a node (and r-edges) on the same spot.
+                state.is_put_back = False
+                nearest = nearest_visited_node(state.built.topo, xy)
+                if nearest is not None:
+                    state.last_node_xy = state.built.topo.positions[nearest, :2].copy()
             if (
                 state.force_node
                 or state.last_node_xy is None
@@ -586,6 +595,7 @@ class Explorer:
             self._abandon_frontier(state, goal.waypoint)
         state.goal = None
         state.connect_previous = False
+        state.is_put_back = True
         self.controller.reset()
 
     def _edge_failed(self, state: _Run, edge: int, reason: str) -> bool:
