@@ -24,6 +24,7 @@ from topomap.planning.explore import (
 )
 from topomap.planning.heuristic import (
     Selection,
+    bearing_errors_rad,
     euclidean_distances_m,
     kinematic_times_s,
     selection_costs,
@@ -37,6 +38,7 @@ __all__ = [
     "ExploreConfig",
     "Path",
     "Selection",
+    "bearing_errors_rad",
     "build_adjacency",
     "check_waypoint",
     "euclidean_distances_m",

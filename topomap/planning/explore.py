@@ -31,10 +31,9 @@ import numpy.typing as npt
 from topomap.config import FrontierConfig
 from topomap.errors import ConfigError
 from topomap.frontiers import GridExtent, active_frontier_nodes, map_grid
-from topomap.geometry.frames import wrap_angle
 from topomap.model import TopoMap, Traversability
 from topomap.planning.astar import Adjacency, Path, map_adjacency, plan_path
-from topomap.planning.heuristic import Selection, selection_costs
+from topomap.planning.heuristic import Selection, bearing_errors_rad, selection_costs
 
 logger = logging.getLogger(__name__)
 
@@ -360,10 +359,10 @@ def bearing_error(xy_m: FloatArray, yaw_rad: float, goal_xy_m: FloatArray) -> fl
 
     Positive is counter-clockwise (a left turn); 0 when the goal is where the robot stands.
     """
-    delta = np.asarray(goal_xy_m, dtype=np.float64)[:2] - np.asarray(xy_m, dtype=np.float64)[:2]
-    if not np.any(delta):
+    goal = np.asarray(goal_xy_m, dtype=np.float64)[:2]
+    if np.array_equal(goal, np.asarray(xy_m, dtype=np.float64)[:2]):
         return 0.0
-    return float(wrap_angle(math.atan2(float(delta[1]), float(delta[0])) - yaw_rad))
+    return float(bearing_errors_rad(xy_m, yaw_rad, goal)[0])
 
 
 def needs_alignment(error_rad: float, is_aligning: bool, config: ExploreConfig) -> bool:

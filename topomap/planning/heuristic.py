@@ -21,8 +21,8 @@ class Selection(Enum):
     """Least straight-line distance."""
 
 
-def turn_angles_rad(xy_m: FloatArray, yaw_rad: float, targets_xy_m: FloatArray) -> FloatArray:
-    """Absolute heading changes (n,) in [0, π] to face each target from ``xy_m`` (2,).
+def bearing_errors_rad(xy_m: FloatArray, yaw_rad: float, targets_xy_m: FloatArray) -> FloatArray:
+    """Signed heading changes (n,) in [-π, π) to face each target (positive: turn left).
 
     Args:
         xy_m: robot position, map-frame metres (only x, y are used).
@@ -31,7 +31,13 @@ def turn_angles_rad(xy_m: FloatArray, yaw_rad: float, targets_xy_m: FloatArray) 
     """
     delta = np.atleast_2d(np.asarray(targets_xy_m, dtype=np.float64))[:, :2] - np.asarray(xy_m)[:2]
     bearing = np.arctan2(delta[:, 1], delta[:, 0])
-    turns: FloatArray = np.abs(wrap_angle(bearing - yaw_rad))
+    errors: FloatArray = wrap_angle(bearing - yaw_rad)
+    return errors
+
+
+def turn_angles_rad(xy_m: FloatArray, yaw_rad: float, targets_xy_m: FloatArray) -> FloatArray:
+    """Absolute heading changes (n,) in [0, π] to face each target from ``xy_m`` (2,)."""
+    turns: FloatArray = np.abs(bearing_errors_rad(xy_m, yaw_rad, targets_xy_m))
     return turns
 
 
