@@ -305,14 +305,26 @@ def test_reduced_cache_scores_like_the_full_model(tmp_path: Path, pooling: bool)
     torch.testing.assert_close(fast, slow, atol=5e-3, rtol=0)
 
 
-@pytest.mark.parametrize("pooling", [False, True])
-def test_one_hot_goals_score_like_the_plain_head(pooling: bool) -> None:
-    # Patch-depth goals are one-hot: score_pairs takes one weight row per pair for them.
+def _pair_model(pooling: bool) -> TravModel:
     torch.manual_seed(0)
     config = TravConfig(
         backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=64, has_goal_pooling=pooling
     )
-    model = TravModel(config, SmallEncoder(64)).eval()
+    return TravModel(config, SmallEncoder(64)).eval()
+
+
+def _plain_scores(
+    model: TravModel, reduced: torch.Tensor, pairs: torch.Tensor, goal: torch.Tensor
+) -> torch.Tensor:
+    """Probabilities of the head on each pair's own features, no pair-scoring shortcut."""
+    with torch.no_grad():
+        return torch.softmax(model.head.classify(reduced[pairs], goal), 1)[:, 1]
+
+
+@pytest.mark.parametrize("pooling", [False, True])
+def test_one_hot_goals_score_like_the_plain_head(pooling: bool) -> None:
+    # Patch-depth goals are one-hot: score_pairs takes one weight row per pair for them.
+    model = _pair_model(pooling)
     g = torch.Generator().manual_seed(4)
     reduced = torch.randn((4, 2560), generator=g)
     pairs = torch.randint(0, 4, (5_000,), generator=g)
@@ -321,26 +333,20 @@ def test_one_hot_goals_score_like_the_plain_head(pooling: bool) -> None:
         torch.rand(5_000, generator=g) * 3 + 0.1
     )
     fast = TravPredictor(model, precision=Precision.FP32).score_pairs(reduced, pairs, goal)
-    with torch.no_grad():
-        plain = torch.softmax(model.head.classify(reduced[pairs], goal), 1)[:, 1]
+    plain = _plain_scores(model, reduced, pairs, goal)
     torch.testing.assert_close(fast, plain, atol=1e-5, rtol=0)
 
 
 @pytest.mark.parametrize("pooling", [False, True])
 def test_bf16_pair_scoring_matches_fp32(pooling: bool) -> None:
-    torch.manual_seed(0)
-    config = TravConfig(
-        backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=64, has_goal_pooling=pooling
-    )
-    model = TravModel(config, SmallEncoder(64)).eval()
+    model = _pair_model(pooling)
     g = torch.Generator().manual_seed(3)
     reduced = torch.randn((4, 2560), generator=g)
     pairs = torch.randint(0, 4, (40_000,), generator=g)
     goal = torch.rand((40_000, 256), generator=g) * 3
     fp32 = TravPredictor(model, precision=Precision.FP32).score_pairs(reduced, pairs, goal)
     bf16 = TravPredictor(model, precision=Precision.BF16).score_pairs(reduced, pairs, goal)
-    with torch.no_grad():
-        plain = torch.softmax(model.head.classify(reduced[pairs], goal), 1)[:, 1]
+    plain = _plain_scores(model, reduced, pairs, goal)
     torch.testing.assert_close(fp32, plain, atol=1e-5, rtol=0)
     assert float((bf16 - fp32).abs().max()) < 0.01
     clear = (fp32 - 0.5).abs() > 0.01
