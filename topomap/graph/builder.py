@@ -323,11 +323,7 @@ class MapBuilder:
         points = frontier_points(grid, new, near, frontiers.inset_m)
         self._add_frontier_nodes(new_cells, points)
         active = np.sort(np.array([self._frontier_of_cell[c] for c in cell_keys], dtype=np.int64))
-        return FrontierUpdate(
-            nodes=np.arange(first_node, self.num_nodes, dtype=np.int64),
-            edges=np.arange(first_edge, self.num_edges, dtype=np.int64),
-            active=active,
-        )
+        return self._frontier_growth(first_node, first_edge, active)
 
     def retry_frontiers(self, cells: IndexArray) -> FrontierUpdate:
         """Give each of ``cells`` (c, 2), frontier cells with a node, a new candidate node.
@@ -367,10 +363,16 @@ class MapBuilder:
                 chosen.append((i, j))
                 points.append(point)
         self._add_frontier_nodes(chosen, np.array(points, dtype=np.float64).reshape(-1, 2))
+        return self._frontier_growth(first_node, first_edge, none)
+
+    def _frontier_growth(
+        self, first_node: int, first_edge: int, active: IndexArray
+    ) -> FrontierUpdate:
+        """The nodes and edges added since ``first_node``/``first_edge``, and ``active``."""
         return FrontierUpdate(
             nodes=np.arange(first_node, self.num_nodes, dtype=np.int64),
             edges=np.arange(first_edge, self.num_edges, dtype=np.int64),
-            active=none,
+            active=active,
         )
 
     def _require_frontiers(self, caller: str) -> FrontierConfig:
