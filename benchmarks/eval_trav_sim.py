@@ -265,6 +265,12 @@ def main() -> None:
         default=False,
         help="the paper's flattened per-patch features as well (train trav --flat-features)",
     )
+    parser.add_argument(
+        "--target-kind",
+        action=argparse.BooleanOptionalAction,
+        default=False,
+        help="tell the network whether the target is a frontier node (train trav --target-kind)",
+    )
     parser.add_argument("--seed", type=int, default=0, help="training seed")
     parser.add_argument("--size", default="30x30", help="site size in metres")
     parser.add_argument("--minutes", type=float, default=3.0, help="simulated drive per site")
@@ -309,6 +315,7 @@ def main() -> None:
         "--freeze-backbone", str(bool(args.freeze_backbone)),
         "--goal-pooling" if args.goal_pooling else "--no-goal-pooling",
         "--flat-features" if args.flat_features else "--no-flat-features",
+        "--target-kind" if args.target_kind else "--no-target-kind",
         "--seed", str(args.seed),
     ]  # fmt: skip
     if args.backbone_weights is not None:

@@ -36,6 +36,7 @@ def _trav_config(
     *,
     goal_pooling: bool = True,
     flat_features: bool = False,
+    target_kind: bool = False,
 ) -> object:
     from models.trav.config import TravConfig
 
@@ -51,6 +52,7 @@ def _trav_config(
             freeze_backbone=bool(freeze_backbone),
             has_goal_pooling=pooling,
             has_flat_features=flat,
+            has_target_kind=target_kind,
         )
     return TravConfig(
         backbone=backbone,
@@ -58,6 +60,7 @@ def _trav_config(
         freeze_backbone=True if freeze_backbone is None else freeze_backbone,
         has_goal_pooling=pooling,
         has_flat_features=flat,
+        has_target_kind=target_kind,
     )
 
 
@@ -78,6 +81,7 @@ def train_trav_dataset(
     freeze_backbone: bool | None = None,
     goal_pooling: bool = True,
     flat_features: bool = False,
+    target_kind: bool = False,
 ) -> None:
     """Train Trav_θ on an exported dataset folder (no store needed).
 
@@ -106,6 +110,8 @@ def train_trav_dataset(
             (patch-depth only; best on the simulated validation sites).
         flat_features: Also feed it the flattened 2560 per-patch features (the paper's; always
             on without goal pooling).
+        target_kind: Also tell it whether the target is a frontier node (the robot has not
+            been there) or a visited one.
     """
     from tqdm import tqdm
 
@@ -121,6 +127,7 @@ def train_trav_dataset(
         freeze_backbone,
         goal_pooling=goal_pooling,
         flat_features=flat_features,
+        target_kind=target_kind,
     )
     assert isinstance(trav, TravConfig)
     config = TrainConfig(
@@ -181,6 +188,7 @@ def train_trav(
     freeze_backbone: bool | None = None,
     goal_pooling: bool = True,
     flat_features: bool = False,
+    target_kind: bool = False,
 ) -> None:
     """Train Trav_θ on the labelled edges of maps in the store.
 
@@ -212,6 +220,8 @@ def train_trav(
             (patch-depth only; best on the simulated validation sites).
         flat_features: Also feed it the flattened 2560 per-patch features (the paper's; always
             on without goal pooling).
+        target_kind: Also tell it whether the target is a frontier node (the robot has not
+            been there) or a visited one.
     """
     from torch import distributed as dist
 
@@ -251,6 +261,7 @@ def train_trav(
         freeze_backbone=freeze_backbone,
         goal_pooling=goal_pooling,
         flat_features=flat_features,
+        target_kind=target_kind,
     )
 
 

@@ -52,7 +52,7 @@ class TravProbability(nn.Module):
 def _example(model: TravModel, batch: int) -> tuple[torch.Tensor, torch.Tensor]:
     generator = torch.Generator().manual_seed(0)
     images = torch.rand((batch, 3, 224, 224), generator=generator)
-    goal = torch.rand((batch, model.config.goal_encoding.width), generator=generator) * 3.0
+    goal = torch.rand((batch, model.config.goal_dim), generator=generator) * 3.0
     return images, goal
 
 
@@ -98,8 +98,9 @@ def export_model(model: TravModel, out: Path, fmt: ExportFormat) -> Path:
                 "format": fmt.value,
                 "inputs": {
                     "images": "(B, 3, 224, 224) float32 RGB in [0, 1]",
-                    "goal": f"(B, {model.config.goal_encoding.width}) float32, encoding "
-                    f"{model.config.goal_encoding.value!r}",
+                    "goal": f"(B, {model.config.goal_dim}) float32, encoding "
+                    f"{model.config.goal_encoding.value!r}"
+                    + (", then 1.0 for a frontier target" if model.config.has_target_kind else ""),
                 },
                 "output": "probability (B,) that the goal is traversable",
                 "trav": model.config.to_dict(),

@@ -47,7 +47,8 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
     """Samples of a :class:`TravIndex` as tensors.
 
     Each item: ``image_index`` (), position of the sample's image in :attr:`image_shas`;
-    ``goal`` (W,) the encoded goal; ``label`` () 1 traversable / 0 untraversable; and, when
+    ``goal`` (W,) the encoded goal (with ``has_target_kind``, its last entry 1.0 where the
+    target is a frontier node); ``label`` () 1 traversable / 0 untraversable; and, when
     ``with_images``, ``image`` (3, 224, 224) RGB in [0, 1]. With ``augment``, the goal moves by
     Gaussian noise (re-projected through the camera; kept if it would leave the image) and the
     image gets colour jitter. Randomness derives from (seed, epoch, item), so runs repeat.
@@ -61,9 +62,11 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
         with_images: bool,
         augment: bool,
         config: TrainConfig,
+        has_target_kind: bool = False,
     ) -> None:
         self.index = index
         self.encoding = encoding
+        self.has_target_kind = has_target_kind
         self.with_images = with_images
         self.augment = augment
         self.config = config
@@ -78,6 +81,7 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
         self._pixel = np.stack([cols["u_px"], cols["v_px"]], 1).astype(np.float64)
         self._wh = np.stack([cols["camera_width_px"], cols["camera_height_px"]], 1)
         self._labels = cols["label"].astype(np.int64)
+        self._is_frontier = cols["target_is_frontier"].astype(bool)
         self._cameras = camera_models(index)
         self._images: dict[int, npt.NDArray[np.uint8]] = {}
 
@@ -127,6 +131,7 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
             torch.from_numpy(pixel[None]),
             torch.from_numpy(self._wh[item][None].astype(np.float64)),
             self.encoding,
+            self._target_kind([item]),
         )[0]
         out = {
             "image_index": torch.tensor(self._image_of[item]),
@@ -136,6 +141,12 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
         if self.with_images:
             out["image"] = self.image_tensor(int(self._image_of[item]), rng)
         return out
+
+    def _target_kind(self, items: list[int]) -> torch.Tensor | None:
+        """(B,) whether each sample's target is a frontier node; None without target kinds."""
+        if not self.has_target_kind:
+            return None
+        return torch.from_numpy(self._is_frontier[items])
 
     def image_tensor(self, image_index: int, rng: np.random.Generator) -> torch.Tensor:
         """(3, 224, 224) RGB in [0, 1] of one image, colour-jittered when augmenting."""
@@ -210,6 +221,7 @@ class TravSamples(Dataset[dict[str, torch.Tensor]]):
             torch.from_numpy(np.stack(pixels)),
             torch.from_numpy(self._wh[items].astype(np.float64)),
             self.encoding,
+            self._target_kind(items),
         )
         image_of = torch.tensor([row[int(self._image_of[i])] for i in items], dtype=torch.int64)
         return (

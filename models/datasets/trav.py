@@ -36,8 +36,9 @@ from topomap.store.camera_json import camera_from_dict, camera_to_dict
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
-"""Version of the export folder layout; readers refuse other versions."""
+FORMAT_VERSION = 2
+"""Version of the export folder layout; readers refuse other versions (2 added the
+``target_is_frontier`` column)."""
 IMAGE_SIZE_PX = 224
 
 INDEX_COLUMNS = (
@@ -48,6 +49,7 @@ INDEX_COLUMNS = (
     "viewer",
     "camera",
     "target",
+    "target_is_frontier",
     "image_sha256",
     "goal_x_m",
     "goal_y_m",
@@ -58,7 +60,8 @@ INDEX_COLUMNS = (
     "camera_height_px",
     "label",
 )
-"""``label`` is 1 for traversable, 0 for untraversable; goal_* in the camera optical frame."""
+"""``label`` is 1 for traversable, 0 for untraversable; goal_* in the camera optical frame;
+``target_is_frontier`` whether the target node is a frontier (else the robot was there)."""
 
 
 class DatasetError(TopomapError):
@@ -198,6 +201,7 @@ def _map_rows(
         a, b = (int(x) for x in topo.edges[e])
         edge_of[(a, b)] = edge_of[(b, a)] = e
     goals = goals_in_camera(topo, vis, info.cameras)
+    frontier = topo.frontier_mask
     rows: list[dict[str, object]] = []
     node_images: dict[int, dict[str, ImageRecord]] = {}
     skipped = 0
@@ -228,6 +232,7 @@ def _map_rows(
                 "viewer": viewer,
                 "camera": camera.name,
                 "target": target,
+                "target_is_frontier": bool(frontier[target]),
                 "image_sha256": sha,
                 "goal_x_m": float(goals[k, 0]),
                 "goal_y_m": float(goals[k, 1]),
@@ -440,7 +445,8 @@ def load_trav_index(root: Path) -> TravIndex:
     version = info.get("format_version")
     if version != FORMAT_VERSION:
         raise DatasetError(
-            f"{info_path}: format_version={version!r}, this reader reads {FORMAT_VERSION}"
+            f"{info_path}: format_version={version!r}, this reader reads {FORMAT_VERSION} "
+            "(export it again with `topomap export trav-dataset`)"
         )
     table = pq.read_table(root / "index.parquet")
     missing = sorted(set(INDEX_COLUMNS) - set(table.column_names))

@@ -71,6 +71,11 @@ class TravConfig:
     has_flat_features: bool = True
     """Give the MLP the flattened per-patch features (the paper's 2560); False keeps only the
     goal encoding and, with ``has_goal_pooling``, the pooled features."""
+    has_target_kind: bool = False
+    """Also tell the MLP whether the target is a frontier node (one more goal input after the
+    encoding: 1 frontier, 0 visited). A visited target is ground the robot stood on, so only
+    the way there is in question; a frontier target may itself stand in a hazard. False is the
+    paper's network (and that of checkpoints older than this field)."""
 
     def __post_init__(self) -> None:
         if self.has_goal_pooling and self.goal_encoding is not GoalEncoding.PATCH_DEPTH:
@@ -98,6 +103,11 @@ class TravConfig:
         return self.reduce_dims[-1] * 256
 
     @property
+    def goal_dim(self) -> int:
+        """Width of the goal input: the encoding's, plus one with ``has_target_kind``."""
+        return self.goal_encoding.width + int(self.has_target_kind)
+
+    @property
     def pooled_dim(self) -> int:
         """Width of the goal-pooled features (0 without goal pooling).
 
@@ -108,9 +118,9 @@ class TravConfig:
 
     @property
     def mlp_input_dim(self) -> int:
-        """Width of the MLP's input: flat features (if kept), goal encoding, pooled features."""
+        """Width of the MLP's input: flat features (if kept), goal input, pooled features."""
         flat = self.flat_dim if self.has_flat_features else 0
-        return flat + self.goal_encoding.width + self.pooled_dim
+        return flat + self.goal_dim + self.pooled_dim
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form."""

@@ -1,6 +1,7 @@
 """Trav_θ as torch modules: per-patch 1x1 convs, flatten, goal, MLP -> two logits.
 
-Shapes, B images with C-wide tokens and a W-wide goal encoding::
+Shapes, B images with C-wide tokens and a W-wide goal input (the encoding's 3 or 256, plus one
+column, frontier target or not, with ``TravConfig.has_target_kind``)::
 
     tokens (B, 256, C) --transpose--> (B, C, 256)
       --1x1 conv C->100, ReLU, 1x1 conv 100->100, ReLU, 1x1 conv 100->10--> (B, 10, 256)
@@ -43,6 +44,7 @@ def encode_goal(
     pixel_uv: torch.Tensor,
     image_wh: torch.Tensor,
     encoding: GoalEncoding,
+    target_is_frontier: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """The goal as network input.
 
@@ -51,18 +53,25 @@ def encode_goal(
         pixel_uv: (B, 2) where the target projects in the original image, pixels (OpenCV).
         image_wh: (B, 2) width and height of the original image, pixels.
         encoding: which encoding.
+        target_is_frontier: (B,) bool, for a network with ``TravConfig.has_target_kind``:
+            whether each target is a frontier node; None for one without.
 
     Returns:
         (B, 3) for ``camera-xyz``; (B, 256) for ``patch-depth``: zero but for the patch (row-major
         over the 16 x 16 grid) that holds the pixel, which holds the goal's depth z in metres.
+        With ``target_is_frontier``, one more column: 1.0 for a frontier target, else 0.0.
     """
     if encoding is GoalEncoding.CAMERA_XYZ:
-        return goal_camera_m.to(torch.float32)
-    cell = torch.floor(pixel_uv * PATCH_GRID / image_wh).to(torch.int64).clamp(0, PATCH_GRID - 1)
-    index = cell[:, 1] * PATCH_GRID + cell[:, 0]
-    out = torch.zeros(goal_camera_m.shape[0], NUM_PATCHES, dtype=torch.float32)
-    out[torch.arange(goal_camera_m.shape[0]), index] = goal_camera_m[:, 2].to(torch.float32)
-    return out
+        out = goal_camera_m.to(torch.float32)
+    else:
+        cell = torch.floor(pixel_uv * PATCH_GRID / image_wh).to(torch.int64)
+        cell = cell.clamp(0, PATCH_GRID - 1)
+        index = cell[:, 1] * PATCH_GRID + cell[:, 0]
+        out = torch.zeros(goal_camera_m.shape[0], NUM_PATCHES, dtype=torch.float32)
+        out[torch.arange(goal_camera_m.shape[0]), index] = goal_camera_m[:, 2].to(torch.float32)
+    if target_is_frontier is None:
+        return out
+    return torch.cat([out, target_is_frontier.to(torch.float32).reshape(-1, 1)], dim=1)
 
 
 _PADDED = PATCH_GRID + 2
@@ -116,7 +125,8 @@ class TravHead(nn.Module):
         self.has_goal_pooling = config.has_goal_pooling
         self.image_width = config.flat_dim if config.has_flat_features else 0
         """Columns of the MLP's first layer that take the flat features (0 when not kept)."""
-        self.goal_width = config.goal_encoding.width
+        self.goal_width = config.goal_dim
+        self.has_target_kind = config.has_target_kind
         # Fixed index tables, rebuilt on construction (not part of the checkpoint).
         self.local_index: torch.Tensor
         self.route_mask: torch.Tensor
@@ -140,8 +150,8 @@ class TravHead(nn.Module):
         return cast(torch.Tensor, self.reduce(tokens.transpose(1, 2))).flatten(1)
 
     def goal_patch(self, goal: torch.Tensor) -> torch.Tensor:
-        """(B,) row-major patch of each (B, 256) ``patch-depth`` goal: where its depth is."""
-        return goal.argmax(dim=1)
+        """(B,) row-major patch of each ``patch-depth`` goal (B, 256 or 257): where its depth is."""
+        return goal[:, :NUM_PATCHES].argmax(dim=1)
 
     def pool_at_goal(self, reduced: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """(B, 2560) features and (B, 256) goals -> (B, 110) pooled features.

@@ -161,19 +161,24 @@ class TravPredictor:
             # per image, what goal pooling reads: (N, 836, 10); pairs then only gather
             tables = head.pooling_tables(reduced) if head.has_goal_pooling else None
             layers = [(m.weight.T.to(dtype).contiguous(), m.bias.to(dtype)) for m in linears[1:]]
-            # A patch-depth goal is one-hot (its depth at one patch): its share of the first
-            # layer is one row of the weights, scaled, instead of a (256 x H) product.
-            is_one_hot = goal.shape[1] == goal_weight.shape[0] == NUM_PATCHES and bool(
-                (goal != 0).sum(dim=1).le(1).all()
-            )
+            # A patch-depth goal is one-hot (its depth at one patch), maybe followed by the
+            # target kind: its share of the first layer is one row of the weights, scaled (and
+            # the kind's row, scaled), instead of a (256 x H) product.
+            has_kind = head.has_target_kind
+            is_one_hot = goal.shape[1] == goal_weight.shape[0] == NUM_PATCHES + int(
+                has_kind
+            ) and bool((goal[:, :NUM_PATCHES] != 0).sum(dim=1).le(1).all())
             for start in range(0, len(image_index), _PAIR_CHUNK):
                 stop = start + _PAIR_CHUNK
                 x = projected[image_index[start:stop]]  # (chunk, H), a fresh copy
                 chunk_goal = goal[start:stop]
                 if is_one_hot:
-                    patch = chunk_goal.argmax(dim=1)
+                    patch = head.goal_patch(chunk_goal)
                     depth = chunk_goal.gather(1, patch[:, None]).to(dtype)  # (chunk, 1)
                     x.add_(goal_weight.index_select(0, patch) * depth)
+                    if has_kind:
+                        kind = chunk_goal[:, NUM_PATCHES:].to(dtype)  # (chunk, 1)
+                        x.add_(kind * goal_weight[NUM_PATCHES])
                 else:
                     x.addmm_(chunk_goal.to(dtype), goal_weight)
                 if tables is not None:
@@ -202,14 +207,23 @@ def encode_goals_array(
     goal_camera_m: npt.NDArray[np.float64],
     pixel_uv: npt.NDArray[np.float64],
     image_wh: npt.NDArray[np.float64],
+    target_is_frontier: npt.NDArray[np.bool_],
     predictor: TravPredictor,
 ) -> torch.Tensor:
-    """(P, W) encoded goals of numpy inputs (see :func:`encode_goal`)."""
+    """(P, W) encoded goals of numpy inputs, as the predictor's model takes them.
+
+    ``target_is_frontier`` (P,) enters only a model with ``TravConfig.has_target_kind`` (see
+    :func:`encode_goal`).
+    """
+    config = predictor.model.config
     return encode_goal(
         torch.from_numpy(goal_camera_m),
         torch.from_numpy(pixel_uv),
         torch.from_numpy(image_wh),
-        predictor.model.config.goal_encoding,
+        config.goal_encoding,
+        torch.from_numpy(np.asarray(target_is_frontier, dtype=bool))
+        if config.has_target_kind
+        else None,
     )
 
 
@@ -224,6 +238,7 @@ def score_index(predictor: TravPredictor, index: TravIndex) -> npt.NDArray[np.fl
         np.stack([cols["goal_x_m"], cols["goal_y_m"], cols["goal_z_m"]], 1).astype(np.float64),
         np.stack([cols["u_px"], cols["v_px"]], 1).astype(np.float64),
         np.stack([cols["camera_width_px"], cols["camera_height_px"]], 1).astype(np.float64),
+        cols["target_is_frontier"].astype(bool),
         predictor,
     )
     image_index = torch.tensor([position[s] for s in shas], dtype=torch.int64)

@@ -53,7 +53,9 @@ def predict_map(store: Store, map_name: str, predictor: TravPredictor) -> MapPre
     wh = np.array(
         [[info.cameras[c].width, info.cameras[c].height] for c in vis.camera[rows]], np.float64
     ).reshape(-1, 2)
-    goal = encode_goals_array(goals[rows], vis.pixel[rows], wh, predictor)
+    goal = encode_goals_array(
+        goals[rows], vis.pixel[rows], wh, topo.frontier_mask[vis.target[rows]], predictor
+    )
     probs = (
         predictor.score_pairs(
             reduced, torch.tensor([position[s] for s in shas], dtype=torch.int64), goal

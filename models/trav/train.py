@@ -221,11 +221,16 @@ def train_trav(
         model = TravModel(trav, build_backbone(trav, backbone_weights))
     model.to(device)
     frozen = trav.freeze_backbone
-    train_samples = TravSamples(
-        train_index, trav.goal_encoding, with_images=not frozen, augment=True, config=config
-    )
-    val_samples = TravSamples(
-        val_index, trav.goal_encoding, with_images=not frozen, augment=False, config=config
+    train_samples, val_samples = (
+        TravSamples(
+            split_index,
+            trav.goal_encoding,
+            with_images=not frozen,
+            augment=augment,
+            config=config,
+            has_target_kind=trav.has_target_kind,
+        )
+        for split_index, augment in ((train_index, True), (val_index, False))
     )
     encoder = cast(PatchEncoder, model.backbone)
     cache_root = cache_root or dataset / "features"

@@ -94,7 +94,11 @@ class TravEdgeScorer:
             goal_camera[i] = T_camera_world[:3, :3] @ topo.positions[target] + T_camera_world[:3, 3]
             image_wh[i] = (camera.width, camera.height)
         goal = encode_goals_array(
-            goal_camera, np.asarray(vis.pixel[rows], dtype=np.float64), image_wh, self.predictor
+            goal_camera,
+            np.asarray(vis.pixel[rows], dtype=np.float64),
+            image_wh,
+            topo.frontier_mask[vis.target[rows]],
+            self.predictor,
         )
         index = torch.tensor([position[key] for key in keys], dtype=torch.int64)
         probabilities = self.predictor.score_pairs(reduced, index, goal).numpy().astype(np.float64)

@@ -59,9 +59,34 @@ def test_export_has_one_sample_per_sighting_of_a_labelled_edge(
     table = pq.read_table(out / "index.parquet")
     assert table.num_rows == expected
     written = json.loads((out / "info.json").read_text())
-    assert written["format_version"] == 1
+    assert written["format_version"] == 2
     assert written["label_snapshot_id"] == summary.label_snapshot_id is not None
     assert written["maps"]["n1"]["cameras"][0]["name"] == "left"
+
+
+def test_export_marks_the_samples_whose_target_is_a_frontier_node(
+    store: Store, tmp_path: Path
+) -> None:
+    info = add_map(store, sim_robot(), "east", "f1", 4, has_frontiers=True)
+    label_map(store, info)
+    export_trav_dataset(store, {"f1": Split.TRAIN}, tmp_path / "ds")
+    index = load_trav_index(tmp_path / "ds")
+    built = store.load_built(info.id)
+    assert built is not None
+    targets = index.columns["target"].astype(np.int64)
+    is_frontier = index.columns["target_is_frontier"]
+    assert np.array_equal(is_frontier, built.topo.frontier_mask[targets])
+    assert 0 < is_frontier.sum() < index.size  # both kinds of target are exported
+    viewers = index.columns["viewer"].astype(np.int64)
+    assert built.topo.visited_mask[viewers].all()  # a frontier node has no images
+    samples = TravSamples(
+        index, GoalEncoding.PATCH_DEPTH, with_images=False, augment=False,
+        config=TrainConfig(), has_target_kind=True,
+    )  # fmt: skip
+    goals = torch.stack([samples[i]["goal"] for i in range(index.size)])
+    assert goals.shape == (index.size, 257)
+    assert torch.equal(goals[:, 256], torch.from_numpy(is_frontier.astype(np.float32)))
+    assert torch.equal((goals[:, :256] != 0).sum(dim=1), torch.ones(index.size, dtype=torch.int64))
 
 
 def test_goal_projects_to_the_stored_pixel(store: Store, tmp_path: Path) -> None:

@@ -305,10 +305,14 @@ def test_reduced_cache_scores_like_the_full_model(tmp_path: Path, pooling: bool)
     torch.testing.assert_close(fast, slow, atol=5e-3, rtol=0)
 
 
-def _pair_model(pooling: bool) -> TravModel:
+def _pair_model(pooling: bool, *, has_target_kind: bool = False) -> TravModel:
     torch.manual_seed(0)
     config = TravConfig(
-        backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=64, has_goal_pooling=pooling
+        backbone=BackboneKind.SMALL,
+        embed_dim=64,
+        hidden_dim=64,
+        has_goal_pooling=pooling,
+        has_target_kind=has_target_kind,
     )
     return TravModel(config, SmallEncoder(64)).eval()
 
@@ -321,20 +325,33 @@ def _plain_scores(
         return torch.softmax(model.head.classify(reduced[pairs], goal), 1)[:, 1]
 
 
-@pytest.mark.parametrize("pooling", [False, True])
-def test_one_hot_goals_score_like_the_plain_head(pooling: bool) -> None:
-    # Patch-depth goals are one-hot: score_pairs takes one weight row per pair for them.
-    model = _pair_model(pooling)
+@pytest.mark.parametrize(
+    ("pooling", "has_target_kind"), [(False, False), (True, False), (True, True)]
+)
+def test_one_hot_goals_score_like_the_plain_head(pooling: bool, has_target_kind: bool) -> None:
+    # Patch-depth goals are one-hot: score_pairs takes one weight row per pair for them (and
+    # one for the target kind).
+    model = _pair_model(pooling, has_target_kind=has_target_kind)
     g = torch.Generator().manual_seed(4)
     reduced = torch.randn((4, 2560), generator=g)
     pairs = torch.randint(0, 4, (5_000,), generator=g)
-    goal = torch.zeros((5_000, 256))
-    goal[torch.arange(5_000), torch.randint(0, 256, (5_000,), generator=g)] = (
-        torch.rand(5_000, generator=g) * 3 + 0.1
+    depth = torch.rand(5_000, generator=g) * 3 + 0.1
+    pixel = torch.rand((5_000, 2), generator=g) * torch.tensor([640.0, 480.0])
+    kind = torch.rand(5_000, generator=g) < 0.3 if has_target_kind else None
+    goal = encode_goal(
+        torch.stack([torch.zeros(5_000), torch.zeros(5_000), depth], 1),
+        pixel,
+        torch.tensor([[640.0, 480.0]]).expand(5_000, 2),
+        GoalEncoding.PATCH_DEPTH,
+        kind,
     )
+    assert goal.shape == (5_000, model.config.goal_dim)
     fast = TravPredictor(model, precision=Precision.FP32).score_pairs(reduced, pairs, goal)
     plain = _plain_scores(model, reduced, pairs, goal)
     torch.testing.assert_close(fast, plain, atol=1e-5, rtol=0)
+    if kind is not None:  # the target kind is an input the scores depend on
+        flipped = torch.cat([goal[:, :256], 1.0 - goal[:, 256:]], dim=1)
+        assert float((_plain_scores(model, reduced, pairs, flipped) - plain).abs().max()) > 1e-5
 
 
 @pytest.mark.parametrize("pooling", [False, True])

@@ -8,7 +8,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from topomap.config import MapConfig
+from topomap.config import FrontierConfig, MapConfig
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.geometry.geodesy import GeoOrigin
 from topomap.graph import BuiltMap, build_map
@@ -32,8 +32,11 @@ def jpeg(seed: int, size: tuple[int, int] = (64, 48)) -> bytes:
     return bytes(data)
 
 
-def zigzag_map(robot: RobotConfig, n: int = 14) -> BuiltMap:
-    """n nodes 1 m apart on a serpentine (east, north, west): neighbours see each other."""
+def zigzag_map(robot: RobotConfig, n: int = 14, *, has_frontiers: bool = False) -> BuiltMap:
+    """n nodes 1 m apart on a serpentine (east, north, west): neighbours see each other.
+
+    With ``has_frontiers``, also the frontier nodes of the default occupancy grid and their edges.
+    """
     k = np.arange(n)
     third = max(n // 3, 1)
     xs = np.where(k < third, k, np.where(k < 2 * third, third, 2 * third - (k - 2 * third) * 1.0))
@@ -46,12 +49,21 @@ def zigzag_map(robot: RobotConfig, n: int = 14) -> BuiltMap:
         k.astype(np.int64) * 1_000_000_000,
         MapConfig(),
         [c.model() for c in robot.cameras],
+        frontiers=FrontierConfig() if has_frontiers else None,
     )
 
 
-def add_map(store: Store, robot: RobotConfig, site: str, name: str, seed: int = 0) -> MapInfo:
+def add_map(
+    store: Store,
+    robot: RobotConfig,
+    site: str,
+    name: str,
+    seed: int = 0,
+    *,
+    has_frontiers: bool = False,
+) -> MapInfo:
     info = store.get_or_create_map(site, name, ORIGIN, robot)
-    built = zigzag_map(robot)
+    built = zigzag_map(robot, has_frontiers=has_frontiers)
     topo = built.topo
     images = [
         ImageRecord(

@@ -11,30 +11,35 @@ from models.trav.config import BackboneKind, GoalEncoding, Precision, TravConfig
 from models.trav.network import TravModel
 from models.trav.predict import TravPredictor, encode_goals_array
 from robot.backends.learned import TravEdgeScorer
-from topomap.config import MapConfig
+from topomap.config import FrontierConfig, MapConfig
 from topomap.geometry.frames import invert_transform, quaternion_from_yaw, transform_from_pose
 from topomap.graph import MapBuilder
 from topomap.robot_config import RobotConfig
 
 
-@pytest.mark.parametrize("encoding", [GoalEncoding.CAMERA_XYZ, GoalEncoding.PATCH_DEPTH])
+@pytest.mark.parametrize(
+    ("encoding", "has_target_kind"),
+    [(GoalEncoding.CAMERA_XYZ, False), (GoalEncoding.PATCH_DEPTH, False),
+     (GoalEncoding.PATCH_DEPTH, True)],
+)  # fmt: skip
 def test_edge_scores_match_single_pair_predictions(
-    sim_robot: RobotConfig, encoding: GoalEncoding
+    sim_robot: RobotConfig, encoding: GoalEncoding, has_target_kind: bool
 ) -> None:
     torch.manual_seed(0)
     config = TravConfig(
         backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, goal_encoding=encoding,
-        freeze_backbone=False,
+        freeze_backbone=False, has_target_kind=has_target_kind,
     )  # fmt: skip
     predictor = TravPredictor(
         TravModel(config, SmallEncoder(64, seed=3)).eval(), precision=Precision.FP32
     )
     cameras = tuple(c.model() for c in sim_robot.cameras)
-    builder = MapBuilder(MapConfig(), cameras)
+    builder = MapBuilder(MapConfig(), cameras, FrontierConfig())
     # A bent line of nodes: later nodes see earlier ones in their side and rear-side cameras.
     for k, yaw in enumerate([0.0, 0.0, 0.4, 0.8, 1.2, 1.6]):
         xy = np.array([np.cos(yaw), np.sin(yaw)]) * 1.2 * k
         builder.add_node(np.array([*xy, 0.0]), quaternion_from_yaw(yaw + 2.5), k)
+    builder.update_frontiers()
     built = builder.snapshot()
     rng = np.random.default_rng(0)
     images = {
@@ -47,6 +52,7 @@ def test_edge_scores_match_single_pair_predictions(
     )
     vis, topo = built.visibility, built.topo
     assert len(vis) >= 4 and len(scores.images) == len(vis)
+    assert 0 < topo.frontier_mask[vis.target].sum() < len(vis)  # both kinds of target
     expected_edges: dict[int, float] = {}
     for (viewer, camera, target, p), k in zip(scores.images, range(len(vis)), strict=True):
         assert (viewer, camera, target) == (
@@ -60,7 +66,8 @@ def test_edge_scores_match_single_pair_predictions(
         goal_camera = T_camera_world[:3, :3] @ topo.positions[target] + T_camera_world[:3, 3]
         goal = encode_goals_array(
             goal_camera[None], vis.pixel[k : k + 1].astype(np.float64),
-            np.array([[cam.width, cam.height]], dtype=np.float64), predictor,
+            np.array([[cam.width, cam.height]], dtype=np.float64),
+            topo.frontier_mask[[target]], predictor,
         )  # fmt: skip
         pixels = torch.from_numpy(images[viewer][camera]).permute(2, 0, 1)[None].float() / 255.0
         single = float(predictor.predict(pixels, goal)[0])
