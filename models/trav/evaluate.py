@@ -124,10 +124,20 @@ class MapEvaluation:
     map: str
     image: BinaryMetrics
     edge: BinaryMetrics
+    by_target: dict[str, BinaryMetrics] | None = None
+    """Edge level apart for edges to a ``visited`` node and to a ``frontier`` node (where
+    the samples say which)."""
 
     def to_dict(self) -> dict[str, object]:
-        """JSON-ready form: edge-level metrics at the top, image-level under 'image'."""
-        return {"map": self.map} | self.edge.to_dict() | {"image": self.image.to_dict()}
+        """JSON-ready form.
+
+        Edge-level metrics at the top, image-level under 'image', and the edges by the kind of
+        their target under 'by_target'.
+        """
+        out = {"map": self.map} | self.edge.to_dict() | {"image": self.image.to_dict()}
+        if self.by_target is not None:
+            out["by_target"] = {kind: m.to_dict() for kind, m in self.by_target.items()}
+        return out
 
 
 def evaluate_samples(
@@ -136,12 +146,28 @@ def evaluate_samples(
     labels: npt.NDArray[np.int64],
     probabilities: npt.NDArray[np.float64],
     threshold: float = 0.5,
+    target_is_frontier: npt.NDArray[np.bool_] | None = None,
 ) -> MapEvaluation:
-    """Image- and edge-level metrics of one map's samples at a probability threshold."""
+    """Image- and edge-level metrics of one map's samples at a probability threshold.
+
+    With ``target_is_frontier`` (S,), the edge level is also given apart for frontier edges
+    (an edge whose samples' target is a frontier node) and the others.
+    """
     image = binary_metrics(labels, (probabilities >= threshold).astype(np.int64))
-    _, edge_labels, edge_probs = edge_level(edge_index, labels, probabilities)
-    edge = binary_metrics(edge_labels, (edge_probs >= threshold).astype(np.int64))
-    return MapEvaluation(map_name, image, edge)
+    edges, edge_labels, edge_probs = edge_level(edge_index, labels, probabilities)
+    predicted = (edge_probs >= threshold).astype(np.int64)
+    edge = binary_metrics(edge_labels, predicted)
+    by_target = None
+    if target_is_frontier is not None:
+        is_frontier = np.zeros(len(edges), dtype=bool)
+        np.logical_or.at(
+            is_frontier, np.searchsorted(edges, edge_index), np.asarray(target_is_frontier, bool)
+        )
+        by_target = {
+            kind: binary_metrics(edge_labels[mask], predicted[mask])
+            for kind, mask in (("visited", ~is_frontier), ("frontier", is_frontier))
+        }
+    return MapEvaluation(map_name, image, edge, by_target)
 
 
 def save_evaluation(evaluation: MapEvaluation, folder: Path) -> tuple[Path, Path]:

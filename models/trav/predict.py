@@ -259,4 +259,5 @@ def evaluate_index(
         index.columns["label"].astype(np.int64),
         probs,
         threshold,
+        index.columns["target_is_frontier"].astype(bool),
     )

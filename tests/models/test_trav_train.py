@@ -24,6 +24,7 @@ from models.trav.evaluate import (
     binary_metrics,
     edge_keys,
     edge_level,
+    evaluate_samples,
     roc_auc,
     threshold_for_fp_rate,
 )
@@ -184,6 +185,21 @@ def test_edge_label_is_traversable_when_any_image_label_is() -> None:
         edges, edge_labels, edge_probs = edge_level(edge_index, labels, probs)
         assert edges.tolist() == [4, 9] and edge_labels.tolist() == [1, 0]
         assert edge_probs.tolist() == [0.9, 0.6]
+
+
+def test_evaluation_gives_frontier_and_visited_edges_apart() -> None:
+    edge_index = np.array([3, 3, 8, 1, 1, 6])
+    labels = np.array([0, 0, 1, 0, 1, 0])
+    probs = np.array([0.7, 0.2, 0.9, 0.6, 0.1, 0.3])
+    frontier = np.array([False, False, True, True, True, True])
+    evaluation = evaluate_samples("m", edge_index, labels, probs, 0.5, frontier)
+    assert evaluation.by_target is not None
+    visited, front = evaluation.by_target["visited"], evaluation.by_target["frontier"]
+    assert visited.confusion == ((0, 1), (0, 0))  # edge 3: untraversable, called traversable
+    assert front.confusion == ((1, 0), (0, 2))  # edges 1 (any image traversable), 6, 8
+    assert visited.n + front.n == evaluation.edge.n == 4
+    assert set(evaluation.to_dict()["by_target"]) == {"visited", "frontier"}  # type: ignore[arg-type]
+    assert evaluate_samples("m", edge_index, labels, probs).by_target is None
 
 
 def test_edge_keys_tell_the_same_edge_index_of_two_maps_apart() -> None:
