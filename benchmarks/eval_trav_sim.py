@@ -271,6 +271,9 @@ def main() -> None:
         default=False,
         help="tell the network whether the target is a frontier node (train trav --target-kind)",
     )
+    parser.add_argument(
+        "--pool-radius", type=int, default=1, help="goal pooling's neighbourhood radius (1: 3 x 3)"
+    )
     parser.add_argument("--seed", type=int, default=0, help="training seed")
     parser.add_argument("--size", default="30x30", help="site size in metres")
     parser.add_argument("--minutes", type=float, default=3.0, help="simulated drive per site")
@@ -316,6 +319,7 @@ def main() -> None:
         "--goal-pooling" if args.goal_pooling else "--no-goal-pooling",
         "--flat-features" if args.flat_features else "--no-flat-features",
         "--target-kind" if args.target_kind else "--no-target-kind",
+        "--pool-radius", str(args.pool_radius),
         "--seed", str(args.seed),
     ]  # fmt: skip
     if args.backbone_weights is not None:

@@ -37,6 +37,7 @@ def _trav_config(
     goal_pooling: bool = True,
     flat_features: bool = False,
     target_kind: bool = False,
+    pool_radius: int = 1,
 ) -> object:
     from models.trav.config import TravConfig
 
@@ -53,6 +54,7 @@ def _trav_config(
             has_goal_pooling=pooling,
             has_flat_features=flat,
             has_target_kind=target_kind,
+            pool_radius=pool_radius,
         )
     return TravConfig(
         backbone=backbone,
@@ -61,6 +63,7 @@ def _trav_config(
         has_goal_pooling=pooling,
         has_flat_features=flat,
         has_target_kind=target_kind,
+        pool_radius=pool_radius,
     )
 
 
@@ -82,6 +85,7 @@ def train_trav_dataset(
     goal_pooling: bool = True,
     flat_features: bool = False,
     target_kind: bool = False,
+    pool_radius: int = 1,
 ) -> None:
     """Train Trav_θ on an exported dataset folder (no store needed).
 
@@ -112,6 +116,7 @@ def train_trav_dataset(
             on without goal pooling).
         target_kind: Also tell it whether the target is a frontier node (the robot has not
             been there) or a visited one.
+        pool_radius: Goal pooling reads the (2 r + 1) x (2 r + 1) patches around the goal's.
     """
     from tqdm import tqdm
 
@@ -128,6 +133,7 @@ def train_trav_dataset(
         goal_pooling=goal_pooling,
         flat_features=flat_features,
         target_kind=target_kind,
+        pool_radius=pool_radius,
     )
     assert isinstance(trav, TravConfig)
     config = TrainConfig(
@@ -189,6 +195,7 @@ def train_trav(
     goal_pooling: bool = True,
     flat_features: bool = False,
     target_kind: bool = False,
+    pool_radius: int = 1,
 ) -> None:
     """Train Trav_θ on the labelled edges of maps in the store.
 
@@ -222,6 +229,7 @@ def train_trav(
             on without goal pooling).
         target_kind: Also tell it whether the target is a frontier node (the robot has not
             been there) or a visited one.
+        pool_radius: Goal pooling reads the (2 r + 1) x (2 r + 1) patches around the goal's.
     """
     from torch import distributed as dist
 
@@ -262,6 +270,7 @@ def train_trav(
         goal_pooling=goal_pooling,
         flat_features=flat_features,
         target_kind=target_kind,
+        pool_radius=pool_radius,
     )
 
 

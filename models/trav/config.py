@@ -71,6 +71,8 @@ class TravConfig:
     has_flat_features: bool = True
     """Give the MLP the flattened per-patch features (the paper's 2560); False keeps only the
     goal encoding and, with ``has_goal_pooling``, the pooled features."""
+    pool_radius: int = 1
+    """Goal pooling reads the (2 r + 1) x (2 r + 1) patches around the goal's: 1 is 3 x 3."""
     has_target_kind: bool = False
     """Also tell the MLP whether the target is a frontier node (one more goal input after the
     encoding: 1 frontier, 0 visited). A visited target is ground the robot stood on, so only
@@ -83,6 +85,8 @@ class TravConfig:
                 f"has_goal_pooling needs goal_encoding='patch-depth', not "
                 f"{self.goal_encoding.value!r}"
             )
+        if self.pool_radius < 1:
+            raise ConfigError(f"pool_radius={self.pool_radius} must be >= 1")
         if not (self.has_flat_features or self.has_goal_pooling):
             raise ConfigError(
                 "has_flat_features=False needs has_goal_pooling=True: the MLP would see no image"
@@ -108,13 +112,18 @@ class TravConfig:
         return self.goal_encoding.width + int(self.has_target_kind)
 
     @property
+    def pooled_patches(self) -> int:
+        """Patches around the goal that goal pooling reads: (2 r + 1)^2."""
+        return (2 * self.pool_radius + 1) ** 2
+
+    @property
     def pooled_dim(self) -> int:
         """Width of the goal-pooled features (0 without goal pooling).
 
-        9 patches plus the route's max and min, each ``reduce_dims[-1]`` wide: 110 with the
-        paper's 10.
+        The patches around the goal plus the route's max and min, each ``reduce_dims[-1]``
+        wide: 110 with 3 x 3 patches and the paper's 10 channels.
         """
-        return 11 * self.reduce_dims[-1] if self.has_goal_pooling else 0
+        return (self.pooled_patches + 2) * self.reduce_dims[-1] if self.has_goal_pooling else 0
 
     @property
     def mlp_input_dim(self) -> int:

@@ -74,20 +74,20 @@ def encode_goal(
     return torch.cat([out, target_is_frontier.to(torch.float32).reshape(-1, 1)], dim=1)
 
 
-_PADDED = PATCH_GRID + 2
-"""Side of the zero-padded patch grid the 3 x 3 neighbourhood is read from."""
-_LOCAL_PATCHES = 9
+def _local_index(radius: int) -> torch.Tensor:
+    """(256, (2 r + 1)^2) positions of each patch's neighbourhood in the zero-padded grid.
 
-
-def _local_index() -> torch.Tensor:
-    """(256, 9) positions in the flattened zero-padded (18 x 18) grid of each patch's 3 x 3."""
+    The grid is padded by ``radius`` on every side ((16 + 2 r)^2 cells, flattened row-major);
+    neighbours are listed in row-major offset order.
+    """
+    side = PATCH_GRID + 2 * radius
     rows, cols = torch.meshgrid(
         torch.arange(PATCH_GRID), torch.arange(PATCH_GRID), indexing="ij"
     )  # (16, 16) each
-    offsets = [(dr, dc) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+    span = range(-radius, radius + 1)
     columns = [
-        ((rows + 1 + dr) * _PADDED + (cols + 1 + dc)).flatten() for dr, dc in offsets
-    ]  # 9 x (256,)
+        ((rows + radius + dr) * side + (cols + radius + dc)).flatten() for dr in span for dc in span
+    ]  # (2 r + 1)^2 x (256,)
     return torch.stack(columns, dim=1)
 
 
@@ -128,20 +128,20 @@ class TravHead(nn.Module):
         self.goal_width = config.goal_dim
         self.has_target_kind = config.has_target_kind
         # Fixed index tables, rebuilt on construction (not part of the checkpoint).
+        self.pool_radius = config.pool_radius
+        self.local_patches = config.pooled_patches
+        local = _local_index(config.pool_radius)
         self.local_index: torch.Tensor
         self.route_mask: torch.Tensor
-        self.register_buffer("local_index", _local_index(), persistent=False)
+        self.register_buffer("local_index", local, persistent=False)
         self.register_buffer("route_mask", _route_mask(), persistent=False)
         self.table_index: torch.Tensor
-        """(256, 11) rows of :meth:`pooling_tables` that a goal in each patch reads."""
-        padded_cells = _PADDED * _PADDED
+        """(256, patches + 2) rows of :meth:`pooling_tables` that a goal in each patch reads."""
+        padded_cells = (PATCH_GRID + 2 * config.pool_radius) ** 2
         patches = torch.arange(NUM_PATCHES)[:, None]
         self.register_buffer(
             "table_index",
-            torch.cat(
-                [_local_index(), padded_cells + patches, padded_cells + NUM_PATCHES + patches],
-                dim=1,
-            ),
+            torch.cat([local, padded_cells + patches, padded_cells + NUM_PATCHES + patches], dim=1),
             persistent=False,
         )
 
@@ -154,19 +154,19 @@ class TravHead(nn.Module):
         return goal[:, :NUM_PATCHES].argmax(dim=1)
 
     def pool_at_goal(self, reduced: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
-        """(B, 2560) features and (B, 256) goals -> (B, 110) pooled features.
+        """(B, 2560) features and (B, 256) goals -> (B, 110) pooled features (3 x 3).
 
-        Layout: the 9 patches around the goal's (row-major offsets, 10 channels each, zero off
-        the image), then the route's maximum (10) and minimum (10).
+        Layout: the (2 r + 1)^2 patches around the goal's (row-major offsets, 10 channels each,
+        zero off the image), then the route's maximum (10) and minimum (10).
         """
         batch = reduced.shape[0]
         grid = reduced.reshape(batch, self.channels, PATCH_GRID, PATCH_GRID)
-        padded = functional.pad(grid, (1, 1, 1, 1)).flatten(2)  # (B, c, 324)
+        padded = functional.pad(grid, (self.pool_radius,) * 4).flatten(2)  # (B, c, 324 for r 1)
         patch = self.goal_patch(goal)
-        index = self.local_index[patch]  # (B, 9)
+        index = self.local_index[patch]  # (B, 9 for r 1)
         local = torch.gather(
-            padded, 2, index[:, None, :].expand(batch, self.channels, _LOCAL_PATCHES)
-        )  # (B, c, 9)
+            padded, 2, index[:, None, :].expand(batch, self.channels, self.local_patches)
+        )  # (B, c, 9 for r 1)
         feats = reduced.reshape(batch, self.channels, NUM_PATCHES)
         on_route = self.route_mask[patch][:, None, :]  # (B, 1, 256)
         route_max = torch.where(on_route, feats, torch.full_like(feats, -torch.inf)).amax(2)
@@ -180,12 +180,13 @@ class TravHead(nn.Module):
             reduced: (N, 2560) per-image features.
 
         Returns:
-            (N, 324 + 256 + 256, 10): the zero-padded grid, then at each patch the maximum and
-            the minimum of its column from its row down (the route of a goal there).
+            (N, (16 + 2 r)^2 + 256 + 256, 10): the zero-padded grid (324 cells for r 1), then
+            at each patch the maximum and the minimum of its column from its row down (the
+            route of a goal there).
         """
         n = reduced.shape[0]
         grid = reduced.reshape(n, self.channels, PATCH_GRID, PATCH_GRID)
-        padded = functional.pad(grid, (1, 1, 1, 1)).flatten(2)  # (N, c, 324)
+        padded = functional.pad(grid, (self.pool_radius,) * 4).flatten(2)  # (N, c, 324 for r 1)
         upward = grid.flip(2)  # rows from the bottom edge up
         route_max = upward.cummax(dim=2).values.flip(2).flatten(2)  # (N, c, 256)
         route_min = upward.cummin(dim=2).values.flip(2).flatten(2)
@@ -196,10 +197,10 @@ class TravHead(nn.Module):
     ) -> torch.Tensor:
         """:meth:`pool_at_goal` of goals (B, 256) in images ``image_of`` (B,) of ``tables``."""
         n_rows, channels = tables.shape[1], tables.shape[2]
-        index = self.table_index.index_select(0, self.goal_patch(goal))  # (B, 11)
+        index = self.table_index.index_select(0, self.goal_patch(goal))  # (B, patches + 2)
         rows = (image_of[:, None] * n_rows + index).reshape(-1)
         flat = tables.reshape(-1, channels)  # a view: tables are contiguous
-        return flat.index_select(0, rows).reshape(len(image_of), -1)  # (B, 11 * c)
+        return flat.index_select(0, rows).reshape(len(image_of), -1)  # (B, (patches + 2) c)
 
     def mlp_input(self, reduced: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """(B, 2560) features and (B, W) goals -> (B, mlp input width)."""

@@ -81,13 +81,13 @@ def test_split_first_layer_equals_the_plain_head(flat: bool, pooling: bool) -> N
     assert head.mlp[0].in_features == (2560 if flat else 0) + 256 + (110 if pooling else 0)
 
 
-def slow_pooling(reduced: torch.Tensor, patch: int) -> torch.Tensor:
-    """Reference: loops over the 3 x 3 neighbourhood and the route, patch by patch."""
+def slow_pooling(reduced: torch.Tensor, patch: int, radius: int = 1) -> torch.Tensor:
+    """Reference: loops over the (2 r + 1)^2 neighbourhood and the route, patch by patch."""
     grid = reduced.reshape(10, 16, 16)
     row, col = divmod(patch, 16)
     local = []
-    for dr in (-1, 0, 1):
-        for dc in (-1, 0, 1):
+    for dr in range(-radius, radius + 1):
+        for dc in range(-radius, radius + 1):
             r, c = row + dr, col + dc
             inside = 0 <= r < 16 and 0 <= c < 16
             local.append(grid[:, r, c] if inside else torch.zeros(10))
@@ -95,19 +95,21 @@ def slow_pooling(reduced: torch.Tensor, patch: int) -> torch.Tensor:
     return torch.cat([torch.cat(local), route.amax(1), route.amin(1)])
 
 
+@pytest.mark.parametrize("radius", [1, 2])
 @pytest.mark.parametrize("patch", [0, 15, 7 * 16 + 3, 255, 14 * 16 + 9])
-def test_goal_pooling_reads_the_goal_neighbourhood_and_its_route(patch: int) -> None:
-    head = TravHead(TravConfig(has_goal_pooling=True))
+def test_goal_pooling_reads_the_goal_neighbourhood_and_its_route(patch: int, radius: int) -> None:
+    head = TravHead(TravConfig(has_goal_pooling=True, pool_radius=radius))
     g = torch.Generator().manual_seed(patch)
     reduced = torch.randn((3, 2560), generator=g)
     goal = torch.zeros((3, 256))
     goal[:, patch] = torch.tensor([0.7, 2.0, 3.1])
     pooled = head.pool_at_goal(reduced, goal)
-    assert pooled.shape == (3, 110)
+    side = 2 * radius + 1
+    assert pooled.shape == (3, (side * side + 2) * 10)
     for b in range(3):
-        torch.testing.assert_close(pooled[b], slow_pooling(reduced[b], patch))
+        torch.testing.assert_close(pooled[b], slow_pooling(reduced[b], patch, radius))
     tables = head.pooling_tables(reduced)
-    assert tables.shape == (3, 18 * 18 + 2 * 256, 10)
+    assert tables.shape == (3, (16 + 2 * radius) ** 2 + 2 * 256, 10)
     gathered = head.pool_from_tables(tables, torch.tensor([2, 0, 1]), goal)
     torch.testing.assert_close(gathered, pooled[[2, 0, 1]])
 
