@@ -87,15 +87,18 @@ def main() -> None:
     cached_rate = args.pairs / cached_s
     print(f"cache:  {cached_rate:12,.0f} edges/s  ({args.pairs:,} pairs, {args.images} images)")
 
+    # the head `topomap train trav` trains by default: goal pooling and the target kind
     pooled_model = TravModel(
-        TravConfig(has_goal_pooling=True, has_flat_features=False), encoder
+        TravConfig(has_goal_pooling=True, has_flat_features=False, has_target_kind=True), encoder
     ).eval()
     pooled_predictor = TravPredictor(pooled_model)
     with torch.no_grad():
         pooled_reduced = pooled_model.head.reduce_tokens(tokens.float())
-    # patch-depth goals as the data has them: one patch holds the depth
-    one_hot = torch.zeros_like(goals)
+    # patch-depth goals as the data has them: one patch holds the depth; a third of the
+    # targets are frontier nodes
+    one_hot = torch.zeros((args.pairs, 257))
     one_hot[torch.arange(args.pairs), goals.argmax(1)] = goals.amax(1)
+    one_hot[:, 256] = torch.from_numpy(rng.random(args.pairs) < 1 / 3).float()
     pooled_s = _timed(
         lambda: pooled_predictor.score_pairs(pooled_reduced, image_of, one_hot), repeat=3
     )

@@ -268,7 +268,7 @@ def main() -> None:
     parser.add_argument(
         "--target-kind",
         action=argparse.BooleanOptionalAction,
-        default=False,
+        default=True,
         help="tell the network whether the target is a frontier node (train trav --target-kind)",
     )
     parser.add_argument(

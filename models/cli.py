@@ -36,7 +36,7 @@ def _trav_config(
     *,
     goal_pooling: bool = True,
     flat_features: bool = False,
-    target_kind: bool = False,
+    target_kind: bool = True,
     pool_radius: int = 1,
 ) -> object:
     from models.trav.config import TravConfig
@@ -84,7 +84,7 @@ def train_trav_dataset(
     freeze_backbone: bool | None = None,
     goal_pooling: bool = True,
     flat_features: bool = False,
-    target_kind: bool = False,
+    target_kind: bool = True,
     pool_radius: int = 1,
 ) -> None:
     """Train Trav_θ on an exported dataset folder (no store needed).
@@ -115,7 +115,7 @@ def train_trav_dataset(
         flat_features: Also feed it the flattened 2560 per-patch features (the paper's; always
             on without goal pooling).
         target_kind: Also tell it whether the target is a frontier node (the robot has not
-            been there) or a visited one.
+            been there) or a visited one (best on the simulated validation sites).
         pool_radius: Goal pooling reads the (2 r + 1) x (2 r + 1) patches around the goal's.
     """
     from tqdm import tqdm
@@ -194,7 +194,7 @@ def train_trav(
     freeze_backbone: bool | None = None,
     goal_pooling: bool = True,
     flat_features: bool = False,
-    target_kind: bool = False,
+    target_kind: bool = True,
     pool_radius: int = 1,
 ) -> None:
     """Train Trav_θ on the labelled edges of maps in the store.
@@ -228,7 +228,7 @@ def train_trav(
         flat_features: Also feed it the flattened 2560 per-patch features (the paper's; always
             on without goal pooling).
         target_kind: Also tell it whether the target is a frontier node (the robot has not
-            been there) or a visited one.
+            been there) or a visited one (best on the simulated validation sites).
         pool_radius: Goal pooling reads the (2 r + 1) x (2 r + 1) patches around the goal's.
     """
     from torch import distributed as dist

@@ -137,7 +137,7 @@ def test_eval_writes_confusion_png_and_json(
     capsys.readouterr()
     trav = json.loads((run / "config.json").read_text())["trav"]
     # the command's defaults: the best head on the simulated validation sites
-    assert trav["has_goal_pooling"] and not trav["has_flat_features"]
+    assert trav["has_goal_pooling"] and not trav["has_flat_features"] and trav["has_target_kind"]
     eval_trav(db, run, maps="n2,s1", json=True)
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.strip()]
     assert [d["map"] for d in lines] == ["n2", "s1"]
