@@ -176,9 +176,8 @@ class TravPredictor:
                     patch = head.goal_patch(chunk_goal)
                     depth = chunk_goal.gather(1, patch[:, None]).to(dtype)  # (chunk, 1)
                     x.add_(goal_weight.index_select(0, patch) * depth)
-                    if has_kind:
-                        kind = chunk_goal[:, NUM_PATCHES:].to(dtype)  # (chunk, 1)
-                        x.add_(kind * goal_weight[NUM_PATCHES])
+                    if has_kind:  # a rank-1 update: (chunk, 1) kinds times the kind's row
+                        x.addmm_(chunk_goal[:, NUM_PATCHES:].to(dtype), goal_weight[NUM_PATCHES:])
                 else:
                     x.addmm_(chunk_goal.to(dtype), goal_weight)
                 if tables is not None:
