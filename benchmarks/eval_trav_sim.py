@@ -119,6 +119,31 @@ target's protocol) reaches 85.0 / 7.1 (test) and 81.2 / 3.6 (all test). A bigger
 of these sites: tell the network whether the target is a frontier node (neighbour edges are
 nearly solved).
 
+The target kind, 2026-12-15, same protocol and store (``--target-kind``, now the default: the
+MLP also reads whether the target is a frontier node; ``kind`` is ``pool`` plus that input):
+
+=====================================  =====  ======  ===========  ===========  ===========
+run                                    val    thr     test         dense test   all test
+                                       AUC                         (64-67)      (3,635 edges)
+=====================================  =====  ======  ===========  ===========  ===========
+``kind`` at thr                        0.957  0.873   89.6 / 9.3   80.3 / 1.7   85.3 / 5.0
+``kind`` at 0.5                                       95.1 / 18.1  90.8 / 11.8  93.1 / 14.6
+``kind-r2``: ``--pool-radius 2`` (5x5)  0.959  0.746   89.2 / 7.7   79.3 / 0.8   84.6 / 3.8
+``kindmore``: ``--dense-train          0.957  0.658   90.6 / 11.0  81.7 / 2.1   86.5 / 6.0
+48-59,120-135`` (24,912 samples), thr
+=====================================  =====  ======  ===========  ===========  ===========
+
+``kind`` by target (all test, at thr): edges to visited nodes 97.3 / 2.1 (2,485 edges), to
+frontier nodes 59.4 / 5.4 (1,150 edges). Frontier-edge AUC (validation / test): ``pool`` 0.858
+/ 0.901, ``kind`` 0.871 / 0.900, ``kind-r2`` 0.881 / 0.886, ``kindmore`` 0.872 / 0.897; seeds 1
+and 2 of ``kind`` 0.870 / 0.889 and 0.865 / 0.887 (all test at their thresholds 83.7 / 5.0 and
+82.3 / 4.3); a hidden width of 128 or 32 reduced channels changed none of it by more than that.
+Neither a wider neighbourhood nor twice the dense training sites moves the frontier edges; a
+linear probe for the backbone pre-training's "safe ground" target, fitted on its frozen tokens
+(40 pre-training sites), scores them from the goal's patch alone at AUC 0.858 / 0.864 and adds
+nothing to Trav_θ's score (logistic combination 0.874 / 0.900): at 224 px and 100 deg a patch
+is 0.3-0.45 m wide 2-3 m away, about the depth a frontier node stands inside a hazard.
+
 Commands (``base`` and later runs reuse ``pool``'s exported dataset when copied to
 WORK/RUN/dataset; otherwise each run exports and caches its own)::
 
@@ -132,6 +157,12 @@ WORK/RUN/dataset; otherwise each run exports and caches its own)::
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run base \\
         --train 31-38 --dense-train 48-59 --val 39,40,45,46 --dense-val 60-63 \\
         --test 41-44 --dense-test 64-67 --epochs 10 --no-goal-pooling --flat-features
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run kind \\
+        --train 31-38 --dense-train 48-59 --val 39,40,45,46 --dense-val 60-63 \\
+        --test 41-44 --dense-test 64-67 --epochs 10
+    (``kind-r2``: the same with ``--pool-radius 2``; ``kindmore``: ``--dense-train
+    48-59,120-135``; the seeds: ``topomap train trav-dataset`` on ``kind``'s dataset with
+    ``--seed 1``/``2 --freeze-backbone True``)
 """
 
 from __future__ import annotations
