@@ -177,6 +177,13 @@ from typing import Any
 
 from sim_steps import REPO, TOPOMAP, parse_sites, run_step
 
+HEAD_SWITCHES = (
+    ("goal-pooling", True, "features at the goal and along its route"),
+    ("flat-features", False, "the paper's flattened per-patch features as well"),
+    ("target-kind", True, "tell the network whether the target is a frontier node"),
+)
+"""The head's on/off options of ``topomap train trav``: (flag, default, meaning)."""
+
 
 def prepare_site(
     work: Path,
@@ -284,24 +291,13 @@ def main() -> None:
     parser.add_argument(
         "--obstacle-scale", type=float, default=2.5, help="obstacle density of the dense sites"
     )
-    parser.add_argument(
-        "--goal-pooling",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="features at the goal and along its route (train trav --goal-pooling)",
-    )
-    parser.add_argument(
-        "--flat-features",
-        action=argparse.BooleanOptionalAction,
-        default=False,
-        help="the paper's flattened per-patch features as well (train trav --flat-features)",
-    )
-    parser.add_argument(
-        "--target-kind",
-        action=argparse.BooleanOptionalAction,
-        default=True,
-        help="tell the network whether the target is a frontier node (train trav --target-kind)",
-    )
+    for flag, default, meaning in HEAD_SWITCHES:
+        parser.add_argument(
+            f"--{flag}",
+            action=argparse.BooleanOptionalAction,
+            default=default,
+            help=f"{meaning} (train trav --{flag})",
+        )
     parser.add_argument(
         "--pool-radius", type=int, default=1, help="goal pooling's neighbourhood radius (1: 3 x 3)"
     )
@@ -347,9 +343,10 @@ def main() -> None:
         "--val-maps", ",".join(f"s{s}" for s in val),
         "--annotators", "oracle", "--backbone", "small", "--epochs", str(args.epochs),
         "--freeze-backbone", str(bool(args.freeze_backbone)),
-        "--goal-pooling" if args.goal_pooling else "--no-goal-pooling",
-        "--flat-features" if args.flat_features else "--no-flat-features",
-        "--target-kind" if args.target_kind else "--no-target-kind",
+        *(
+            f"--{flag}" if getattr(args, flag.replace("-", "_")) else f"--no-{flag}"
+            for flag, _, _ in HEAD_SWITCHES
+        ),
         "--pool-radius", str(args.pool_radius),
         "--seed", str(args.seed),
     ]  # fmt: skip
