@@ -131,7 +131,19 @@ run                                    val    thr     test         dense test   
 ``kind-r2``: ``--pool-radius 2`` (5x5)  0.959  0.746   89.2 / 7.7   79.3 / 0.8   84.6 / 3.8
 ``kindmore``: ``--dense-train          0.957  0.658   90.6 / 11.0  81.7 / 2.1   86.5 / 6.0
 48-59,120-135`` (24,912 samples), thr
+``kindall``: ``--train 31-38,136-143   0.967  0.812   90.2 / 9.3   83.8 / 3.8   87.2 / 6.2
+--dense-train 48-59,120-135,144-151``
+(35,759 samples, 2,930 untrav.), thr
+``kindall`` at 0.5                                    94.0 / 17.0  90.7 / 11.8  92.5 / 14.1
 =====================================  =====  ======  ===========  ===========  ===========
+
+``runs/trav-final`` is ``kindall``: the best validation accuracy at the FP <= 5 % threshold
+(85.8 %, against 81.7 for ``kind`` and 84.6 for ``kindmore``). Its test edges by target, at
+thr: to visited nodes 98.3 / 8.5 (2,485 edges, 47 untraversable), to frontier nodes 63.4 / 5.9
+(1,150 edges, 372 untraversable); F1 pooled 92.3 %. Its validation frontier-edge AUC rose to
+0.899 with the added sites, the test one stayed 0.899. **The target is still not met**: on the
+unseen sites the one validation threshold gives 87.2 % accuracy at 6.2 % FP (all test), 90.2 %
+at 9.3 % on the four sites of ordinary density.
 
 ``kind`` by target (all test, at thr): edges to visited nodes 97.3 / 2.1 (2,485 edges), to
 frontier nodes 59.4 / 5.4 (1,150 edges). Frontier-edge AUC (validation / test): ``pool`` 0.858
@@ -163,6 +175,11 @@ WORK/RUN/dataset; otherwise each run exports and caches its own)::
     (``kind-r2``: the same with ``--pool-radius 2``; ``kindmore``: ``--dense-train
     48-59,120-135``; the seeds: ``topomap train trav-dataset`` on ``kind``'s dataset with
     ``--seed 1``/``2 --freeze-backbone True``)
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run kindall \\
+        --train 31-38,136-143 --dense-train 48-59,120-135,144-151 --val 39,40,45,46 \\
+        --dense-val 60-63 --test 41-44 --dense-test 64-67 --epochs 10
+    (then copy config.json, stats.json and weights.safetensors of WORK/kindall to
+    runs/trav-final)
 """
 
 from __future__ import annotations
