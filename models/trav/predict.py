@@ -158,16 +158,17 @@ class TravPredictor:
             _, goal_part, pooled_part = head.first_layer_weights()
             goal_weight = goal_part.T.to(dtype).contiguous()
             pooled_weight = pooled_part.T.to(dtype).contiguous()
-            # per image, what goal pooling reads: (N, 836, 10); pairs then only gather
+            # per image, what goal pooling reads: (N, 836, 10) for 3 x 3; pairs then only gather
             tables = head.pooling_tables(reduced) if head.has_goal_pooling else None
             layers = [(m.weight.T.to(dtype).contiguous(), m.bias.to(dtype)) for m in linears[1:]]
             # A patch-depth goal is one-hot (its depth at one patch), maybe followed by the
             # target kind: its share of the first layer is one row of the weights, scaled (and
             # the kind's row, scaled), instead of a (256 x H) product.
             has_kind = head.has_target_kind
-            is_one_hot = goal.shape[1] == goal_weight.shape[0] == NUM_PATCHES + int(
-                has_kind
-            ) and bool((goal[:, :NUM_PATCHES] != 0).sum(dim=1).le(1).all())
+            patch_goal_width = NUM_PATCHES + int(has_kind)
+            is_one_hot = goal.shape[1] == goal_weight.shape[0] == patch_goal_width and bool(
+                (goal[:, :NUM_PATCHES] != 0).sum(dim=1).le(1).all()
+            )
             for start in range(0, len(image_index), _PAIR_CHUNK):
                 stop = start + _PAIR_CHUNK
                 x = projected[image_index[start:stop]]  # (chunk, H), a fresh copy
