@@ -52,6 +52,7 @@ from topomap.planning.explore import (
     check_waypoint,
     frontiers_to_retry,
     is_marked_after_failure,
+    is_node_due,
     nearest_visited_node,
     needs_alignment,
     plan_next,
@@ -467,10 +468,9 @@ class Explorer:
                 nearest = nearest_visited_node(state.built.topo, xy)
                 if nearest is not None:
                     state.last_node_xy = state.built.topo.positions[nearest, :2].copy()
-            if (
-                state.force_node
-                or state.last_node_xy is None
-                or float(np.linalg.norm(xy - state.last_node_xy)) >= self.robot.map.node_spacing_m
+            topo = state.built.topo if state.built is not None else None
+            if state.force_node or is_node_due(
+                topo, xy, state.last_node_xy, self.robot.map.node_spacing_m
             ):
                 state.force_node = False
                 self._add_node(state, T, elapsed_s)

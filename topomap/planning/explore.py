@@ -198,6 +198,30 @@ def nearest_visited_node(topo: TopoMap, xy_m: FloatArray) -> int | None:
     return int(visited[int(np.argmin(d))])
 
 
+def is_node_due(
+    topo: TopoMap | None,
+    xy_m: FloatArray,
+    last_node_xy: FloatArray | None,
+    spacing_m: float,
+) -> bool:
+    """Whether the robot at ``xy_m`` (2,) takes a new node (the paper's one every d metres).
+
+    A node is due once the robot is ``spacing_m`` from the last one, unless a visited node of
+    ``topo`` already stands within half that: after a put-back the robot drives again onto the
+    spot where its previous try added a node, and a node stacked there each time gives every
+    try fresh edges to fail on (a run then loops on one obstacle until its time runs out).
+    """
+    if last_node_xy is None:
+        return True
+    if float(np.linalg.norm(np.asarray(xy_m)[:2] - last_node_xy[:2])) < spacing_m:
+        return False
+    nearest = None if topo is None else nearest_visited_node(topo, xy_m)
+    if nearest is None or topo is None:
+        return True
+    gap = float(np.linalg.norm(topo.positions[nearest, :2] - np.asarray(xy_m)[:2]))
+    return gap >= 0.5 * spacing_m
+
+
 def plan_next(
     topo: TopoMap,
     frontiers: FrontierConfig,

@@ -15,6 +15,7 @@ from topomap.planning.explore import (
     check_waypoint,
     frontiers_to_retry,
     is_marked_after_failure,
+    is_node_due,
     mark_untraversable,
     needs_alignment,
     plan_next,
@@ -365,3 +366,16 @@ def test_a_second_try_reopens_an_abandoned_frontier_once() -> None:
         second_try(topo, FRONTIERS, 1, here, 0.0, ExploreConfig(), none, abandoned, abandoned)
         is None
     )
+
+
+def test_a_node_is_due_every_d_metres_but_never_on_top_of_a_visited_node() -> None:
+    # Visited nodes at x = 0 and 2; the last node the robot took is the one at 0.
+    topo = _map([(0.0, 0.0), (2.0, 0.0)])
+    last = np.array([0.0, 0.0])
+    assert is_node_due(None, np.array([0.3, 0.0]), None, 1.0)  # the first node
+    assert not is_node_due(topo, np.array([0.9, 0.0]), last, 1.0)  # under d from the last
+    assert is_node_due(topo, np.array([1.0, 0.0]), last, 1.0)  # d on, 1 m from the other
+    # Put back and driven again onto the node of a previous try: no node stacked on it ...
+    assert not is_node_due(topo, np.array([1.7, 0.0]), last, 1.0)
+    # ... until the robot is half of d away from every visited node.
+    assert is_node_due(topo, np.array([2.0, 0.5]), last, 1.0)
