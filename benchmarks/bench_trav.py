@@ -6,8 +6,8 @@ DINOv2 ViT-S/14 with random weights (same cost as the real ones) and the paper's
 
 * cache:   2560-d conv output per image read from the on-disk cache, then per pair only the goal
            half of the MLP's first layer and the rest of the MLP (``TravPredictor.score_pairs``);
-* pooled:  the same with the ``train trav`` default head (goal pooling, no flat features): per
-           pair also 110 features gathered from per-image tables;
+* pooled:  the same with the ``train trav`` default head (goal pooling, no flat features, the
+           target kind): per pair also 110 features gathered from per-image tables;
 * tokens:  the head on cached backbone tokens, once per pair (1x1 convs recomputed per pair);
 * full:    backbone + head per pair (no cache at all), bf16 autocast;
 * and the backbone alone in fp32 vs bf16 autocast (images/s, batch 16).
@@ -17,7 +17,9 @@ pooled 87,415 edges/s (ratio pooled/cache 0.66x: the 100k target was missed by t
 head; per pair it also gathers 110 features and multiplies them into the 512 hidden units).
 Then a patch-depth goal, one-hot, became one scaled weight row per pair instead of a 256 x 512
 product (``score_pairs``); same machine, two simulations running beside it: cache 196,114
-edges/s, pooled 143,595 edges/s (0.73x), both targets met.
+edges/s, pooled 143,595 edges/s (0.73x), both targets met. With the target kind in the default
+head (one more goal input, a rank-1 update per chunk), on an idle machine: cache 375,626
+edges/s, pooled 251,007 edges/s (0.67x); backbone bf16 2.80x fp32.
 """
 
 from __future__ import annotations
