@@ -18,7 +18,11 @@ from models.trav.network import TravModel
 
 
 def checkpoint(
-    folder: Path, encoding: GoalEncoding, *, has_goal_pooling: bool = False
+    folder: Path,
+    encoding: GoalEncoding,
+    *,
+    has_goal_pooling: bool = False,
+    has_target_kind: bool = False,
 ) -> TravModel:
     config = TravConfig(
         backbone=BackboneKind.SMALL,
@@ -27,6 +31,7 @@ def checkpoint(
         goal_encoding=encoding,
         freeze_backbone=False,
         has_goal_pooling=has_goal_pooling,
+        has_target_kind=has_target_kind,
     )
     model = TravModel(config, SmallEncoder(64, seed=2)).eval()
     save_trav_checkpoint(folder, model, backbone_weights=None, meta={}, stats={})
@@ -34,24 +39,30 @@ def checkpoint(
 
 
 @pytest.mark.parametrize(
-    ("fmt", "encoding", "pooling"),
+    ("fmt", "encoding", "head"),
     [
-        ("onnx", GoalEncoding.PATCH_DEPTH, False),
-        ("onnx", GoalEncoding.CAMERA_XYZ, False),
-        ("torchscript", GoalEncoding.PATCH_DEPTH, False),
-        ("onnx", GoalEncoding.PATCH_DEPTH, True),
-        ("torchscript", GoalEncoding.PATCH_DEPTH, True),
+        ("onnx", GoalEncoding.PATCH_DEPTH, "plain"),
+        ("onnx", GoalEncoding.CAMERA_XYZ, "plain"),
+        ("torchscript", GoalEncoding.PATCH_DEPTH, "plain"),
+        ("onnx", GoalEncoding.PATCH_DEPTH, "pooling"),
+        ("onnx", GoalEncoding.PATCH_DEPTH, "pooling+kind"),  # the default of train trav
+        ("torchscript", GoalEncoding.PATCH_DEPTH, "pooling"),
     ],
 )
 def test_exported_model_equals_torch(
-    tmp_path: Path, fmt: str, encoding: GoalEncoding, pooling: bool
+    tmp_path: Path, fmt: str, encoding: GoalEncoding, head: str
 ) -> None:
-    model = checkpoint(tmp_path / "ck", encoding, has_goal_pooling=pooling)
+    model = checkpoint(
+        tmp_path / "ck",
+        encoding,
+        has_goal_pooling=head.startswith("pooling"),
+        has_target_kind=head.endswith("+kind"),
+    )
     export_trav(tmp_path / "ck", format=fmt)  # type: ignore[arg-type]
     path = tmp_path / "ck" / ("trav.onnx" if fmt == "onnx" else "trav.pt")
     g = torch.Generator().manual_seed(7)
     images = torch.rand((5, 3, 224, 224), generator=g)
-    goal = torch.rand((5, encoding.width), generator=g) * 3
+    goal = torch.rand((5, model.config.goal_dim), generator=g) * 3
     with torch.no_grad():
         expected = TravProbability(model)(images, goal).numpy()
     got = run_exported(path, ExportFormat(fmt), images, goal)
