@@ -127,9 +127,9 @@ class TravHead(nn.Module):
         """Columns of the MLP's first layer that take the flat features (0 when not kept)."""
         self.goal_width = config.goal_dim
         self.has_target_kind = config.has_target_kind
-        # Fixed index tables, rebuilt on construction (not part of the checkpoint).
         self.pool_radius = config.pool_radius
         self.local_patches = config.pooled_patches
+        # Fixed index tables, rebuilt on construction (not part of the checkpoint).
         local = _local_index(config.pool_radius)
         self.local_index: torch.Tensor
         self.route_mask: torch.Tensor
