@@ -41,7 +41,7 @@ from topomap.planning.astar import (
     plan_path,
     plan_path_reference,
 )
-from topomap.planning.explore import ExploreConfig, nearest_visited_node, plan_next
+from topomap.planning.explore import ExploreConfig, PlanRequest, nearest_visited_node, plan_next
 
 
 def lawnmower(size_m: float, lane_m: float, fraction: float) -> np.ndarray:
@@ -98,7 +98,7 @@ def time_replan(size_m: float, repeats: int) -> None:
     decision = None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        decision = plan_next(topo, frontiers, start, xy, 0.3, config)
+        decision = plan_next(PlanRequest(topo, frontiers, start, xy, 0.3, config))
         times.append(time.perf_counter() - t0)
     assert decision is not None and not decision.is_done
     best, median = min(times), float(np.median(times))

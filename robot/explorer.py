@@ -48,6 +48,7 @@ from topomap.planning.explore import (
     Decision,
     Event,
     ExploreConfig,
+    PlanRequest,
     bearing_error,
     check_waypoint,
     frontiers_to_retry,
@@ -661,16 +662,8 @@ class Explorer:
         start = nearest_visited_node(topo, xy)
         if start is None:
             raise RuntimeError("replanning before the first node was stored")
-        decision = plan_next(
-            topo,
-            self.robot.frontiers,
-            start,
-            xy,
-            yaw,
-            self.config.explore,
-            state.frontier,
-            np.array(state.abandoned, dtype=np.int64),
-        )
+        request = PlanRequest(topo, self.robot.frontiers, start, xy, yaw, self.config.explore)
+        decision = plan_next(request, state.frontier, np.array(state.abandoned, dtype=np.int64))
         state.replans += 1
         path = decision.path
         self._plan = PlanSnapshot(
@@ -695,7 +688,7 @@ class Explorer:
                 return True
             if self._retry_frontiers(state, topo, decision, stamp_ns):
                 return True
-            if self._second_tries(state, topo, start, xy, yaw):
+            if self._second_tries(state, request):
                 return True
             logger.info("no reachable frontier left (%d active in the zone)", len(decision.active))
             return False
@@ -712,19 +705,12 @@ class Explorer:
         self.controller.reset()
         return True
 
-    def _second_tries(
-        self, state: _Run, topo: TopoMap, start: int, xy: FloatArray, yaw: float
-    ) -> bool:
+    def _second_tries(self, state: _Run, request: PlanRequest) -> bool:
         """Try once more what the run's own failures ruled out; False when nothing is left."""
         if not self.config.explore.has_second_tries:
             return False
         chance = second_try(
-            topo,
-            self.robot.frontiers,
-            start,
-            xy,
-            yaw,
-            self.config.explore,
+            request,
             np.array(sorted(state.marked - state.second_tries), dtype=np.int64),
             np.array(state.abandoned, dtype=np.int64),
             np.array(sorted(state.final_abandoned), dtype=np.int64),

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from enum import Enum
 
 import numpy as np
@@ -222,17 +222,26 @@ def is_node_due(
     return gap >= 0.5 * spacing_m
 
 
+@dataclass(frozen=True, slots=True)
+class PlanRequest:
+    """What every plan starts from: the map, the robot's node and pose, and the settings."""
+
+    topo: TopoMap
+    frontiers: FrontierConfig
+    start: int
+    """The visited node the path starts at (the one nearest the robot)."""
+    xy_m: FloatArray
+    """(2,) the robot's position, map frame."""
+    yaw_rad: float
+    config: ExploreConfig
+
+
 def plan_next(
-    topo: TopoMap,
-    frontiers: FrontierConfig,
-    start: int,
-    xy_m: FloatArray,
-    yaw_rad: float,
-    config: ExploreConfig,
+    request: PlanRequest,
     current_frontier: int | None = None,
     abandoned: IndexArray | None = None,
 ) -> Decision:
-    """Select the frontier and plan to it from node ``start`` with the robot at (xy, yaw).
+    """Select the frontier and plan to it from node ``request.start``, the robot at (xy, yaw).
 
     The path never leaves the zone: nodes outside it are dropped from the planning graph.
 
@@ -247,6 +256,8 @@ def plan_next(
     starts away from it, the robot faces another frontier at the first waypoint, picks it, and
     turns back at the next one.
     """
+    topo, frontiers, start = request.topo, request.frontiers, request.start
+    xy_m, config = request.xy_m, request.config
     allowed = zone_nodes(topo, frontiers)
     allowed[start] = True
     adjacency = map_adjacency(topo, allowed)
@@ -256,7 +267,7 @@ def plan_next(
     if current_frontier is not None and np.any(candidates == current_frontier):
         frontier: int | None = current_frontier
     else:
-        frontier = select_frontier(topo, candidates, xy_m, yaw_rad, config)
+        frontier = select_frontier(topo, candidates, xy_m, request.yaw_rad, config)
     if frontier is None:
         logger.debug(
             "no reachable frontier: %d active, none connected to node %d", len(active), start
@@ -289,12 +300,7 @@ class SecondTry:
 
 
 def second_try(
-    topo: TopoMap,
-    frontiers: FrontierConfig,
-    start: int,
-    xy_m: FloatArray,
-    yaw_rad: float,
-    config: ExploreConfig,
+    request: PlanRequest,
     marked: IndexArray,
     abandoned: IndexArray,
     final: IndexArray | None = None,
@@ -309,11 +315,10 @@ def second_try(
     way.
     """
     marked = np.asarray(marked, dtype=np.int64)
-    states = topo.edge_states.copy()
+    states = request.topo.edge_states.copy()
     states[marked] = Traversability.TRAVERSABLE.code
-    decision = plan_next(
-        topo.with_edge_states(states), frontiers, start, xy_m, yaw_rad, config, None, final
-    )
+    reopened = replace(request, topo=request.topo.with_edge_states(states))
+    decision = plan_next(reopened, None, final)
     if decision.path is None or decision.frontier is None:
         return None
     edges: IndexArray = np.intersect1d(decision.path.edges, marked).astype(np.int64)

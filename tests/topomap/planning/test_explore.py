@@ -11,6 +11,7 @@ from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability, Visibilit
 from topomap.planning.explore import (
     Event,
     ExploreConfig,
+    PlanRequest,
     bearing_error,
     check_waypoint,
     frontiers_to_retry,
@@ -90,7 +91,9 @@ def test_ties_go_to_the_lowest_index() -> None:
 
 def test_plan_returns_only_the_first_waypoint_toward_the_frontier() -> None:
     topo = _map([(float(x), 0.0) for x in range(5)])
-    decision = plan_next(topo, FRONTIERS, 0, np.array([0.0, 0.0]), np.pi, ExploreConfig())
+    decision = plan_next(
+        PlanRequest(topo, FRONTIERS, 0, np.array([0.0, 0.0]), np.pi, ExploreConfig())
+    )
     assert not decision.is_done
     assert decision.path is not None and decision.waypoint == int(decision.path.nodes[1])
     assert decision.edge == int(decision.path.edges[0])
@@ -103,7 +106,9 @@ def test_unknown_frontier_edges_make_frontiers_unreachable() -> None:
     states = topo.edge_states.copy()
     states[topo.edge_kinds == EdgeKind.FRONTIER.code] = Traversability.UNKNOWN.code
     decision = plan_next(
-        topo.with_edge_states(states), FRONTIERS, 1, np.array([1.0, 0]), 0.0, ExploreConfig()
+        PlanRequest(
+            topo.with_edge_states(states), FRONTIERS, 1, np.array([1.0, 0]), 0.0, ExploreConfig()
+        )
     )
     assert decision.is_done and len(decision.active) > 0 and len(decision.candidates) == 0
 
@@ -111,7 +116,7 @@ def test_unknown_frontier_edges_make_frontiers_unreachable() -> None:
 def test_timeout_marks_the_edge_and_the_replan_avoids_it() -> None:
     topo = _map([(0.0, 0.0), (1.0, 0.0)])
     config = ExploreConfig(goal_timeout_s=10.0)
-    first = plan_next(topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config)
+    first = plan_next(PlanRequest(topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config))
     assert first.edge is not None and first.waypoint is not None
     waypoint_xy = topo.positions[first.waypoint, :2]
     assert check_waypoint(np.array([1.0, 0.0]), waypoint_xy, 5.0, config) is None
@@ -119,7 +124,7 @@ def test_timeout_marks_the_edge_and_the_replan_avoids_it() -> None:
     assert event is Event.GOAL_TIMEOUT
     marked = topo.with_edge_states(mark_untraversable(topo.edge_states, first.edge))
     assert marked.edge_states[first.edge] == Traversability.UNTRAVERSABLE.code
-    second = plan_next(marked, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config)
+    second = plan_next(PlanRequest(marked, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config))
     assert second.edge is not None and second.edge != first.edge
     assert second.path is not None and first.edge not in second.path.edges.tolist()
 
@@ -136,7 +141,7 @@ def test_every_frontier_blocked_means_done() -> None:
     for edge in np.flatnonzero(topo.edge_kinds == EdgeKind.FRONTIER.code):
         states = mark_untraversable(states, int(edge))
     decision = plan_next(
-        topo.with_edge_states(states), FRONTIERS, 0, np.zeros(2), 0.0, ExploreConfig()
+        PlanRequest(topo.with_edge_states(states), FRONTIERS, 0, np.zeros(2), 0.0, ExploreConfig())
     )
     assert decision.is_done and decision.path is None and decision.waypoint is None
 
@@ -157,7 +162,7 @@ def test_paths_never_leave_the_zone() -> None:
     assert not inside[5]
     for start in (0, 3):
         decision = plan_next(
-            topo, frontiers, start, topo.positions[start, :2], 0.0, ExploreConfig()
+            PlanRequest(topo, frontiers, start, topo.positions[start, :2], 0.0, ExploreConfig())
         )
         assert decision.path is not None
         assert inside[decision.path.nodes].all()
@@ -172,19 +177,21 @@ def test_the_current_frontier_is_kept_while_it_is_reachable() -> None:
     topo = _map([(float(x), 0.0) for x in range(5)])
     config = ExploreConfig()
     # At node 2 facing west the west frontier is the cheapest...
-    fresh = plan_next(topo, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config)
+    fresh = plan_next(PlanRequest(topo, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config))
     assert fresh.frontier is not None and topo.positions[fresh.frontier, 0] < 2.0
     # ...but a robot already heading for an east frontier keeps it and only replans the path.
     east = int(max(fresh.candidates, key=lambda n: float(topo.positions[n, 0])))
     assert topo.positions[east, 0] > 2.0
-    kept = plan_next(topo, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config, east)
+    kept = plan_next(PlanRequest(topo, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config), east)
     assert kept.frontier == east and kept.path is not None and kept.path.nodes[-1] == east
     # Once it is no longer reachable, a new one is selected.
     states = topo.edge_states.copy()
     for edge in np.flatnonzero((topo.edges == east).any(axis=1)):
         states = mark_untraversable(states, int(edge))
     blocked = topo.with_edge_states(states)
-    moved_on = plan_next(blocked, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config, east)
+    moved_on = plan_next(
+        PlanRequest(blocked, FRONTIERS, 2, np.array([2.0, 0.0]), np.pi, config), east
+    )
     assert moved_on.frontier is not None and moved_on.frontier != east
 
 
@@ -199,7 +206,7 @@ def test_waypoint_skips_nodes_already_within_the_arrival_radius() -> None:
     )
     topo = topo.with_edge_states(states)
     config = ExploreConfig(arrival_radius_m=0.5)
-    decision = plan_next(topo, FRONTIERS, 0, np.array([0.0, 0.0]), 0.0, config)
+    decision = plan_next(PlanRequest(topo, FRONTIERS, 0, np.array([0.0, 0.0]), 0.0, config))
     assert decision.path is not None and decision.waypoint is not None
     assert np.hypot(*topo.positions[decision.waypoint, :2]) > 0.5
     k = decision.hop
@@ -240,28 +247,30 @@ def test_waypoint_is_past_the_last_node_within_the_radius_where_the_path_doubles
     xy = [(0.0, 0.0), (-0.56, 0.0), (0.4, 0.0), (2.6, 0.6)]
     topo = _hand_map(xy, [False, False, False, True], [(0, 1), (1, 2), (2, 3)], [d, d, f])
     config = ExploreConfig(arrival_radius_m=0.5)
-    decision = plan_next(topo, FRONTIERS, 0, np.zeros(2), 0.0, config)
+    decision = plan_next(PlanRequest(topo, FRONTIERS, 0, np.zeros(2), 0.0, config))
     assert decision.path is not None
     assert decision.path.nodes.tolist() == [0, 1, 2, 3]
     assert decision.waypoint == 3 and decision.edge == 2
     # From node 1's place, node 2 is the next waypoint (node 0 and 1 are within the radius).
-    at_one = plan_next(topo, FRONTIERS, 0, np.array([-0.4, 0.0]), 0.0, config)
+    at_one = plan_next(PlanRequest(topo, FRONTIERS, 0, np.array([-0.4, 0.0]), 0.0, config))
     assert at_one.waypoint == 2 and at_one.edge == 1
 
 
 def test_abandoned_frontier_nodes_are_not_candidates() -> None:
     topo = _map([(0.0, 0.0), (1.0, 0.0)])
     config = ExploreConfig()
-    first = plan_next(topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config)
+    first = plan_next(PlanRequest(topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config))
     assert first.frontier is not None
     dropped = np.array([first.frontier])
     second = plan_next(
-        topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config, first.frontier, dropped
+        PlanRequest(topo, FRONTIERS, 1, np.array([1.0, 0.0]), 0.0, config), first.frontier, dropped
     )
     assert second.frontier is not None and second.frontier != first.frontier
     assert first.frontier not in second.candidates.tolist()
     assert first.frontier in second.active.tolist()
-    everything = plan_next(topo, FRONTIERS, 1, np.array([1.0, 0]), 0.0, config, None, first.active)
+    everything = plan_next(
+        PlanRequest(topo, FRONTIERS, 1, np.array([1.0, 0]), 0.0, config), None, first.active
+    )
     assert everything.is_done and len(everything.candidates) == 0
 
 
@@ -272,7 +281,9 @@ def test_unreachable_cells_are_retried_until_their_candidates_run_out() -> None:
     xy = [(0.5, 0.5), (3.1, 1.1), (2.7, 1.5), (-0.1, 1.0), (1.0, 3.1)]
     f = EdgeKind.FRONTIER
     topo = _hand_map(xy, [False, True, True, True, True], [(0, 4)], [f])
-    decision = plan_next(topo, FRONTIERS, 0, np.array([0.5, 0.5]), 0.0, ExploreConfig())
+    decision = plan_next(
+        PlanRequest(topo, FRONTIERS, 0, np.array([0.5, 0.5]), 0.0, ExploreConfig())
+    )
     assert decision.frontier == 4
     assert sorted(decision.active.tolist()) == [2, 3, 4]
     grid = FrontierGrid.around(np.array([0.5, 0.5]), FRONTIERS)
@@ -337,19 +348,26 @@ def test_a_second_try_reopens_the_runs_own_marks_on_the_way_to_a_frontier() -> N
         states = mark_untraversable(states, int(edge))
     blocked = topo.with_edge_states(states)
     here, none = np.array([1.0, 0.0]), np.zeros(0, np.int64)
-    assert plan_next(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig()).is_done
+    assert plan_next(PlanRequest(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig())).is_done
     # The robot marked every frontier edge itself: the one into the frontier it would choose
     # gets another try, and only that one.
-    chance = second_try(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig(), frontier_edges, none)
+    chance = second_try(
+        PlanRequest(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig()), frontier_edges, none
+    )
     assert chance is not None and not chance.is_reopened_frontier
     assert len(chance.edges) == 1 and int(chance.edges[0]) in frontier_edges.tolist()
     reopened = states.copy()
     reopened[chance.edges] = Traversability.TRAVERSABLE.code
-    decision = plan_next(topo.with_edge_states(reopened), FRONTIERS, 1, here, 0.0, ExploreConfig())
+    decision = plan_next(
+        PlanRequest(topo.with_edge_states(reopened), FRONTIERS, 1, here, 0.0, ExploreConfig())
+    )
     assert decision.frontier == chance.frontier
     assert decision.path is not None and int(chance.edges[0]) in decision.path.edges.tolist()
     # Marks the run did not make (predictions, labels) are not its to retry.
-    assert second_try(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig(), none, none) is None
+    assert (
+        second_try(PlanRequest(blocked, FRONTIERS, 1, here, 0.0, ExploreConfig()), none, none)
+        is None
+    )
 
 
 def test_a_second_try_reopens_an_abandoned_frontier_once() -> None:
@@ -357,13 +375,19 @@ def test_a_second_try_reopens_an_abandoned_frontier_once() -> None:
     here, none = np.array([1.0, 0.0]), np.zeros(0, np.int64)
     frontier_nodes = np.flatnonzero(topo.frontier_mask)
     abandoned = frontier_nodes.astype(np.int64)
-    assert plan_next(topo, FRONTIERS, 1, here, 0.0, ExploreConfig(), None, abandoned).is_done
-    chance = second_try(topo, FRONTIERS, 1, here, 0.0, ExploreConfig(), none, abandoned)
+    assert plan_next(
+        PlanRequest(topo, FRONTIERS, 1, here, 0.0, ExploreConfig()), None, abandoned
+    ).is_done
+    chance = second_try(
+        PlanRequest(topo, FRONTIERS, 1, here, 0.0, ExploreConfig()), none, abandoned
+    )
     assert chance is not None and chance.is_reopened_frontier and len(chance.edges) == 0
     assert chance.frontier in frontier_nodes.tolist()
     # Abandoned again after its second try: for good.
     assert (
-        second_try(topo, FRONTIERS, 1, here, 0.0, ExploreConfig(), none, abandoned, abandoned)
+        second_try(
+            PlanRequest(topo, FRONTIERS, 1, here, 0.0, ExploreConfig()), none, abandoned, abandoned
+        )
         is None
     )
 
