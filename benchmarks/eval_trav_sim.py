@@ -328,7 +328,7 @@ def main() -> None:
         "--backbone-weights",
         type=Path,
         default=None,
-        help="small-backbone weights file (default: the shipped data/backbones/small-sim)",
+        help="small-backbone weights file (default: the shipped small-sim-deep)",
     )
     parser.add_argument("--run", default="run", help="checkpoint folder name inside WORK")
     parser.add_argument("--fresh-model", action="store_true", help="retrain from scratch")

@@ -139,7 +139,10 @@ def load_trav_checkpoint(path: Path, *, backbone_weights: Path | None = None) ->
     weights = backbone_weights
     if weights is None and backbone_meta.get("weights"):
         weights = Path(str(backbone_meta["weights"]))
-    backbone = build_backbone(trav, weights if trav.backbone is BackboneKind.DINOV2_S14 else None)
+    if trav.backbone is BackboneKind.SMALL:  # its weights are in the checkpoint
+        backbone = build_backbone(trav, None, is_random_init=True)
+    else:
+        backbone = build_backbone(trav, weights)
     model = TravModel(trav, backbone)
     weights_path = path / WEIGHTS_FILE
     if not weights_path.is_file():

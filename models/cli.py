@@ -34,6 +34,7 @@ def _trav_config(
     goal_encoding: GoalEncoding,
     freeze_backbone: bool | None = None,
     *,
+    weights: Path | None = None,
     goal_pooling: bool = True,
     flat_features: bool = False,
     target_kind: bool = True,
@@ -46,9 +47,17 @@ def _trav_config(
         logger.info("goal pooling needs the patch-depth goal; training without it")
     flat = flat_features or not pooling
     if backbone is BackboneKind.SMALL:
+        from models.backbones.tiny import TRAV_SMALL_WEIGHTS, SmallLayout, read_small_metadata
+
+        source = weights or TRAV_SMALL_WEIGHTS
+        layout = SmallLayout.from_metadata(read_small_metadata(source), source)
         return TravConfig(
             backbone=backbone,
-            embed_dim=64,
+            embed_dim=layout.embed_dim,
+            small_embed_dim=layout.embed_dim,
+            small_stem_width=layout.stem_width,
+            small_fine_blocks=layout.fine_blocks,
+            small_blocks=layout.blocks,
             goal_encoding=goal_encoding,
             freeze_backbone=bool(freeze_backbone),
             has_goal_pooling=pooling,
@@ -99,7 +108,7 @@ def train_trav_dataset(
         backbone: ``dinov2-s14`` (needs --weights) or ``small``.
         weights: DINOv2 ViT-S/14 weights: dinov2_vits14_pretrain.pth or a HF folder; for
             ``small``, a file from ``topomap train backbone`` (default: the shipped
-            data/backbones/small-sim.safetensors, pre-trained on simulator renderings).
+            data/backbones/small-sim-deep.safetensors, pre-trained on simulator renderings).
         goal_encoding: ``patch-depth`` (reference release) or ``camera-xyz`` (paper).
         epochs: Passes over the training split.
         batch_size: Samples per step and process.
@@ -130,6 +139,7 @@ def train_trav_dataset(
         BackboneKind(backbone),
         GoalEncoding(goal_encoding),
         freeze_backbone,
+        weights=weights,
         goal_pooling=goal_pooling,
         flat_features=flat_features,
         target_kind=target_kind,
@@ -214,7 +224,7 @@ def train_trav(
         backbone: ``dinov2-s14`` (needs --weights) or ``small``.
         weights: DINOv2 ViT-S/14 weights file or folder; for ``small``, a file from
             ``topomap train backbone`` (default: the shipped
-            data/backbones/small-sim.safetensors, pre-trained on simulator renderings).
+            data/backbones/small-sim-deep.safetensors, pre-trained on simulator renderings).
         goal_encoding: ``patch-depth`` or ``camera-xyz``.
         epochs: Passes over the training split.
         batch_size: Samples per step and process.
@@ -492,6 +502,9 @@ def train_backbone(
     batch_size: int = 32,
     learning_rate: float = 2e-3,
     embed_dim: int = 64,
+    stem_width: int = 32,
+    fine_blocks: int = 0,
+    blocks: int = 2,
     val_sites: int = 8,
     seed: int = 0,
 ) -> None:
@@ -500,9 +513,12 @@ def train_backbone(
     A SmallEncoder with per-patch linear heads learns the scene classes, the solid-scene depth
     and whether each patch's ground is safe; the encoder of the epoch best on the held-out
     sites is saved as safetensors (OUT) with its metadata and metrics (OUT with ``.json``).
-    Example, the shipped weights: ``topomap sim backbone-data --sites 5000-5059 --poses 40
+    Examples, the shipped weights: ``topomap sim backbone-data --sites 5000-5059 --poses 40
     --out runs/bb`` then ``topomap train backbone --data runs/bb --out
-    data/backbones/small-sim.safetensors``.
+    data/backbones/small-sim.safetensors --epochs 12`` (π_θ's); ``topomap sim backbone-data
+    --sites 5000-5179 --out runs/bb180`` then ``topomap train backbone --data runs/bb180 --out
+    data/backbones/small-sim-deep.safetensors --embed-dim 96 --stem-width 48 --fine-blocks 2
+    --blocks 4 --epochs 8`` (Trav_θ's).
 
     Args:
         data: Folder from ``topomap sim backbone-data``.
@@ -511,6 +527,9 @@ def train_backbone(
         batch_size: Images per step.
         learning_rate: Peak AdamW learning rate.
         embed_dim: Token width C.
+        stem_width: Channels of the 7 px stem.
+        fine_blocks: Residual 3 x 3 blocks on the 7 px grid (before the 14 px patchify).
+        blocks: Residual 3 x 3 blocks on the 14 px patch grid.
         val_sites: The last sites (by seed) held out for validation.
         seed: Seed of the initialisation, the order and the augmentation.
     """
@@ -520,6 +539,9 @@ def train_backbone(
 
     config = PretrainConfig(
         embed_dim=embed_dim,
+        stem_width=stem_width,
+        fine_blocks=fine_blocks,
+        blocks=blocks,
         epochs=epochs,
         batch_size=batch_size,
         learning_rate=learning_rate,

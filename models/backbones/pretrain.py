@@ -30,7 +30,7 @@ import torch
 from torch import nn
 from torch.nn import functional
 
-from models.backbones.tiny import SmallEncoder, save_small_encoder
+from models.backbones.tiny import SmallEncoder, SmallLayout, save_small_encoder
 from models.datasets.patches import PatchDataError, read_patch_info
 from topomap.errors import ConfigError
 
@@ -45,6 +45,12 @@ class PretrainConfig:
 
     embed_dim: int = 64
     """C, the token width."""
+    stem_width: int = 32
+    """Channels of the encoder's 7 px stem (:class:`SmallLayout`)."""
+    fine_blocks: int = 0
+    """Residual blocks on the 7 px grid."""
+    blocks: int = 2
+    """Residual blocks on the 14 px patch grid."""
     epochs: int = 6
     batch_size: int = 32
     learning_rate: float = 2e-3
@@ -63,8 +69,7 @@ class PretrainConfig:
     """Seed of the encoder's initialisation."""
 
     def __post_init__(self) -> None:
-        if self.embed_dim <= 0 or self.embed_dim % 8 != 0:
-            raise ConfigError(f"embed_dim={self.embed_dim} must be a positive multiple of 8")
+        _ = self.layout  # raises ConfigError for a bad width or block count
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"PretrainConfig.{name}={getattr(self, name)} must be >= 1")
@@ -72,6 +77,11 @@ class PretrainConfig:
             raise ConfigError(f"val_sites={self.val_sites} must be >= 0")
         if not (math.isfinite(self.learning_rate) and self.learning_rate > 0):
             raise ConfigError(f"learning_rate={self.learning_rate!r} must be positive")
+
+    @property
+    def layout(self) -> SmallLayout:
+        """The encoder's layout."""
+        return SmallLayout(self.embed_dim, self.stem_width, self.fine_blocks, self.blocks)
 
 
 class PatchArrays(NamedTuple):
@@ -300,7 +310,8 @@ def pretrain_backbone(
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     model = PretrainModel(
-        SmallEncoder(config.embed_dim, seed=config.init_seed), len(loaded.classes)
+        SmallEncoder(config.embed_dim, seed=config.init_seed, layout=config.layout),
+        len(loaded.classes),
     )
     optimiser = torch.optim.AdamW(
         model.parameters(), lr=config.learning_rate, weight_decay=config.weight_decay

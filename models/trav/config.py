@@ -30,8 +30,8 @@ class BackboneKind(Enum):
     """DINOv2 ViT-S/14 from local weights (frozen, 384-d tokens)."""
     SMALL = "small"
     """The small CNN of ``models/backbones/tiny.py``, from the weights pre-trained on simulator
-    renderings (``data/backbones/small-sim.safetensors``); trained further with the head unless
-    frozen."""
+    renderings (by default ``data/backbones/small-sim-deep.safetensors``); trained further with
+    the head unless frozen."""
 
 
 class Precision(Enum):
@@ -62,6 +62,12 @@ class TravConfig:
     """Keep the backbone fixed (its tokens can then be cached); False trains it too."""
     small_embed_dim: int = 64
     """Token width of the small backbone (used when ``backbone`` is ``small``)."""
+    small_stem_width: int = 32
+    """The small backbone's stem channels (its :class:`~models.backbones.tiny.SmallLayout`)."""
+    small_fine_blocks: int = 0
+    """The small backbone's residual blocks on its 7 px grid."""
+    small_blocks: int = 2
+    """The small backbone's residual blocks on the 14 px patch grid."""
     has_goal_pooling: bool = False
     """Also give the MLP what the image shows at and before the goal: the reduced features of
     the 3 x 3 patches around the goal's patch and their maximum and minimum over the goal's

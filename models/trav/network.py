@@ -323,8 +323,8 @@ def build_backbone(
     Args:
         config: architecture.
         weights: DINOv2 weights (file or Hugging Face folder), required for ``dinov2-s14``; for
-            ``small``, a file from ``topomap train backbone`` (default: the shipped
-            ``data/backbones/small-sim.safetensors``, pre-trained on simulator renderings).
+            ``small``, a file from ``topomap train backbone`` (default: the shipped file of
+            the config's small layout, pre-trained on simulator renderings).
         is_random_init: ``small`` only: the seeded random initialisation instead of any weights
             file (for tests; a Trav_θ checkpoint then overwrites them anyway).
 
@@ -343,13 +343,24 @@ def build_backbone(
         from models.backbones.dinov2 import load_dinov2
 
         return load_dinov2(weights)
-    from models.backbones.tiny import SMALL_SIM_WEIGHTS, SmallEncoder, load_small_encoder
+    from models.backbones.tiny import (
+        SmallEncoder,
+        SmallLayout,
+        load_small_encoder,
+        shipped_small_weights,
+    )
 
     if config.embed_dim != config.small_embed_dim:
         raise ConfigError(
             f"backbone 'small' gives {config.small_embed_dim}-wide tokens but embed_dim="
             f"{config.embed_dim}"
         )
+    layout = SmallLayout(
+        config.small_embed_dim,
+        config.small_stem_width,
+        config.small_fine_blocks,
+        config.small_blocks,
+    )
     if is_random_init:
-        return SmallEncoder(config.small_embed_dim)
-    return load_small_encoder(weights or SMALL_SIM_WEIGHTS, config.small_embed_dim)
+        return SmallEncoder(layout.embed_dim, layout=layout)
+    return load_small_encoder(weights or shipped_small_weights(layout), layout=layout)

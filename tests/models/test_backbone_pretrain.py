@@ -14,11 +14,14 @@ from models.backbones.pretrain import (
     pretrain_backbone,
 )
 from models.backbones.tiny import (
+    SMALL_SIM_DEEP_WEIGHTS,
     SMALL_SIM_WEIGHTS,
     SmallEncoder,
+    SmallLayout,
     load_small_encoder,
     read_small_metadata,
     save_small_encoder,
+    shipped_small_weights,
 )
 from models.datasets.patches import PatchDataError
 from models.policy.config import BCConfig
@@ -90,6 +93,47 @@ def test_saved_encoder_loads_to_identical_tokens(tmp_path: Path) -> None:
     assert loaded.embed_dim == 32
 
 
+def test_a_deeper_layout_is_recorded_and_rebuilt_from_the_file(tmp_path: Path) -> None:
+    layout = SmallLayout(embed_dim=24, stem_width=16, fine_blocks=1, blocks=3)
+    encoder = SmallEncoder(24, seed=2, layout=layout).eval()
+    assert len(encoder.fine) == 1 and len(encoder.blocks) == 3
+    path = tmp_path / "deep.safetensors"
+    save_small_encoder(encoder, path)
+    assert SmallLayout.from_metadata(read_small_metadata(path), path) == layout
+    loaded = load_small_encoder(path).eval()
+    images = torch.rand(2, 3, 224, 224, generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        tokens = loaded.encode(images)
+        assert torch.equal(encoder.encode(images), tokens)
+    assert tokens.shape == (2, 256, 24)
+    with pytest.raises(ConfigError, match=r"deep.safetensors have the layout .*fine_blocks=1"):
+        load_small_encoder(path, layout=SmallLayout(embed_dim=24, stem_width=16))
+    config = TravConfig(
+        backbone=BackboneKind.SMALL,
+        embed_dim=24,
+        small_embed_dim=24,
+        small_stem_width=16,
+        small_fine_blocks=1,
+        small_blocks=3,
+    )
+    assert build_trav_backbone(config, path).version == encoder.version
+
+
+def test_files_older_than_the_layout_take_the_default_layout(tmp_path: Path) -> None:
+    path = tmp_path / "old.safetensors"
+    state = {k: v.contiguous() for k, v in SmallEncoder(64, seed=1).state_dict().items()}
+    meta = {"topomap": json.dumps({"format": "topomap-small-encoder-1", "embed_dim": 64})}
+    save_file(state, str(path), metadata=meta)
+    assert load_small_encoder(path).layout == SmallLayout()
+    with pytest.raises(ConfigError, match=r"blocks=-1 must be >= 0"):
+        SmallLayout(blocks=-1)
+    bad = tmp_path / "bad.safetensors"
+    meta = {"topomap": json.dumps({"format": "topomap-small-encoder-1", "blocks": "two"})}
+    save_file(state, str(bad), metadata=meta)
+    with pytest.raises(ConfigError, match=r"bad.safetensors: blocks 'two' is not valid"):
+        load_small_encoder(bad)
+
+
 def test_missing_weight_file_is_a_config_error_naming_it(tmp_path: Path) -> None:
     missing = tmp_path / "nope.safetensors"
     with pytest.raises(ConfigError, match=r"nope.safetensors not found"):
@@ -140,6 +184,28 @@ def test_small_backbone_loads_the_shipped_weights_by_default() -> None:
     assert meta["val_sites"], "the shipped weights were validated on held-out sites"
     seeds = str(meta["train_sites"]).split(" ")[0].split("-")
     assert int(seeds[0]) >= 5000, "pre-training sites stay clear of the evaluation sites"
+
+
+def test_each_shipped_layout_has_its_file() -> None:
+    deep = SmallLayout.from_metadata(read_small_metadata(SMALL_SIM_DEEP_WEIGHTS), Path("deep"))
+    assert deep.embed_dim == 96 and deep.fine_blocks == 2 and deep.blocks == 4
+    assert shipped_small_weights(deep) == SMALL_SIM_DEEP_WEIGHTS
+    assert shipped_small_weights(SmallLayout()) == SMALL_SIM_WEIGHTS
+    with pytest.raises(ConfigError, match=r"no shipped small-backbone weights .*pass --weights"):
+        shipped_small_weights(SmallLayout(embed_dim=8))
+    config = TravConfig(
+        backbone=BackboneKind.SMALL,
+        embed_dim=96,
+        small_embed_dim=96,
+        small_stem_width=48,
+        small_fine_blocks=2,
+        small_blocks=4,
+    )
+    trav = build_trav_backbone(config, None)
+    assert isinstance(trav, SmallEncoder) and trav.layout == deep
+    assert trav.version == load_small_encoder(SMALL_SIM_DEEP_WEIGHTS).version
+    meta = read_small_metadata(SMALL_SIM_DEEP_WEIGHTS)
+    assert int(str(meta["train_sites"]).split("-")[0]) >= 5000, "clear of evaluation sites"
 
 
 def test_random_init_stays_available() -> None:

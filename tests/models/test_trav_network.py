@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import replace
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pytest
@@ -13,7 +14,7 @@ from torch.nn import functional
 
 from models.backbones.base import PatchEncoder
 from models.backbones.dinov2 import DinoV2Encoder
-from models.backbones.tiny import SmallEncoder
+from models.backbones.tiny import SmallEncoder, SmallLayout
 from models.checkpoint import load_trav_checkpoint, save_trav_checkpoint
 from models.features import FeatureCache, cached_tokens, encode_images, tokens_namespace
 from models.trav.config import BackboneKind, GoalEncoding, Precision, TravConfig
@@ -165,6 +166,25 @@ def test_checkpoint_round_trip_gives_identical_outputs(tmp_path: Path) -> None:
     with torch.no_grad():
         torch.testing.assert_close(loaded.model(images, goal), model(images, goal), atol=0, rtol=0)
     assert loaded.stats == {"a": 1}
+
+
+def test_checkpoint_of_a_deeper_small_backbone_round_trips(tmp_path: Path) -> None:
+    config = replace(
+        small_config(),
+        embed_dim=32,
+        small_embed_dim=32,
+        small_stem_width=16,
+        small_fine_blocks=1,
+        small_blocks=3,
+    )
+    layout = SmallLayout(embed_dim=32, stem_width=16, fine_blocks=1, blocks=3)
+    model = TravModel(config, SmallEncoder(32, seed=6, layout=layout)).eval()
+    save_trav_checkpoint(tmp_path / "ck", model, backbone_weights=None, meta={}, stats={})
+    loaded = load_trav_checkpoint(tmp_path / "ck")
+    assert cast(SmallEncoder, loaded.model.backbone).layout == layout
+    images, goal = batch(2, 256)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.model(images, goal), model(images, goal), atol=0, rtol=0)
 
 
 def test_frozen_dinov2_checkpoint_keeps_only_the_head_and_checks_the_digest(

@@ -138,6 +138,8 @@ def test_eval_writes_confusion_png_and_json(
     trav = json.loads((run / "config.json").read_text())["trav"]
     # the command's defaults: the best head on the simulated validation sites
     assert trav["has_goal_pooling"] and not trav["has_flat_features"] and trav["has_target_kind"]
+    # and the shipped deeper small backbone, whose layout the config records
+    assert (trav["small_embed_dim"], trav["small_fine_blocks"], trav["small_blocks"]) == (96, 2, 4)
     eval_trav(db, run, maps="n2,s1", json=True)
     lines = [json.loads(line) for line in capsys.readouterr().out.splitlines() if line.strip()]
     assert [d["map"] for d in lines] == ["n2", "s1"]
