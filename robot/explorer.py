@@ -58,6 +58,7 @@ from topomap.planning.explore import (
     needs_alignment,
     plan_next,
     second_try,
+    start_node,
 )
 from topomap.robot_config import RobotConfig
 from topomap.store import Store
@@ -267,6 +268,8 @@ class _Run:
     goal: _Goal | None = None
     frontier: int | None = None
     """The frontier being driven to; kept across replans while it stays reachable."""
+    reached: int | None = None
+    """The waypoint just arrived at: the next replan starts from it (:func:`start_node`)."""
     replans: int = 0
     start_ns: int | None = None
     stale_since_ns: int | None = None
@@ -595,6 +598,7 @@ class Explorer:
         if goal is not None and goal.waypoint is not None and goal.waypoint == state.frontier:
             self._abandon_frontier(state, goal.waypoint)
         state.goal = None
+        state.reached = None
         state.connect_previous = False
         state.is_put_back = True
         self.controller.reset()
@@ -646,6 +650,8 @@ class Explorer:
             logger.info("goal timeout on edge %d: replanning", goal.edge)
             if goal.waypoint is not None and goal.waypoint == state.frontier:
                 self._abandon_frontier(state, goal.waypoint)
+        if event is Event.ARRIVED:
+            state.reached = goal.waypoint
         if event is Event.ARRIVED and goal.waypoint is not None and goal.waypoint == state.frontier:
             # Reaching a frontier visits its cell: take a node there even when the last one is
             # closer than d, or the frontier stays active and is chosen again and again.
@@ -659,7 +665,8 @@ class Explorer:
         topo = self.store.load_map(
             state.map_id, model=self.scorer.name, threshold=self.config.threshold
         )
-        start = nearest_visited_node(topo, xy)
+        start = start_node(topo, xy, state.reached, self.config.explore.arrival_radius_m)
+        state.reached = None
         if start is None:
             raise RuntimeError("replanning before the first node was stored")
         request = PlanRequest(topo, self.robot.frontiers, start, xy, yaw, self.config.explore)

@@ -198,6 +198,28 @@ def nearest_visited_node(topo: TopoMap, xy_m: FloatArray) -> int | None:
     return int(visited[int(np.argmin(d))])
 
 
+def start_node(topo: TopoMap, xy_m: FloatArray, reached: int | None, radius_m: float) -> int | None:
+    """The node a replan starts from: the waypoint just reached, else the nearest visited node.
+
+    A waypoint counts as reached within ``radius_m``, where another node may stand nearer (nodes
+    are d apart, and taken wherever the robot was put back). Starting from that nearer node can
+    send the robot back over the hop it just drove: from the node nearest the waypoint the
+    shortest path may lead away from the waypoint (its edge to the waypoint untraversable), and
+    at the arrival there the node nearest is the one it came from, so two waypoints alternate
+    for as long as the run lasts. From the reached waypoint the rest of the same path is still
+    shortest, so every arrival is progress. ``reached`` counts only while it is a visited node
+    within ``radius_m`` of ``xy_m``; None in an empty map.
+    """
+    if (
+        reached is not None
+        and 0 <= reached < topo.num_nodes
+        and bool(topo.visited_mask[reached])
+        and float(np.linalg.norm(topo.positions[reached, :2] - np.asarray(xy_m)[:2])) <= radius_m
+    ):
+        return reached
+    return nearest_visited_node(topo, xy_m)
+
+
 def is_node_due(
     topo: TopoMap | None,
     xy_m: FloatArray,

@@ -22,6 +22,7 @@ from topomap.planning.explore import (
     plan_next,
     second_try,
     select_frontier,
+    start_node,
     zone_nodes,
 )
 from topomap.planning.heuristic import Selection
@@ -403,3 +404,15 @@ def test_a_node_is_due_every_d_metres_but_never_on_top_of_a_visited_node() -> No
     assert not is_node_due(topo, np.array([1.7, 0.0]), last, 1.0)
     # ... until the robot is half of d away from every visited node.
     assert is_node_due(topo, np.array([2.0, 0.5]), last, 1.0)
+
+
+def test_a_replan_starts_from_the_waypoint_just_reached() -> None:
+    # Visited nodes 0 (0, 0), 1 (1, 0), and 2 (1.3, 0.3), taken after a put-back near 1.
+    topo = _map([(0.0, 0.0), (1.0, 0.0), (1.3, 0.3)])
+    frontier = int(np.flatnonzero(~topo.visited_mask)[0])
+    here = np.array([1.35, 0.1])  # arrived at waypoint 1 (0.36 m off), node 2 nearer
+    assert start_node(topo, here, None, 0.5) == 2  # no waypoint reached: the nearest node
+    assert start_node(topo, here, 1, 0.5) == 1  # the waypoint, not the nearer node
+    assert start_node(topo, here, 1, 0.3) == 2  # outside the radius it no longer counts
+    assert start_node(topo, here, frontier, 5.0) == 2  # a frontier node is no start
+    assert start_node(topo, here, 99, 5.0) == 2  # nor a node the map does not hold
