@@ -179,7 +179,51 @@ WORK/RUN/dataset; otherwise each run exports and caches its own)::
         --train 31-38,136-143 --dense-train 48-59,120-135,144-151 --val 39,40,45,46 \\
         --dense-val 60-63 --test 41-44 --dense-test 64-67 --epochs 10
     (then copy config.json, stats.json and weights.safetensors of WORK/kindall to
-    runs/trav-final)
+    runs/trav-final; all runs above used the 64-wide backbone, ``data/backbones/small-sim``,
+    the default until the deeper one below: to rerun them now add ``--backbone-weights
+    data/backbones/small-sim.safetensors``)
+
+A deeper small backbone, 2026-12-15, same store, sites, head and protocol as ``kindall``
+(frozen; ``topomap train backbone --embed-dim 96 --stem-width 48 --fine-blocks 2 --blocks 4``:
+two residual blocks on the 7 px grid and four on the 14 px one, 400k parameters against 87k,
+1,150 against 1,970 images/s bf16): ``deep1`` pre-trained on the same 52 sites as the 64-wide
+one, ``deep2`` on 172 (sites 5000-5179, 21,600 renderings; now the shipped
+``data/backbones/small-sim-deep.safetensors`` and the default of ``train trav``):
+
+=====================================  =====  ======  ===========  ===========  ===========
+run                                    val    thr     test         dense test   all test
+                                       AUC                         (64-67)      (3,635 edges)
+=====================================  =====  ======  ===========  ===========  ===========
+``kindall`` (64-wide backbone), thr    0.967  0.812   90.2 / 9.3   83.8 / 3.8   87.2 / 6.2
+``deep1`` at thr                       0.972  0.746   91.7 / 8.2   87.6 / 2.5   89.8 / 5.0
+``deep1`` at 0.5                                      94.6 / 11.5  92.6 / 6.8   93.6 / 8.8
+``deep2`` at thr                       0.977  0.570   92.4 / 9.3   88.6 / 1.3   90.7 / 4.8
+``deep2`` at 0.5                                      92.9 / 9.9   89.3 / 2.1   91.3 / 5.5
+``deep2-s1`` (``--seed 1``) at thr     0.977  0.751                             91.3 / 6.0
+``deep2-s2`` (``--seed 2``) at thr     0.975  0.631                             91.1 / 5.7
+mean of the three seeds' scores, thr   0.979  0.615                             91.4 / 5.0
+=====================================  =====  ======  ===========  ===========  ===========
+
+Frontier-edge AUC (validation / test): ``kindall`` 0.899 / 0.899, ``deep1`` 0.914 / 0.923,
+``deep2`` 0.928 / 0.927 (seeds 1, 2: 0.931 / 0.929, 0.924 / 0.930); edges to visited nodes
+0.999 / 0.997 throughout. The finer backbone is what moved the frontier edges that no head,
+neighbourhood or amount of Trav_θ data moved. ``deep2`` meets the target pooled over the eight
+unseen sites (90.7 % accuracy, 20 of 419 untraversable edges passed: 4.8 %; F1 94.5 %), but
+not on the ordinary-density sites alone (9.3 % FP: 17 of 182, against 3 of 237 on the dense
+ones), and seeds 1 and 2 of the same head pass 25 and 24 (6.0, 5.7 %): with 419 untraversable
+test edges one edge is 0.24 points of FP rate, and the seeds' spread is about 1 point. The
+three seeds' mean score passes 21 (5.0 %) at 91.4 % accuracy. Commands::
+
+    .venv/bin/topomap sim backbone-data --sites 5000-5179 --out /tmp/bb180
+    .venv/bin/topomap train backbone --data /tmp/bb180 --out DEEP2.safetensors \
+        --embed-dim 96 --stem-width 48 --fine-blocks 2 --blocks 4 --epochs 8
+    .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run deep2 \
+        --train 31-38,136-143 --dense-train 48-59,120-135,144-151 --val 39,40,45,46 \
+        --dense-val 60-63 --test 41-44 --dense-test 64-67 --epochs 10 \
+        --backbone-weights DEEP2.safetensors
+    (``deep1``: ``--data`` the 60 sites 5000-5059 and ``--epochs 12``; the seeds: ``topomap
+    train trav-dataset --dataset /tmp/simeval2/deep2/dataset --backbone small --weights
+    DEEP2.safetensors --freeze-backbone True --epochs 10 --seed 1``)
 """
 
 from __future__ import annotations
