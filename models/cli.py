@@ -53,18 +53,13 @@ def _trav_config(
         layout = SmallLayout.from_metadata(read_small_metadata(source), source)
         return TravConfig(
             backbone=backbone,
-            embed_dim=layout.embed_dim,
-            small_embed_dim=layout.embed_dim,
-            small_stem_width=layout.stem_width,
-            small_fine_blocks=layout.fine_blocks,
-            small_blocks=layout.blocks,
             goal_encoding=goal_encoding,
             freeze_backbone=bool(freeze_backbone),
             has_goal_pooling=pooling,
             has_flat_features=flat,
             has_target_kind=target_kind,
             pool_radius=pool_radius,
-        )
+        ).with_small_layout(layout)
     return TravConfig(
         backbone=backbone,
         goal_encoding=goal_encoding,

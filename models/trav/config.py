@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from enum import Enum
+from typing import TYPE_CHECKING
 
 from topomap.errors import ConfigError
+
+if TYPE_CHECKING:
+    from models.backbones.tiny import SmallLayout
 
 
 class GoalEncoding(Enum):
@@ -106,6 +110,26 @@ class TravConfig:
             )
         if self.embed_dim < 1:
             raise ConfigError(f"embed_dim={self.embed_dim} must be >= 1")
+
+    @property
+    def small_layout(self) -> SmallLayout:
+        """The small backbone's layout that the ``small_*`` fields give."""
+        from models.backbones.tiny import SmallLayout
+
+        return SmallLayout(
+            self.small_embed_dim, self.small_stem_width, self.small_fine_blocks, self.small_blocks
+        )
+
+    def with_small_layout(self, layout: SmallLayout) -> TravConfig:
+        """This config on a small backbone of ``layout`` (its token width as ``embed_dim``)."""
+        return replace(
+            self,
+            embed_dim=layout.embed_dim,
+            small_embed_dim=layout.embed_dim,
+            small_stem_width=layout.stem_width,
+            small_fine_blocks=layout.fine_blocks,
+            small_blocks=layout.blocks,
+        )
 
     @property
     def flat_dim(self) -> int:

@@ -345,7 +345,6 @@ def build_backbone(
         return load_dinov2(weights)
     from models.backbones.tiny import (
         SmallEncoder,
-        SmallLayout,
         load_small_encoder,
         shipped_small_weights,
     )
@@ -355,12 +354,7 @@ def build_backbone(
             f"backbone 'small' gives {config.small_embed_dim}-wide tokens but embed_dim="
             f"{config.embed_dim}"
         )
-    layout = SmallLayout(
-        config.small_embed_dim,
-        config.small_stem_width,
-        config.small_fine_blocks,
-        config.small_blocks,
-    )
+    layout = config.small_layout
     if is_random_init:
         return SmallEncoder(layout.embed_dim, layout=layout)
     return load_small_encoder(weights or shipped_small_weights(layout), layout=layout)

@@ -108,14 +108,8 @@ def test_a_deeper_layout_is_recorded_and_rebuilt_from_the_file(tmp_path: Path) -
     assert tokens.shape == (2, 256, 24)
     with pytest.raises(ConfigError, match=r"deep.safetensors have the layout .*fine_blocks=1"):
         load_small_encoder(path, layout=SmallLayout(embed_dim=24, stem_width=16))
-    config = TravConfig(
-        backbone=BackboneKind.SMALL,
-        embed_dim=24,
-        small_embed_dim=24,
-        small_stem_width=16,
-        small_fine_blocks=1,
-        small_blocks=3,
-    )
+    config = TravConfig(backbone=BackboneKind.SMALL).with_small_layout(layout)
+    assert config.small_layout == layout and config.embed_dim == 24
     assert build_trav_backbone(config, path).version == encoder.version
 
 
@@ -193,14 +187,7 @@ def test_each_shipped_layout_has_its_file() -> None:
     assert shipped_small_weights(SmallLayout()) == SMALL_SIM_WEIGHTS
     with pytest.raises(ConfigError, match=r"no shipped small-backbone weights .*pass --weights"):
         shipped_small_weights(SmallLayout(embed_dim=8))
-    config = TravConfig(
-        backbone=BackboneKind.SMALL,
-        embed_dim=96,
-        small_embed_dim=96,
-        small_stem_width=48,
-        small_fine_blocks=2,
-        small_blocks=4,
-    )
+    config = TravConfig(backbone=BackboneKind.SMALL).with_small_layout(deep)
     trav = build_trav_backbone(config, None)
     assert isinstance(trav, SmallEncoder) and trav.layout == deep
     assert trav.version == load_small_encoder(SMALL_SIM_DEEP_WEIGHTS).version

@@ -169,15 +169,8 @@ def test_checkpoint_round_trip_gives_identical_outputs(tmp_path: Path) -> None:
 
 
 def test_checkpoint_of_a_deeper_small_backbone_round_trips(tmp_path: Path) -> None:
-    config = replace(
-        small_config(),
-        embed_dim=32,
-        small_embed_dim=32,
-        small_stem_width=16,
-        small_fine_blocks=1,
-        small_blocks=3,
-    )
     layout = SmallLayout(embed_dim=32, stem_width=16, fine_blocks=1, blocks=3)
+    config = small_config().with_small_layout(layout)
     model = TravModel(config, SmallEncoder(32, seed=6, layout=layout)).eval()
     save_trav_checkpoint(tmp_path / "ck", model, backbone_weights=None, meta={}, stats={})
     loaded = load_trav_checkpoint(tmp_path / "ck")
