@@ -46,29 +46,22 @@ def _trav_config(
     if goal_pooling and not pooling:
         logger.info("goal pooling needs the patch-depth goal; training without it")
     flat = flat_features or not pooling
-    if backbone is BackboneKind.SMALL:
-        from models.backbones.tiny import TRAV_SMALL_WEIGHTS, SmallLayout, read_small_metadata
-
-        source = weights or TRAV_SMALL_WEIGHTS
-        layout = SmallLayout.from_metadata(read_small_metadata(source), source)
-        return TravConfig(
-            backbone=backbone,
-            goal_encoding=goal_encoding,
-            freeze_backbone=bool(freeze_backbone),
-            has_goal_pooling=pooling,
-            has_flat_features=flat,
-            has_target_kind=target_kind,
-            pool_radius=pool_radius,
-        ).with_small_layout(layout)
-    return TravConfig(
+    is_small = backbone is BackboneKind.SMALL
+    config = TravConfig(
         backbone=backbone,
         goal_encoding=goal_encoding,
-        freeze_backbone=True if freeze_backbone is None else freeze_backbone,
+        # small trains end to end unless told, DINOv2 stays frozen unless told
+        freeze_backbone=(not is_small) if freeze_backbone is None else freeze_backbone,
         has_goal_pooling=pooling,
         has_flat_features=flat,
         has_target_kind=target_kind,
         pool_radius=pool_radius,
     )
+    if not is_small:
+        return config
+    from models.backbones.tiny import TRAV_SMALL_WEIGHTS, read_small_layout
+
+    return config.with_small_layout(read_small_layout(weights or TRAV_SMALL_WEIGHTS))
 
 
 def train_trav_dataset(

@@ -198,16 +198,22 @@ def read_small_metadata(path: Path) -> dict[str, object]:
     return info
 
 
+def read_small_layout(path: Path) -> SmallLayout:
+    """The :class:`SmallLayout` a weights file records (older files: the defaults).
+
+    Raises:
+        ConfigError: the file is missing, not a small encoder's, or records a bad value.
+    """
+    return SmallLayout.from_metadata(read_small_metadata(path), path)
+
+
 def shipped_small_weights(layout: SmallLayout) -> Path:
     """The shipped weights file of ``layout`` (the default when no ``--weights`` is given).
 
     Raises:
         ConfigError: no shipped file has that layout (the shipped ones are listed).
     """
-    shipped = {
-        path: SmallLayout.from_metadata(read_small_metadata(path), path)
-        for path in SHIPPED_SMALL_WEIGHTS
-    }
+    shipped = {path: read_small_layout(path) for path in SHIPPED_SMALL_WEIGHTS}
     for path, found in shipped.items():
         if found == layout:
             return path
@@ -234,7 +240,7 @@ def load_small_encoder(
     """
     from safetensors.torch import load_file
 
-    found = SmallLayout.from_metadata(read_small_metadata(path), path)
+    found = read_small_layout(path)
     if embed_dim is None and layout is not None:
         embed_dim = layout.embed_dim
     if embed_dim is not None and found.embed_dim != embed_dim:

@@ -19,6 +19,7 @@ from models.backbones.tiny import (
     SmallEncoder,
     SmallLayout,
     load_small_encoder,
+    read_small_layout,
     read_small_metadata,
     save_small_encoder,
     shipped_small_weights,
@@ -99,7 +100,7 @@ def test_a_deeper_layout_is_recorded_and_rebuilt_from_the_file(tmp_path: Path) -
     assert len(encoder.fine) == 1 and len(encoder.blocks) == 3
     path = tmp_path / "deep.safetensors"
     save_small_encoder(encoder, path)
-    assert SmallLayout.from_metadata(read_small_metadata(path), path) == layout
+    assert read_small_layout(path) == layout
     loaded = load_small_encoder(path).eval()
     images = torch.rand(2, 3, 224, 224, generator=torch.Generator().manual_seed(3))
     with torch.no_grad():
@@ -181,7 +182,7 @@ def test_small_backbone_loads_the_shipped_weights_by_default() -> None:
 
 
 def test_each_shipped_layout_has_its_file() -> None:
-    deep = SmallLayout.from_metadata(read_small_metadata(SMALL_SIM_DEEP_WEIGHTS), Path("deep"))
+    deep = read_small_layout(SMALL_SIM_DEEP_WEIGHTS)
     assert deep.embed_dim == 96 and deep.fine_blocks == 2 and deep.blocks == 4
     assert shipped_small_weights(deep) == SMALL_SIM_DEEP_WEIGHTS
     assert shipped_small_weights(SmallLayout()) == SMALL_SIM_WEIGHTS
