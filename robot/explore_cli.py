@@ -21,6 +21,7 @@ from topomap.planning.heuristic import Selection
 if TYPE_CHECKING:
     from collections.abc import Callable
 
+    from models.shipped import ModelKind
     from robot.backends.base import RobotBackend
     from robot.backends.recording import RobotState
     from robot.explorer import EdgeScorer, Explorer, ExplorerConfig, GoalController, RunResult
@@ -198,6 +199,7 @@ def run_sim(
         report = make_report(
             result, coverage, frontiers, selection.value, causes,
             turned_rad=backend.turned_rad, distance_m=backend.odometer_m,
+            models={"trav": str(trav) if trav else "oracle", "bc": str(bc) if bc else "oracle"},
         )  # fmt: skip
         save_report_json(report, out / "report.json")
         save_map_picture(
@@ -338,11 +340,21 @@ def run_ros1(
         visited = len(np.unique(cells[grid.contains(cells)], axis=0))
     coverage = Coverage(zone, visited, np.zeros((0, 2), np.int64), zone, visited)
     report = make_report(
-        result, coverage, robot.frontiers, selection.value, classify_interventions(result)
-    )
+        result, coverage, robot.frontiers, selection.value, classify_interventions(result),
+        models={"trav": str(trav), "bc": str(bc)},
+    )  # fmt: skip
     save_report_json(report, out / "report.json")
     save_map_picture(topo, out / "map.png", result.trajectory[:, :2], robot.frontiers)
     return report
+
+
+def _sim_model(spec: str | None, kind: ModelKind) -> Path | None:
+    """The checkpoint a simulated run uses: the shipped one by default, None for the oracle."""
+    from models.shipped import ORACLE, resolve_model
+
+    if spec == ORACLE:
+        return None
+    return resolve_model(spec or "shipped", kind)
 
 
 def _jsonable(value: object) -> object:
@@ -368,8 +380,9 @@ def explore(
     max_minutes: float = 30.0,
     seed: int = 0,
     goal_timeout_s: float = 30.0,
-    trav: Path | None = None,
-    bc: Path | None = None,
+    trav: str | None = None,
+    bc: str | None = None,
+    oracle: bool = False,
     backbone_weights: Path | None = None,
     json: bool = False,
     record: Path | None = None,
@@ -380,8 +393,11 @@ def explore(
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
 
     With ``--sim SEED`` the robot is the simulated Husky in procedural site SEED (a 20 m x 20 m
-    test site unless ``--size`` says otherwise). ``--trav`` and ``--bc`` name trained checkpoint
-    folders; without them the simulator's ground-truth oracles stand in (upper bounds). Writes
+    test site unless ``--size`` says otherwise). It explores with the shipped models
+    (``data/models/trav-sim`` and ``bc-sim``, trained on simulated sites) unless ``--trav`` and
+    ``--bc`` name other checkpoint folders; ``--oracle`` (or ``--trav oracle --bc oracle``)
+    puts the simulator's ground-truth stand-ins in their place, an upper bound that the report
+    labels as such. A ROS robot (``--ros1``) needs both models named. Writes
     ``OUT/report.json``, ``OUT/map.png`` and ``OUT/config.json``; ``--json`` prints the report as
     one JSON object instead of text.
 
@@ -394,6 +410,7 @@ def explore(
 
     Examples:
         topomap explore --sim 11 --db runs/explore.sqlite --out runs/explore-11
+        topomap explore --sim 11 --oracle --db runs/explore.sqlite --out runs/oracle-11
         topomap explore --sim 11 --trav runs/A --bc runs/B --db runs/x.sqlite --out runs/x11
         topomap explore --sim 12 --selection euclidean --db runs/explore.sqlite --out runs/e12
         topomap explore --sim 3 --size 30x30 --json --db runs/x.sqlite --out runs/x
@@ -415,8 +432,11 @@ def explore(
         max_minutes: Stop after this much (simulated) time.
         seed: Seed of the sensor noise.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.
-        trav: Trav_θ checkpoint folder; the ground-truth oracle when omitted.
-        bc: π_θ checkpoint folder; the ground-truth oracle controller when omitted.
+        trav: Trav_θ checkpoint folder, a shipped model's name, or ``oracle`` (the simulator's
+            ground truth); default the shipped ``trav-sim`` for --sim.
+        bc: π_θ checkpoint folder, a shipped model's name, or ``oracle`` (the ground-truth
+            controller); default the shipped ``bc-sim`` for --sim.
+        oracle: Both ground-truth stand-ins (``--trav oracle --bc oracle``): an upper bound.
         backbone_weights: DINOv2 weights for checkpoints built on it.
         json: Print the report as one JSON object instead of text.
         record: The run's MCAP file (default: MAP.mcap next to the store; must not exist).
@@ -424,6 +444,7 @@ def explore(
         live: Serve a live viser view of the run while it goes on.
         port: Port of the live view (the next free one if taken).
     """
+    from models.shipped import ORACLE, resolve_model
     from robot.live_view import LiveViewConfig
     from topomap.errors import ConfigError
 
@@ -436,11 +457,18 @@ def explore(
     chosen = Selection(selection)
     target: RecordTarget = (record or "auto") if mcap else None
     view = LiveViewConfig(port=port) if live else None
+    if oracle and {trav, bc} - {None, ORACLE}:
+        raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")
     if ros1 is not None:
-        if trav is None or bc is None:
-            raise ConfigError("--ros1 needs trained models: --trav FOLDER and --bc FOLDER")
+        if trav in (None, ORACLE) or bc in (None, ORACLE) or oracle:
+            raise ConfigError(
+                "--ros1 needs trained models: --trav FOLDER and --bc FOLDER (the shipped "
+                "models are trained on simulated sites only, and a real robot has no oracle)"
+            )
+        assert trav is not None and bc is not None
         report = run_ros1(
-            ros1, db, out, robot_path=robot, trav=trav, bc=bc, map_name=map or f"explore-{site}",
+            ros1, db, out, robot_path=robot, trav=resolve_model(trav, "trav"),
+            bc=resolve_model(bc, "bc"), map_name=map or f"explore-{site}",
             site=site, selection=chosen, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
             backbone_weights=backbone_weights, record=target, live=view,
         )  # fmt: skip
@@ -448,8 +476,10 @@ def explore(
         assert sim is not None
         report = run_sim(
             sim, db, out, size=size, robot_path=robot, map_name=map, selection=chosen,
-            max_minutes=max_minutes, sensor_seed=seed, goal_timeout_s=goal_timeout_s, trav=trav,
-            bc=bc, backbone_weights=backbone_weights, record=target, live=view,
+            max_minutes=max_minutes, sensor_seed=seed, goal_timeout_s=goal_timeout_s,
+            trav=_sim_model(ORACLE if oracle else trav, "trav"),
+            bc=_sim_model(ORACLE if oracle else bc, "bc"),
+            backbone_weights=backbone_weights, record=target, live=view,
         ).report  # fmt: skip
     if json:
         import json as json_module

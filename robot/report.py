@@ -152,6 +152,32 @@ class RunReport:
     """(time s, cause text, edge) of each intervention."""
     frontier_retries: int = 0
     """Candidate frontier nodes added for cells whose frontier node could not be reached."""
+    models: tuple[tuple[str, str], ...] = ()
+    """(role, model) of the run: ``("trav", "data/models/trav-sim")``, ``("bc", "oracle")``."""
+
+    @property
+    def total_interventions(self) -> int:
+        """Interventions of every cause."""
+        return sum(self.interventions.values())
+
+    @property
+    def interventions_per_100m(self) -> dict[str, float]:
+        """Interventions per 100 m driven, per cause and ``"total"`` (0 when nothing was driven)."""
+        scale = 100.0 / self.distance_m if self.distance_m > 0 else 0.0
+        rates = {cause: count * scale for cause, count in self.interventions.items()}
+        rates["total"] = self.total_interventions * scale
+        return rates
+
+    @property
+    def mean_distance_between_interventions_m(self) -> float | None:
+        """Distance driven per intervention; None without interventions."""
+        n = self.total_interventions
+        return self.distance_m / n if n else None
+
+    @property
+    def is_upper_bound(self) -> bool:
+        """A ground-truth stand-in drove or scored edges: the run bounds the method from above."""
+        return any(model == "oracle" for _, model in self.models)
 
     def to_dict(self) -> dict[str, object]:
         """A JSON-ready dictionary."""
@@ -174,6 +200,14 @@ class RunReport:
             "goal_timeouts": self.goal_timeouts,
             "safety_stops": self.safety_stops,
             "interventions": dict(self.interventions),
+            "interventions_per_100m": {
+                k: round(v, 2) for k, v in self.interventions_per_100m.items()
+            },
+            "mean_distance_between_interventions_m": _rounded(
+                self.mean_distance_between_interventions_m
+            ),
+            "models": dict(self.models),
+            "is_upper_bound": self.is_upper_bound,
             "intervention_log": [list(row) for row in self.intervention_log],
             "frontier_retries": self.frontier_retries,
         }
@@ -181,9 +215,15 @@ class RunReport:
     def to_text(self) -> str:
         """A few human-readable lines."""
         causes = ", ".join(f"{k} {v}" for k, v in self.interventions.items())
+        rates = self.interventions_per_100m
+        per_cause = ", ".join(f"{k} {rates[k]:.1f}" for k in self.interventions)
+        between = self.mean_distance_between_interventions_m
+        models = ", ".join(f"{role} {model}" for role, model in self.models)
+        bound = " (ground-truth stand-ins: an upper bound)" if self.is_upper_bound else ""
         return "\n".join(
             [
                 f"map {self.map} ({self.selection} selection): {self.end}",
+                *([f"  models: {models}{bound}"] if models else []),
                 f"  zone {self.area_m2:g} m²: coverage {100 * self.coverage:.1f} % "
                 f"({self.visited_cells} of {self.reachable_cells} reachable "
                 f"{self.cell_area_m2:g} m² cells; "
@@ -192,8 +232,14 @@ class RunReport:
                 f"  distance {self.distance_m:.1f} m, time {self.duration_s:.0f} s, turning "
                 f"{math.degrees(self.turned_rad):.0f} deg, {self.nodes} nodes, "
                 f"{self.replans} replans, {self.frontier_retries} frontier retries",
-                f"  interventions {sum(self.interventions.values())} ({causes}); goal timeouts "
+                f"  interventions {self.total_interventions} ({causes}); goal timeouts "
                 f"{self.goal_timeouts}; safety stops {self.safety_stops}",
+                f"  interventions per 100 m {rates['total']:.1f} ({per_cause}); "
+                + (
+                    f"one every {between:.1f} m driven"
+                    if between is not None
+                    else "none over the run"
+                ),
             ]
         )
 
@@ -206,8 +252,13 @@ def make_report(
     interventions: dict[str, int],
     turned_rad: float | None = None,
     distance_m: float | None = None,
+    models: dict[str, str] | None = None,
 ) -> RunReport:
-    """The report of ``result``; ``turned_rad``/``distance_m`` override the estimates."""
+    """The report of ``result``; ``turned_rad``/``distance_m`` override the estimates.
+
+    ``models`` names what scored edges and drove (``{"trav": ..., "bc": ...}``; ``"oracle"``
+    for a ground-truth stand-in).
+    """
     return RunReport(
         map=result.map_name,
         selection=selection,
@@ -231,7 +282,12 @@ def make_report(
             (round(r.stamp_ns * 1e-9, 1), r.cause, r.edge) for r in result.interventions
         ),
         frontier_retries=result.frontier_retries,
+        models=tuple((models or {}).items()),
     )
+
+
+def _rounded(value: float | None) -> float | None:
+    return None if value is None else round(value, 2)
 
 
 def save_report_json(report: RunReport, path: Path) -> None:

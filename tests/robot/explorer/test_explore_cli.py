@@ -15,7 +15,7 @@ def test_explore_sim_writes_report_picture_config_and_prints_json(
 ) -> None:
     out = tmp_path / "run"
     db = tmp_path / "explore.sqlite"
-    explore(db=str(db), out=out, sim=5, size="10x10", max_minutes=4.0, json=True)
+    explore(db=str(db), out=out, sim=5, size="10x10", max_minutes=4.0, json=True, oracle=True)
     printed = json.loads(capsys.readouterr().out)
     saved = json.loads((out / "report.json").read_text())
     assert printed == saved
@@ -23,6 +23,11 @@ def test_explore_sim_writes_report_picture_config_and_prints_json(
         assert key in printed
     assert set(printed["interventions"]) == {"traversability", "bc", "other"}
     assert printed["selection"] == "kinematic"
+    assert printed["models"] == {"trav": "oracle", "bc": "oracle"} and printed["is_upper_bound"]
+    rates = printed["interventions_per_100m"]
+    assert set(rates) == {"traversability", "bc", "other", "total"}
+    total = sum(printed["interventions"].values())
+    assert rates["total"] == pytest.approx(100 * total / printed["distance_m"], abs=0.01)
     assert printed["area_m2"] == 100.0 and printed["cell_area_m2"] == 4.0  # 10 x 10 m, λ = 2 m
     assert (out / "map.png").read_bytes()[:4] == b"\x89PNG"
     config = json.loads((out / "config.json").read_text())
@@ -38,3 +43,13 @@ def test_explore_needs_exactly_one_robot(tmp_path: Path) -> None:
         explore(db=str(tmp_path / "x.sqlite"), out=tmp_path / "x")
     with pytest.raises(ConfigError, match=r"--ros1 needs trained models"):
         explore(db=str(tmp_path / "x.sqlite"), out=tmp_path / "x", ros1="http://localhost:1")
+
+
+def test_explore_rejects_contradicting_model_choices(tmp_path: Path) -> None:
+    db, out = str(tmp_path / "x.sqlite"), tmp_path / "x"
+    with pytest.raises(ConfigError, match=r"--oracle contradicts --trav runs/A"):
+        explore(db=db, out=out, sim=5, oracle=True, trav="runs/A")
+    with pytest.raises(ConfigError, match=r"--ros1 needs trained models"):
+        explore(db=db, out=out, ros1="http://localhost:1", trav="oracle", bc="oracle")
+    with pytest.raises(ConfigError, match=r"--trav no-such-model: no such checkpoint folder"):
+        explore(db=db, out=out, sim=5, trav="no-such-model", bc="oracle")

@@ -3,9 +3,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import pytest
 
 from robot.explorer import EndReason, InterventionRecord, RunResult
-from robot.report import classify_interventions, truth_coverage
+from robot.report import Coverage, RunReport, classify_interventions, make_report, truth_coverage
 from robot.sim.site import Rock, Site
 from robot.sim.truth import compute_truth
 from topomap.config import FrontierConfig
@@ -74,3 +75,44 @@ def test_interventions_are_classified_by_the_truth_or_by_the_edge_kind() -> None
         "bc": 0,
         "other": 1,
     }
+
+
+def _report(interventions: dict[str, int], distance_m: float, models: dict[str, str]) -> RunReport:
+    result = RunResult(
+        map_id=1, map_name="m", end=EndReason.EXPLORED, duration_s=60.0, nodes=3, replans=2,
+        interventions=(), timeouts=(), stops=(), trajectory=np.zeros((0, 4)),
+        origin=GeoOrigin(45.0, -73.0, 0.0),
+    )  # fmt: skip
+    coverage = Coverage(10, 9, np.zeros((0, 2), np.int64), 10, 9)
+    frontiers = FrontierConfig(cell_size_m=2.0, zone_cells=4)
+    return make_report(
+        result, coverage, frontiers, "kinematic", interventions, distance_m=distance_m,
+        models=models,
+    )  # fmt: skip
+
+
+def test_interventions_per_100m_and_the_distance_between_them() -> None:
+    report = _report(
+        {"traversability": 3, "bc": 1, "other": 0}, 250.0, {"trav": "data/models/trav-sim"}
+    )
+    assert report.interventions_per_100m == pytest.approx(
+        {"traversability": 1.2, "bc": 0.4, "other": 0.0, "total": 1.6}
+    )
+    assert report.mean_distance_between_interventions_m == 62.5
+    data = report.to_dict()
+    assert data["interventions_per_100m"]["total"] == 1.6
+    assert data["mean_distance_between_interventions_m"] == 62.5
+    assert data["is_upper_bound"] is False
+    assert "interventions per 100 m 1.6 (traversability 1.2, bc 0.4, other 0.0)" in (
+        report.to_text()
+    )
+    assert "one every 62.5 m driven" in report.to_text()
+
+
+def test_a_run_without_interventions_or_distance_and_the_oracle_bound() -> None:
+    quiet = _report({"traversability": 0, "bc": 0, "other": 0}, 0.0, {"trav": "oracle"})
+    assert quiet.interventions_per_100m["total"] == 0.0
+    assert quiet.mean_distance_between_interventions_m is None
+    assert quiet.to_dict()["mean_distance_between_interventions_m"] is None
+    assert quiet.is_upper_bound and "an upper bound" in quiet.to_text()
+    assert "none over the run" in quiet.to_text()
