@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -99,7 +100,7 @@ def test_interventions_per_100m_and_the_distance_between_them() -> None:
         {"traversability": 1.2, "bc": 0.4, "other": 0.0, "total": 1.6}
     )
     assert report.mean_distance_between_interventions_m == 62.5
-    data = report.to_dict()
+    data = json.loads(json.dumps(report.to_dict()))
     assert data["interventions_per_100m"]["total"] == 1.6
     assert data["mean_distance_between_interventions_m"] == 62.5
     assert data["is_upper_bound"] is False
