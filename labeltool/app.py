@@ -94,7 +94,7 @@ class LabelApp:
     def __init__(self, store: Store, config: AppConfig) -> None:
         maps = store.list_maps()
         if not maps:
-            raise StoreError(f"{store.url} has no maps; ingest a recording first")
+            raise StoreError(f"{store.target} has no maps; ingest a recording first")
         if config.map is not None:
             self._first_map = store.get_map(config.map)
         else:
@@ -117,7 +117,7 @@ class LabelApp:
         logger.info(
             "labeling map %r of %s at %s (queue %s)",
             self._first_map.name,
-            store.url,
+            store.target,
             self.url,
             config.queue.value,
         )

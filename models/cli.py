@@ -175,7 +175,7 @@ def train_trav_dataset(
 
 
 def train_trav(
-    db: Path,
+    db: str,
     out: Path,
     *,
     maps: str = "",
@@ -247,7 +247,7 @@ def train_trav(
             ]
             names = [n for n in names if n not in _names(val_maps)]
             if not names:
-                raise ConfigError(f"{db}: no map has labels by {who or 'humans'}")
+                raise ConfigError(f"{store.target}: no map has labels by {who or 'humans'}")
             export_trav_dataset(
                 store, assign_splits(names, _names(val_maps)), dataset, annotators=who
             )
@@ -273,7 +273,7 @@ def train_trav(
 
 
 def export_trav_dataset(
-    db: Path,
+    db: str,
     out: Path,
     *,
     maps: str,
@@ -317,7 +317,7 @@ def export_trav_dataset(
 
 
 def predict_trav(
-    db: Path,
+    db: str,
     model: Path,
     *,
     map: str = "",
@@ -371,7 +371,7 @@ def predict_trav(
 
 
 def eval_trav(
-    db: Path,
+    db: str,
     model: Path,
     *,
     maps: str,

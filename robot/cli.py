@@ -139,7 +139,7 @@ def sim_record(
 
 
 def sim_label(
-    db: Path,
+    db: str,
     map: str,
     site: str | None = None,
     view_range_m: float = 8.0,
@@ -158,7 +158,7 @@ def sim_label(
         topomap sim label --db runs/demo.sqlite --map sample --site sim-7-20x20
 
     Args:
-        db: The store.
+        db: The store (SQLite path or database URL).
         map: The map to label.
         site: Simulated site of the map, e.g. sim-7-20x20 (default: the map's own site name).
         view_range_m: Ground farther than this from the camera does not count as in view.
@@ -181,9 +181,11 @@ def sim_label(
         sim_site = generate_site(seed, site_config)
         built = store.load_built(info.id)
         if built is None:
-            raise StoreError(f"{db}: map {map!r} has no nodes to label")
+            raise StoreError(f"{store.target}: map {map!r} has no nodes to label")
         if not info.cameras:
-            raise StoreError(f"{db}: map {map!r} has no cameras (a pose-only map has no images)")
+            raise StoreError(
+                f"{store.target}: map {map!r} has no cameras (a pose-only map has no images)"
+            )
         config = OracleConfig(view_range_m=view_range_m)
         truth = compute_truth(sim_site)
         if occlusion:

@@ -36,6 +36,7 @@ from topomap.geometry.geodesy import LocalFrame
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability
 from topomap.store import Store
 from topomap.store.records import MapInfo
+from topomap.store.target import parse_db
 
 logger = logging.getLogger(__name__)
 
@@ -245,8 +246,8 @@ class LiveView:
         """The run's map with resolved edge states; None while it is not stored yet."""
         try:
             if self._store is None:
-                text = str(self.db)
-                if "://" not in text and not Path(text).exists():
+                path = parse_db(self.db).path
+                if path is not None and not path.exists():
                     return None
                 self._store = Store.open(self.db, create=False)
             if self._info is None:

@@ -15,7 +15,6 @@ from collections.abc import Callable, Sequence
 from functools import partial
 from importlib import import_module
 from importlib.metadata import entry_points
-from pathlib import Path
 from typing import Annotated
 
 import tyro
@@ -28,7 +27,7 @@ Command = Callable[..., object]
 
 
 def stats(
-    db: Path,
+    db: str,
     map: str | None = None,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
@@ -52,7 +51,7 @@ def stats(
         print(json.dumps({s.map: s.to_dict() for s in all_stats}, indent=2))
         return
     if not all_stats:
-        print(f"{db}: no maps")
+        print(f"{store.target}: no maps")
     for s in all_stats:
         print(f"map {s.map!r} (site {s.site!r}): {s.recordings} recordings")
         print(f"  nodes: {s.nodes} visited, {s.frontier_nodes} frontier")

@@ -52,7 +52,7 @@ def _load_marks(path: Path | None) -> list[object]:
 
 
 def export_bc_dataset(
-    db: Path,
+    db: str,
     out: Path,
     maps: str | None = None,
     image_size_px: int = _POLICY.image_size_px,
@@ -105,7 +105,7 @@ def export_bc_dataset(
 
 
 def train_bc(
-    db: Path,
+    db: str,
     out: Path,
     maps: str | None = None,
     backbone: Literal["small", "dinov2-s14"] = "small",

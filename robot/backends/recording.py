@@ -249,8 +249,10 @@ def static_transforms(robot: RobotConfig) -> list[StaticTransform]:
 
 def default_recording_path(db: str | Path, run_name: str) -> Path:
     """``RUN.mcap`` next to the SQLite store ``db`` (the working folder for a database URL)."""
-    text = str(db).removeprefix("sqlite:///")
-    folder = Path(text).parent if "://" not in text else Path()
+    from topomap.store.target import parse_db
+
+    path = parse_db(db).path
+    folder = path.parent if path is not None else Path()
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in run_name)
     return folder / f"{safe}.mcap"
 

@@ -36,7 +36,7 @@ def _parse_cameras(pairs: tuple[str, ...], camera_names: tuple[str, ...]) -> dic
 
 def ingest(
     recordings: tyro.conf.Positional[tuple[Path, ...]],
-    db: Path,
+    db: str,
     robot: Path,
     site: str = "default",
     map: str | None = None,
@@ -115,7 +115,7 @@ def ingest(
                     )
                 )  # fmt: skip
     report = {
-        "db": str(db),
+        "db": str(store.target),
         "site": site,
         "map": map_name,
         "seconds": round(time.perf_counter() - started, 3),

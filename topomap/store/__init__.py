@@ -15,6 +15,7 @@ from topomap.store.records import (
     StoredLabel,
 )
 from topomap.store.store import ORACLE_ANNOTATOR, MapStats, Store
+from topomap.store.target import StoreTarget, parse_db, redact_url
 
 __all__ = [
     "ORACLE_ANNOTATOR",
@@ -28,6 +29,9 @@ __all__ = [
     "RecordingWrite",
     "SampleRecord",
     "Store",
+    "StoreTarget",
     "StoredImageLabel",
     "StoredLabel",
+    "parse_db",
+    "redact_url",
 ]

@@ -15,7 +15,7 @@ logger = logging.getLogger(__name__)
 DEFAULT_ROBOT = Path("data/robots/husky-oakd.yaml")
 
 
-def export_geojson(db: Path, map: str, out: Path | None = None) -> None:
+def export_geojson(db: str, map: str, out: Path | None = None) -> None:
     """Write a map's nodes and edges (with resolved state) as GeoJSON in WGS84.
 
     Examples:
@@ -40,7 +40,7 @@ def export_geojson(db: Path, map: str, out: Path | None = None) -> None:
 
 def import_folder(
     folder: tyro.conf.Positional[Path],
-    db: Path,
+    db: str,
     robot: Path = DEFAULT_ROBOT,
     site: str = "imported",
     map: str | None = None,
@@ -108,7 +108,7 @@ def import_folder(
     )
 
 
-def db_upgrade(db: Path) -> None:
+def db_upgrade(db: str) -> None:
     """Migrate a store to the schema version this topomap uses.
 
     Examples:

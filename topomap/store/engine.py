@@ -14,13 +14,12 @@ from alembic import command
 from alembic.config import Config
 from sqlalchemy import Engine, create_engine, event, inspect, text
 from sqlalchemy.engine import Connection
-from sqlalchemy.exc import IntegrityError, OperationalError
+from sqlalchemy.exc import ArgumentError, IntegrityError, NoSuchModuleError, OperationalError
 from sqlalchemy.orm import Session
 
 from topomap.errors import StoreError
-from topomap.store.schema import (
-    SCHEMA_REVISION,
-)
+from topomap.store.schema import SCHEMA_REVISION
+from topomap.store.target import StoreTarget, parse_db
 
 logger = logging.getLogger(__name__)
 
@@ -31,14 +30,6 @@ _SQLITE_BUSY_TIMEOUT_MS = 30_000
 def now_ns() -> int:
     """Wall-clock time in ns, the store's timestamps."""
     return time.time_ns()
-
-
-def database_url(target: str | Path) -> str:
-    """A SQLAlchemy URL for a SQLite path, or ``target`` itself if it is a URL."""
-    text_target = str(target)
-    if "://" in text_target:
-        return text_target
-    return f"sqlite:///{Path(text_target).expanduser().resolve()}"
 
 
 def install_sqlite_pragmas(engine: Engine) -> None:
@@ -63,32 +54,49 @@ def install_sqlite_pragmas(engine: Engine) -> None:
 class StoreBase:
     """Owns the engine and hands out read and write transactions."""
 
-    def __init__(self, engine: Engine, url: str) -> None:
+    def __init__(self, engine: Engine, target: StoreTarget) -> None:
         self._engine = engine
         self._write_engine = engine.execution_options(topomap_write=True)
-        self.url = url
+        self.target = target
+        """Where the store lives; prints with any password redacted."""
+        self.url = target.url
+        """The SQLAlchemy URL, password included: to open the store again, not to print."""
 
     @classmethod
-    def open(cls, target: str | Path, *, create: bool = True, upgrade: bool = False) -> Self:
+    def open(
+        cls, db: str | Path | StoreTarget, *, create: bool = True, upgrade: bool = False
+    ) -> Self:
         """Open (and by default create) the store at a SQLite path or a database URL.
 
+        Args:
+            db: A ``--db`` value, told apart by :func:`~topomap.store.target.parse_db`.
+            create: Create the SQLite file or the schema when missing.
+            upgrade: Migrate a store of an older schema version.
+
         Raises:
-            StoreError: the file is missing and ``create`` is false, the database is not a
-                topomap store, or its schema is of another version (``upgrade`` migrates it).
+            StoreError: the file is missing and ``create`` is false, the server cannot be
+                reached, the database is not a topomap store, or its schema is of another
+                version (``upgrade`` migrates it). Messages show the URL without password.
         """
-        url = database_url(target)
-        is_sqlite = url.startswith("sqlite")
-        if is_sqlite and not create:
-            path = Path(url.removeprefix("sqlite:///"))
-            if not path.exists():
-                raise StoreError(f"no store at {path}; create one with `topomap ingest`")
+        target = parse_db(db)
+        if target.path is not None and not create and not target.path.exists():
+            raise StoreError(f"no store at {target}; create one with `topomap ingest`")
         try:
-            engine = create_engine(url)
-            if is_sqlite:
+            engine = create_engine(target.url)
+        except (ArgumentError, NoSuchModuleError) as err:
+            raise StoreError(f"cannot open store {target}: {err}") from err
+        except ModuleNotFoundError as err:
+            raise StoreError(
+                f"cannot open store {target}: its database driver is not installed ({err}); "
+                f"for PostgreSQL: pip install psycopg2-binary"
+            ) from err
+        try:
+            if target.is_sqlite:
                 install_sqlite_pragmas(engine)
-            store = cls(engine, url)
+            store = cls(engine, target)
             store._prepare_schema(create=create, upgrade=upgrade)
         except OperationalError as err:
+            engine.dispose()
             raise StoreError(f"cannot open store {target}: {err.orig}") from err
         return store
 
@@ -101,14 +109,16 @@ class StoreBase:
         if found == SCHEMA_REVISION:
             return
         if found is None and tables - {"alembic_version"}:
-            raise StoreError(f"{self.url} holds tables {sorted(tables)} but is not a topomap store")
+            raise StoreError(
+                f"{self.target} holds tables {sorted(tables)} but is not a topomap store"
+            )
         if found is not None and not upgrade:
             raise StoreError(
-                f"store {self.url} has schema version {found!r}; this topomap expects "
+                f"store {self.target} has schema version {found!r}; this topomap expects "
                 f"{SCHEMA_REVISION!r}; run `topomap db-upgrade --db ...` to migrate it"
             )
         if found is None and not create:
-            raise StoreError(f"store {self.url} is empty")
+            raise StoreError(f"store {self.target} is empty")
         self._migrate()
 
     def _migrate(self) -> None:
@@ -117,7 +127,7 @@ class StoreBase:
         with self._write_engine.begin() as conn:
             config.attributes["connection"] = conn
             command.upgrade(config, "head")
-        logger.info("store %s at schema version %s", self.url, SCHEMA_REVISION)
+        logger.info("store %s at schema version %s", self.target, SCHEMA_REVISION)
 
     def close(self) -> None:
         """Release the database connections."""
@@ -145,4 +155,4 @@ class StoreBase:
             with Session(self._write_engine) as session, session.begin():
                 yield session
         except IntegrityError as err:
-            raise StoreError(f"store {self.url}: write rejected: {err.orig}") from err
+            raise StoreError(f"store {self.target}: write rejected: {err.orig}") from err

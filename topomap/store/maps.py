@@ -116,7 +116,7 @@ class MapStore(StoreBase):
             row = s.scalars(select(MapRow).where(MapRow.name == name)).one_or_none()
             if row is None:
                 names = sorted(s.scalars(select(MapRow.name)))
-                raise StoreError(f"no map {name!r} in {self.url}; maps present: {names}")
+                raise StoreError(f"no map {name!r} in {self.target}; maps present: {names}")
             return self._map_info(s, row)
 
     def list_maps(self) -> list[MapInfo]:

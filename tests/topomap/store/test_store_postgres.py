@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import pwd
 import shutil
@@ -134,3 +135,13 @@ def test_predictions_and_snapshots_on_postgres(store: Store, pg_map: MapInfo) ->
     snapshot = store.snapshot_labels("before bob")
     store.add_labels(info.id, [LabelRecord(3, Traversability.TRAVERSABLE, "bob")])
     assert [s.annotator for s in store.labels(info.id, snapshot_id=snapshot)] == ["ann"]
+
+
+def test_stats_command_reads_a_postgres_url(
+    postgres_url: str, pg_map: MapInfo, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from topomap.cli import main
+
+    assert main(["stats", "--db", postgres_url, "--map", pg_map.name, "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out)
+    assert stats[pg_map.name]["nodes"] == 12 and stats[pg_map.name]["site"] == "pg-site"
