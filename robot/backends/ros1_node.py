@@ -33,14 +33,16 @@ import threading
 from collections.abc import Sequence
 
 import rospy
-from geometry_msgs.msg import Twist  # type: ignore[import-not-found]  # Debian's ROS only
-from nav_msgs.msg import Odometry  # type: ignore[import-not-found]  # Debian's ROS only
-from sensor_msgs.msg import (  # type: ignore[import-not-found]  # Debian's ROS only
+
+# Debian's ROS 1 message packages (untyped: pyproject's mypy overrides name them).
+from geometry_msgs.msg import Twist
+from nav_msgs.msg import Odometry
+from sensor_msgs.msg import (
     CompressedImage,
     Imu,
     NavSatFix,
 )
-from std_msgs.msg import String  # type: ignore[import-not-found]  # Debian's ROS only
+from std_msgs.msg import String
 
 
 def _ns(stamp: object) -> int:

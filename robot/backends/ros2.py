@@ -37,16 +37,16 @@ class Ros2Backend:
             ConfigError: a topic the backend needs is missing from the robot config.
             ModuleNotFoundError: rclpy or the message packages are not installed.
         """
-        import rclpy  # type: ignore[import-not-found]  # only where ROS 2 is installed
-        from geometry_msgs.msg import Twist  # type: ignore[import-not-found]
-        from nav_msgs.msg import Odometry  # type: ignore[import-not-found]
-        from rclpy.executors import SingleThreadedExecutor  # type: ignore[import-not-found]
-        from sensor_msgs.msg import (  # type: ignore[import-not-found]
+        import rclpy
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.executors import SingleThreadedExecutor
+        from sensor_msgs.msg import (
             CompressedImage,
             Imu,
             NavSatFix,
         )
-        from std_msgs.msg import String  # type: ignore[import-not-found]
+        from std_msgs.msg import String
 
         config = bridge_config(robot, intervention_topic)
         topics: dict[str, str] = config["topics"]  # type: ignore[assignment]
