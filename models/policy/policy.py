@@ -6,7 +6,8 @@ executes only the first action of each chunk (LeRobot's ``n_action_steps = 1``, 
 ``reset()`` on each new goal.
 
 A checkpoint is a folder of ``config.json`` (format version and :class:`BCConfig`),
-``weights.pt`` (the whole network, backbone included) and ``stats.json``.
+``weights.safetensors`` (the whole network, backbone included) and ``stats.json``. Folders
+written before safetensors hold ``weights.pt`` instead, which still loads.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import pickle
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import cast
@@ -30,6 +32,9 @@ logger = logging.getLogger(__name__)
 
 CHECKPOINT_VERSION = 1
 """Version of the checkpoint folder layout."""
+WEIGHTS_FILE = "weights.safetensors"
+LEGACY_WEIGHTS_FILE = "weights.pt"
+"""What :func:`save_policy` wrote before safetensors (still read)."""
 OBS_KEYS = ("delta_poses", "past_actions", "obs_is_pad", "past_action_is_pad", "goal_robot")
 """Low-dimensional observation keys every call takes (besides ``images`` or ``codes``)."""
 
@@ -127,9 +132,13 @@ def save_policy(policy: BCPolicy, folder: Path, extra: Mapping[str, object] | No
         "config": policy.config.to_dict(),
         **(extra or {}),
     }
-    tmp = folder / "weights.pt.tmp"
-    torch.save(policy.network.state_dict(), tmp)
-    tmp.replace(folder / "weights.pt")
+    from safetensors.torch import save_file
+
+    tmp = folder / f"{WEIGHTS_FILE}.tmp"
+    state = {k: v.detach().contiguous() for k, v in policy.network.state_dict().items()}
+    save_file(state, str(tmp))
+    tmp.replace(folder / WEIGHTS_FILE)
+    (folder / LEGACY_WEIGHTS_FILE).unlink(missing_ok=True)
     (folder / "stats.json").write_text(json.dumps(policy.stats, indent=2))
     (folder / "config.json").write_text(json.dumps(config, indent=2))
 
@@ -165,9 +174,11 @@ def load_policy(folder: Path, weights: Path | None = None) -> BCPolicy:
         CheckpointError: missing files, another version, or keys that do not match (listed).
     """
     config, _ = read_policy_config(folder)
-    weights_path = folder / "weights.pt"
+    weights_path = folder / WEIGHTS_FILE
     if not weights_path.is_file():
-        raise CheckpointError(f"{folder}: no weights.pt")
+        weights_path = folder / LEGACY_WEIGHTS_FILE
+    if not weights_path.is_file():
+        raise CheckpointError(f"{folder}: no {WEIGHTS_FILE} (nor an older {LEGACY_WEIGHTS_FILE})")
     stats_path = folder / "stats.json"
     stats = json.loads(stats_path.read_text()) if stats_path.is_file() else None
     if config.backbone == "dinov2-s14" and weights is None:
@@ -178,10 +189,27 @@ def load_policy(folder: Path, weights: Path | None = None) -> BCPolicy:
         backbone = build_backbone(config, weights)
     policy = BCPolicy(config, backbone, stats or None)
     try:
-        state = torch.load(weights_path, map_location="cpu", weights_only=True)
+        state = _read_weights(weights_path)
     except (RuntimeError, OSError, ValueError) as err:
         raise CheckpointError(f"{weights_path}: cannot read: {err}") from err
     load_state_strictly(policy.network, state, weights_path)
     policy.eval()
     logger.info("loaded BC policy from %s (%s backbone)", folder, config.backbone)
     return policy
+
+
+def _read_weights(path: Path) -> dict[str, torch.Tensor]:
+    """The tensors of a weights file, safetensors or (older folders) a torch pickle."""
+    if path.name == LEGACY_WEIGHTS_FILE:
+        try:
+            state: dict[str, torch.Tensor] = torch.load(path, map_location="cpu", weights_only=True)
+        except pickle.UnpicklingError as err:
+            raise ValueError(str(err).splitlines()[0]) from err
+        return state
+    from safetensors import SafetensorError
+    from safetensors.torch import load_file
+
+    try:
+        return load_file(str(path), device="cpu")
+    except SafetensorError as err:
+        raise ValueError(str(err)) from err

@@ -1,7 +1,7 @@
 """Training of π_θ on an exported BC dataset: masked MSE, validation, resumable checkpoints.
 
 An output folder holds the best checkpoint by validation loss (``config.json``,
-``weights.pt``, ``stats.json``), ``train_config.json`` (both configs, the dataset path),
+``weights.safetensors``, ``stats.json``), ``train_config.json`` (both configs, the dataset path),
 ``metrics.jsonl`` (one line per epoch), ``epochs/NN/`` (each epoch's checkpoint, to choose
 one by closed-loop success instead of by the loss) and ``last/`` (the latest epoch's weights
 and optimiser state, from which a rerun resumes).

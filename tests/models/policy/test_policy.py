@@ -7,6 +7,7 @@ from pathlib import Path
 import pytest
 import torch
 from bc_factories import tiny_config
+from safetensors.torch import load_file, save_file
 
 from models.datasets.bc import BCWindows, ExportSummary, load_bc_dataset
 from models.policy.config import BCConfig
@@ -99,12 +100,30 @@ def test_save_load_gives_identical_outputs(tmp_path: Path, exported: Exported) -
     )
 
 
+def test_a_folder_of_the_older_torch_format_still_loads(tmp_path: Path, exported: Exported) -> None:
+    policy, windows = make_policy(exported)
+    policy.eval()
+    batch = batch_of(windows, [1, 2, 30])
+    save_policy(policy, tmp_path / "ckpt")
+    assert not (tmp_path / "ckpt" / "weights.pt").exists()
+    state = load_file(tmp_path / "ckpt" / "weights.safetensors")
+    torch.save(state, tmp_path / "ckpt" / "weights.pt")
+    (tmp_path / "ckpt" / "weights.safetensors").unlink()
+    loaded = load_policy(tmp_path / "ckpt")
+    torch.testing.assert_close(
+        loaded.predict_chunk(batch), policy.predict_chunk(batch), rtol=0, atol=0
+    )
+    (tmp_path / "ckpt" / "weights.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(CheckpointError, match=r"weights.pt: cannot read"):
+        load_policy(tmp_path / "ckpt")
+
+
 def test_load_lists_missing_and_unexpected_keys(tmp_path: Path, exported: Exported) -> None:
     policy, _ = make_policy(exported)
     save_policy(policy, tmp_path / "ckpt")
-    state = torch.load(tmp_path / "ckpt" / "weights.pt", weights_only=True)
+    state = load_file(tmp_path / "ckpt" / "weights.safetensors")
     state["extra.weight"] = state.pop("mlp.0.weight")
-    torch.save(state, tmp_path / "ckpt" / "weights.pt")
+    save_file(state, tmp_path / "ckpt" / "weights.safetensors")
     with pytest.raises(
         CheckpointError,
         match=r"missing keys \['mlp.0.weight'\]; unexpected keys \['extra.weight'\]",

@@ -29,7 +29,7 @@ def test_training_writes_checkpoint_metrics_and_resumes(tmp_path: Path, exported
     assert result.epochs_run == 1 and result.val_windows > 0
     for name in (
         "config.json",
-        "weights.pt",
+        "weights.safetensors",
         "stats.json",
         "train_config.json",
         "last/train_state.pt",
