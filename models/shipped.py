@@ -13,8 +13,9 @@ from pathlib import Path
 from typing import Literal
 
 from topomap.errors import ConfigError
+from topomap.resources import data_file
 
-SHIPPED_MODELS = Path(__file__).resolve().parents[1] / "data" / "models"
+SHIPPED_MODELS = data_file("models")
 """The folder of the shipped model folders."""
 SHIPPED_TRAV = SHIPPED_MODELS / "trav-sim"
 SHIPPED_BC = SHIPPED_MODELS / "bc-sim"

@@ -15,10 +15,12 @@ from typing import Annotated, Literal
 
 import tyro
 
+from topomap.resources import data_file
+
 logger = logging.getLogger(__name__)
 
-SIM_ROBOT = Path(__file__).resolve().parents[1] / "data" / "robots" / "sim-husky.yaml"
-"""The simulated Husky's robot config shipped with the repository."""
+SIM_ROBOT = data_file("robots", "sim-husky.yaml")
+"""The simulated Husky's robot config, shipped with topomap."""
 
 RecordFormatName = Literal["mcap", "db3", "bag"]
 

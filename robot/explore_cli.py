@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 from topomap.planning.heuristic import Selection
+from topomap.resources import data_file
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -31,7 +32,7 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-SIM_ROBOT = Path(__file__).resolve().parents[1] / "data" / "robots" / "sim-husky.yaml"
+SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 
 SelectionName = Literal["kinematic", "euclidean"]
 

@@ -8,12 +8,12 @@ from importlib.metadata import entry_points
 from pathlib import Path
 
 from topomap.errors import TopomapError
+from topomap.resources import data_file
 
 logger = logging.getLogger(__name__)
 
-REPO = Path(__file__).resolve().parents[1]
-SAMPLE_DIR = REPO / "data" / "sample"
-SIM_ROBOT = REPO / "data" / "robots" / "sim-husky.yaml"
+SAMPLE_DIR = data_file("sample")
+SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 
 
 def find_sample_recording(folder: Path) -> Path:

@@ -28,13 +28,12 @@ from torch.nn import functional
 
 from models.backbones.base import normalise_images, weights_digest
 from topomap.errors import ConfigError
+from topomap.resources import data_file
 
 logger = logging.getLogger(__name__)
 
 NAME = "small"
-SMALL_SIM_WEIGHTS = (
-    Path(__file__).resolve().parents[2] / "data" / "backbones" / "small-sim.safetensors"
-)
+SMALL_SIM_WEIGHTS = data_file("backbones", "small-sim.safetensors")
 """The small encoder pre-trained on simulator renderings, shipped with the repository."""
 SMALL_SIM_DEEP_WEIGHTS = SMALL_SIM_WEIGHTS.with_name("small-sim-deep.safetensors")
 """A deeper, wider small encoder (96-wide tokens, 2 + 4 residual blocks) pre-trained on the

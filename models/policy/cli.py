@@ -16,9 +16,12 @@ import tyro
 
 from models.policy.config import BCConfig, TrainConfig
 from topomap.errors import ConfigError
+from topomap.resources import data_file
 
 logger = logging.getLogger(__name__)
 
+SIM_ROBOT = data_file("robots", "sim-husky.yaml")
+"""The simulated Husky's robot config, shipped with topomap."""
 _POLICY = BCConfig()
 _TRAIN = TrainConfig()
 
@@ -180,7 +183,7 @@ def eval_bc(
     model: Path,
     sim: int = 1000,
     goals: int = 20,
-    robot: Path = Path("data/robots/sim-husky.yaml"),
+    robot: Path = SIM_ROBOT,
     weights: Path | None = None,
     goal_radius_m: float = 0.5,
     timeout_s: float = 30.0,

@@ -8,11 +8,13 @@ from pathlib import Path
 import tyro
 
 from topomap.geometry.geodesy import GeoOrigin
+from topomap.resources import data_file
 from topomap.store.records import RecordingWrite
 
 logger = logging.getLogger(__name__)
 
-DEFAULT_ROBOT = Path("data/robots/husky-oakd.yaml")
+DEFAULT_ROBOT = data_file("robots", "husky-oakd.yaml")
+"""The paper's robot with the reference release's calibration, shipped with topomap."""
 
 
 def export_geojson(db: str, map: str, out: Path | None = None) -> None:

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import cv2
@@ -163,3 +165,23 @@ def test_cli_reports_bad_folder_with_exit_2(
         == 2
     )
     assert "has no map.json" in caplog.text
+
+
+def test_import_folder_from_any_working_folder_finds_the_shipped_robot(tmp_path: Path) -> None:
+    folder = tmp_path / "release" / "zone_a"
+    write_reference_folder(folder)
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    db = tmp_path / "s.sqlite"
+    done = subprocess.run(
+        [sys.executable, "-m", "topomap.cli", "import-folder", str(folder), "--db", str(db)],
+        cwd=elsewhere,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    with Store.open(db, create=False) as store:
+        info = store.get_map("zone_a")
+        assert info.robot.name == load_robot_config(ROBOT).name
+        assert store.load_map(info.id).num_nodes == 5
