@@ -30,6 +30,7 @@ from topomap.errors import ConfigError
 from topomap.geometry.frames import make_transform
 from topomap.ingest.messages import StaticTransform
 from topomap.ingest.recording import RecordingFormat
+from topomap.ingest.sim_sidecar import sim_sidecar_path
 from topomap.ingest.writer import RecordingWriter
 from topomap.robot_config import RobotConfig
 
@@ -308,7 +309,7 @@ def record_drive(
         positions_m=trajectory[:, :3],
         yaw_rad=trajectory[:, 3],
     )
-    sidecar = out.parent / f"{out.name}.sim.json"
+    sidecar = sim_sidecar_path(out)
     sidecar.write_text(json.dumps(asdict(summary), indent=2) + "\n", encoding="utf-8")
     logger.info(
         "recorded %.0f s (%d ticks, %.1f m, %d collisions) on %s into %s in %.1f s",

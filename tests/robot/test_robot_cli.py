@@ -6,10 +6,9 @@ from pathlib import Path
 import pytest
 
 from robot.cli import SIM_ROBOT, sim_label, sim_record
+from topomap.cli import main
 from topomap.errors import ConfigError, StoreError
-from topomap.ingest.pipeline import ingest_recording
 from topomap.model import Traversability, combine_image_level
-from topomap.robot_config import load_robot_config
 from topomap.store import ORACLE_ANNOTATOR, Store
 
 
@@ -26,11 +25,11 @@ def test_sim_record_then_ingest_then_oracle_labels(
         json.loads((tmp_path / "drive.bag.site.geojson").read_text())["type"] == "FeatureCollection"
     )
     db = tmp_path / "map.sqlite"
-    with Store.open(db) as store:
-        ingest_recording(
-            store, out, load_robot_config(SIM_ROBOT), site="sim-11-14x14", map_name="m"
-        )
-    sim_label(db=db, map="m", json_output=True)
+    # The README's workflow: ingest without --site names the site from the .sim.json sidecar.
+    ingest = ["ingest", str(out), "--db", str(db), "--robot", str(SIM_ROBOT), "--map", "m"]
+    assert main(ingest) == 0
+    capsys.readouterr()
+    sim_label(db=str(db), map="m", json_output=True)
     result = json.loads(capsys.readouterr().out)
     assert result["site"] == "sim-11-14x14"
     with Store.open(db, create=False) as store:

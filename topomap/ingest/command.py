@@ -14,9 +14,13 @@ from tqdm import tqdm
 
 from topomap.errors import ConfigError
 from topomap.ingest.pipeline import IngestOptions, IngestResult, ingest_recording
+from topomap.ingest.sim_sidecar import sim_site_of
 from topomap.robot_config import load_robot_config
 
 logger = logging.getLogger(__name__)
+
+DEFAULT_SITE = "default"
+"""The site of a map whose recordings name none (and no ``--site``)."""
 
 
 def _parse_cameras(pairs: tuple[str, ...], camera_names: tuple[str, ...]) -> dict[str, str]:
@@ -38,7 +42,7 @@ def ingest(
     recordings: tyro.conf.Positional[tuple[Path, ...]],
     db: str,
     robot: Path,
-    site: str = "default",
+    site: str | None = None,
     map: str | None = None,
     gps_topic: str | None = None,
     imu_topic: str | None = None,
@@ -68,12 +72,18 @@ def ingest(
             --gps-topic /fix --no-images --json
         topomap ingest run.bag --db a.sqlite --robot data/robots/sim-husky.yaml
             --camera front=/front/image_raw --camera left=/left/image_raw
+        topomap ingest runs/site7 --db runs/sim.sqlite --robot data/robots/sim-husky.yaml
+
+    A recording made by ``topomap sim record`` has a ``.sim.json`` sidecar next to it; without
+    ``--site`` its site name (``sim-7-20x20``) names the site and the map, so ``topomap sim
+    label`` finds the ground truth.
 
     Args:
         recordings: .bag files, ROS 2 bag folders (with metadata.yaml) or .mcap files.
         db: The store (SQLite path or database URL); created if missing.
         robot: Robot config YAML (topics, cameras, GPS antenna, d, r, tolerance).
-        site: Site the map belongs to.
+        site: Site the map belongs to (default: the simulated site that the recordings'
+            .sim.json sidecars name, else 'default').
         map: Map name (default: the site name).
         gps_topic: sensor_msgs/NavSatFix topic (default: the robot config's).
         imu_topic: sensor_msgs/Imu topic for orientation (default: the robot config's).
@@ -102,6 +112,7 @@ def ingest(
         workers=workers,
         is_full_decode=full_decode,
     )
+    site = site or sim_site_of(recordings) or DEFAULT_SITE
     map_name = map or site
     started = time.perf_counter()
     results: list[IngestResult] = []
