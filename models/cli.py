@@ -231,6 +231,7 @@ def train_trav(
     """
     from torch import distributed as dist
 
+    from models.datasets.label_choice import require_labels
     from models.datasets.trav import assign_splits, export_trav_dataset
     from models.trav.train import distributed_context
     from topomap.store import Store
@@ -242,12 +243,14 @@ def train_trav(
     if rank == 0 and not (resume and (dataset / "info.json").is_file()):
         with Store.open(db, create=False) as store:
             who = _annotators(annotators)
-            names = _names(maps) or [
-                m.name for m in store.list_maps() if store.labelled_edges(m.id, who)
-            ]
-            names = [n for n in names if n not in _names(val_maps)]
-            if not names:
-                raise ConfigError(f"{store.target}: no map has labels by {who or 'humans'}")
+            given = [n for n in _names(maps) if n not in _names(val_maps)]
+            if _names(maps) and not given:
+                raise ConfigError(f"--maps {maps!r}: every map is also in --val-maps")
+            others = [m for m in store.list_maps() if m.name not in _names(val_maps)]
+            names = given or [m.name for m in others]
+            require_labels(store, names, who)
+            if not given:
+                names = [m.name for m in others if store.labelled_edges(m.id, who)]
             export_trav_dataset(
                 store, assign_splits(names, _names(val_maps)), dataset, annotators=who
             )
@@ -296,12 +299,14 @@ def export_trav_dataset(
         annotators: Whose labels count (default every human; 'oracle' for simulator truth).
         snapshot: Label snapshot id to reproduce (default: snapshot the labels now).
     """
+    from models.datasets.label_choice import require_labels
     from models.datasets.trav import assign_splits
     from models.datasets.trav import export_trav_dataset as export
     from topomap.store import Store
 
     with Store.open(db, create=False) as store:
         splits = assign_splits(_names(maps), _names(val_maps), _names(test_maps))
+        require_labels(store, list(splits), _annotators(annotators))
         summary = export(
             store, splits, out, annotators=_annotators(annotators), label_snapshot_id=snapshot
         )
@@ -398,11 +403,14 @@ def eval_trav(
             checkpoint's, chosen on its validation maps for an FP rate <= 5 %, else 0.5).
         json: Print one JSON object per map (accuracy, f1, fp_rate, confusion).
     """
+    from models.datasets.label_choice import require_labels
     from models.datasets.trav import Split, export_trav_dataset, load_trav_index
     from models.trav.evaluate import save_evaluation
     from models.trav.predict import TravPredictor, evaluate_index
     from topomap.store import Store
 
+    with Store.open(db, create=False) as store:  # before the model loads: fail fast
+        require_labels(store, _names(maps), _annotators(annotators))
     predictor = TravPredictor.from_checkpoint(
         model, backbone_weights=weights, cache_root=model / "cache"
     )
