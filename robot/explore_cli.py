@@ -36,6 +36,9 @@ SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 
 SelectionName = Literal["kinematic", "euclidean"]
 
+PlanThreshold = float | Literal["model"]
+"""The edge probability the explorer plans on: a number, or the Trav_θ's validation threshold."""
+
 RecordTarget = Path | Literal["auto"] | None
 """Where a run's MCAP goes: a path, ``"auto"`` (``MAP.mcap`` next to the store) or nowhere."""
 
@@ -57,8 +60,12 @@ def explorer_config(
     max_minutes: float,
     *,
     is_realtime: bool,
+    threshold: float = 0.5,
 ) -> ExplorerConfig:
-    """The explorer's settings for ``robot``: frontier costs at its speed and turn-rate limits."""
+    """The explorer's settings for ``robot``: frontier costs at its speed and turn-rate limits.
+
+    ``threshold`` is the probability at or above which a predicted edge is planned on.
+    """
     from robot.explorer import ExplorerConfig
     from topomap.planning.explore import ExploreConfig
 
@@ -71,6 +78,7 @@ def explorer_config(
         ),
         max_duration_s=max_minutes * 60.0,
         is_realtime=is_realtime,
+        threshold=threshold,
     )
 
 
@@ -91,6 +99,7 @@ def run_sim(
     backbone_weights: Path | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
+    plan_threshold: PlanThreshold = 0.5,
 ) -> SimRun:
     """Explore simulated site ``seed`` with Trav_θ and π_θ, or their oracle stand-ins.
 
@@ -101,6 +110,8 @@ def run_sim(
     settings). The map goes into the store at ``db`` node by node. With ``record`` the run is
     also recorded as MCAP (:class:`~robot.backends.recording.RecordingBackend`; ``"auto"``:
     ``MAP.mcap`` next to the store); with ``live`` a viser view shows the map as it grows.
+    ``plan_threshold`` is the probability an edge needs to be planned on: a number, or
+    ``"model"`` for the threshold ``trav`` was validated at (its ``stats.json``).
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     import dataclasses
@@ -135,14 +146,18 @@ def run_sim(
     robot = dataclasses.replace(robot, frontiers=frontiers)
     site = generate_site(seed, SiteConfig(size_x_m=size_x, size_y_m=size_y))
     name = map_name or f"explore-{site.name}-{selection.value}"
-    config = explorer_config(robot, selection, goal_timeout_s, max_minutes, is_realtime=False)
+    config = explorer_config(
+        robot, selection, goal_timeout_s, max_minutes, is_realtime=False,
+        threshold=plan_threshold_of(plan_threshold, trav),
+    )  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     recording = _recording_path(record, db, name)
     settings = {
         "site_seed": seed, "size": size, "robot": str(robot_path), "map": name, "db": str(db),
         "selection": selection.value, "sensor_seed": sensor_seed,
         "trav": str(trav) if trav else "oracle", "bc": str(bc) if bc else "oracle",
-        "zone_cells": cells, "explorer": _jsonable(asdict(config)),
+        "plan_threshold": config.threshold, "zone_cells": cells,
+        "explorer": _jsonable(asdict(config)),
         "record": str(recording) if recording else None,
         "live": _jsonable(asdict(live)) if live else None,
     }  # fmt: skip
@@ -210,6 +225,25 @@ def run_sim(
     return SimRun(result, report, recording)
 
 
+def plan_threshold_of(choice: PlanThreshold, trav: Path | None) -> float:
+    """The probability the explorer plans at: ``choice``, or the model's validation threshold.
+
+    Raises:
+        ConfigError: ``"model"`` without a Trav_θ checkpoint, or one that records no threshold.
+    """
+    from topomap.errors import ConfigError
+
+    if choice != "model":
+        return float(choice)
+    if trav is None:
+        raise ConfigError("--plan-threshold model needs a Trav_θ checkpoint, not the oracle")
+    stats = trav / "stats.json"
+    value = json.loads(stats.read_text()).get("threshold") if stats.is_file() else None
+    if not isinstance(value, int | float) or not 0.0 < value < 1.0:
+        raise ConfigError(f"{stats}: no validation 'threshold' in (0, 1) to plan at ({value!r})")
+    return float(value)
+
+
 def _recording_path(record: RecordTarget, db: str | Path, map_name: str) -> Path | None:
     from robot.backends.recording import default_recording_path
 
@@ -275,6 +309,7 @@ def run_ros1(
     backbone_weights: Path | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
+    plan_threshold: PlanThreshold = 0.5,
 ) -> RunReport:
     """Explore with a ROS 1 robot (Trav_θ and π_θ required), in real time; write the report.
 
@@ -301,7 +336,10 @@ def run_ros1(
     from topomap.store import Store
 
     robot = load_robot_config(robot_path)
-    config = explorer_config(robot, selection, goal_timeout_s, max_minutes, is_realtime=True)
+    config = explorer_config(
+        robot, selection, goal_timeout_s, max_minutes, is_realtime=True,
+        threshold=plan_threshold_of(plan_threshold, trav),
+    )  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     recording = _recording_path(record, db, map_name)
     settings = {
@@ -349,6 +387,20 @@ def run_ros1(
     return report
 
 
+def _parse_threshold(text: str) -> PlanThreshold:
+    from topomap.errors import ConfigError
+
+    if text == "model":
+        return "model"
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not 0.0 < value < 1.0:
+        raise ConfigError(f"--plan-threshold {text}: give a probability in (0, 1) or 'model'")
+    return value
+
+
 def _sim_model(spec: str | None, kind: ModelKind) -> Path | None:
     """The checkpoint a simulated run uses: the shipped one by default, None for the oracle."""
     from models.shipped import ORACLE, resolve_model
@@ -390,6 +442,7 @@ def explore(
     mcap: bool = True,
     live: bool = False,
     port: int = 8081,
+    plan_threshold: str = "0.5",
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
 
@@ -444,6 +497,8 @@ def explore(
         mcap: Record the run as MCAP (``--no-mcap``: don't).
         live: Serve a live viser view of the run while it goes on.
         port: Port of the live view (the next free one if taken).
+        plan_threshold: Probability a predicted edge needs to be planned on (the paper: 0.5),
+            or ``model`` for the threshold Trav_θ was validated at (FP <= 5 %).
     """
     from models.shipped import ORACLE, resolve_model
     from robot.live_view import LiveViewConfig
@@ -458,6 +513,7 @@ def explore(
     chosen = Selection(selection)
     target: RecordTarget = (record or "auto") if mcap else None
     view = LiveViewConfig(port=port) if live else None
+    threshold = _parse_threshold(plan_threshold)
     if oracle and {trav, bc} - {None, ORACLE}:
         raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")
     if ros1 is not None:
@@ -472,6 +528,7 @@ def explore(
             bc=resolve_model(bc, "bc"), map_name=map or f"explore-{site}",
             site=site, selection=chosen, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
             backbone_weights=backbone_weights, record=target, live=view,
+            plan_threshold=threshold,
         )  # fmt: skip
     else:
         assert sim is not None
@@ -481,6 +538,7 @@ def explore(
             trav=_sim_model(ORACLE if oracle else trav, "trav"),
             bc=_sim_model(ORACLE if oracle else bc, "bc"),
             backbone_weights=backbone_weights, record=target, live=view,
+            plan_threshold=threshold,
         ).report  # fmt: skip
     if json:
         import json as json_module
