@@ -98,7 +98,7 @@ def export_labels(db: str, map: str, out: Path) -> None:
     """Write a map's labels (every standing label, with annotator and time) as CSV or Parquet.
 
     Examples:
-        topomap labels-export --db runs/forest.sqlite --map site-a --out labels.parquet
+        topomap export labels --db runs/forest.sqlite --map site-a --out labels.parquet
 
     Args:
         db: The store (SQLite path or database URL).
@@ -122,7 +122,7 @@ def import_labels(db: str, map: str, path: Path) -> None:
     """Add labels from a CSV or Parquet file written by `topomap export labels` (or by hand).
 
     Examples:
-        topomap labels-import --db runs/forest.sqlite --map site-a --path labels.csv
+        topomap import labels --db runs/forest.sqlite --map site-a --path labels.csv
 
     Args:
         db: The store (SQLite path or database URL).

@@ -69,12 +69,19 @@ _CORE_COMMANDS = {
     "ingest": "topomap.ingest.command:ingest",
     "stats": "topomap.cli:stats",
     "export.geojson": "topomap.store.commands:export_geojson",
-    "import-folder": "topomap.store.commands:import_folder",
-    "db-upgrade": "topomap.store.commands:db_upgrade",
+    "import.folder": "topomap.store.commands:import_folder",
+    "db.upgrade": "topomap.store.commands:db_upgrade",
     "repair-mcap": "topomap.ingest.repair:repair_mcap",
     "demo": "topomap.demo:demo",
 }
 """The core's subcommands, as ``module:function`` loaded only when needed."""
+
+DEPRECATED_NAMES = {
+    "import-folder": "import.folder",
+    "import-labels": "import.labels",
+    "db-upgrade": "db.upgrade",
+}
+"""Old spellings -> their two-word commands; they keep working, with a warning, for one release."""
 
 
 def _load(target: str) -> Command:
@@ -129,6 +136,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 0 if args else 2
     name = args[0]
     rest = args[1:]
+    if name in DEPRECATED_NAMES:
+        name = DEPRECATED_NAMES[name]
+        print(
+            f"topomap {args[0]} is deprecated and goes in the next release; "
+            f"use `topomap {name.replace('.', ' ')}`",
+            file=sys.stderr,
+        )
     if len(args) > 1 and f"{args[0]}.{args[1]}" in commands:
         name, rest = f"{args[0]}.{args[1]}", args[2:]
     if name not in commands:

@@ -1,4 +1,4 @@
-"""Store subcommands of ``topomap``: export geojson, import-folder, db-upgrade."""
+"""Store subcommands of ``topomap``: export geojson, import folder, db upgrade."""
 
 from __future__ import annotations
 
@@ -56,8 +56,8 @@ def import_folder(
     adds nothing.
 
     Examples:
-        topomap import-folder maps/gault-2023-09 --db runs/forest.sqlite
-        topomap import-folder maps/site_a --db runs/forest.sqlite --map site-a \
+        topomap import folder maps/gault-2023-09 --db runs/forest.sqlite
+        topomap import folder maps/site_a --db runs/forest.sqlite --map site-a \
             --origin 45.53 -73.15 120
 
     Args:
@@ -114,7 +114,7 @@ def db_upgrade(db: str) -> None:
     """Migrate a store to the schema version this topomap uses.
 
     Examples:
-        topomap db-upgrade --db runs/forest.sqlite
+        topomap db upgrade --db runs/forest.sqlite
 
     Args:
         db: The store (SQLite path or database URL).

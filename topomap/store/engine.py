@@ -115,7 +115,7 @@ class StoreBase:
         if found is not None and not upgrade:
             raise StoreError(
                 f"store {self.target} has schema version {found!r}; this topomap expects "
-                f"{SCHEMA_REVISION!r}; run `topomap db-upgrade --db ...` to migrate it"
+                f"{SCHEMA_REVISION!r}; run `topomap db upgrade --db ...` to migrate it"
             )
         if found is None and not create:
             raise StoreError(f"store {self.target} is empty")

@@ -55,6 +55,7 @@ def test_stats_json_on_stdout(
 def test_unknown_command_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["--help"]) == 0
     out = capsys.readouterr().out
-    assert "export geojson" in out and "import-folder" in out
+    assert "export geojson" in out and "import folder" in out and "db upgrade" in out
+    assert "import-folder" not in out  # a deprecated spelling is not advertised
     assert main(["frobnicate"]) == 2
     assert main(["export"]) == 2

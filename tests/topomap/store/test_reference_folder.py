@@ -66,7 +66,7 @@ def test_reference_folder_imports_same_nodes_edges_and_states(tmp_path: Path) ->
     folder = tmp_path / "ref_map"
     write_reference_folder(folder)
     db = tmp_path / "store.sqlite"
-    assert main(["import-folder", str(folder), "--db", str(db), "--robot", str(ROBOT)]) == 0
+    assert main(["import", "folder", str(folder), "--db", str(db), "--robot", str(ROBOT)]) == 0
     with Store.open(db, create=False) as store:
         info = store.get_map("ref_map")
         topo = store.load_map(info.id)
@@ -109,7 +109,7 @@ def test_reference_folder_imports_same_nodes_edges_and_states(tmp_path: Path) ->
         assert abs(built.visibility.pixel[rows[0], 0] - 32) < 1.5
         assert len(store.recordings(info.id)) == 1
     # Importing the same folder again adds nothing.
-    assert main(["import-folder", str(folder), "--db", str(db), "--robot", str(ROBOT)]) == 0
+    assert main(["import", "folder", str(folder), "--db", str(db), "--robot", str(ROBOT)]) == 0
     with Store.open(db, create=False) as store:
         assert len(store.recordings(store.get_map("ref_map").id)) == 1
 
@@ -154,7 +154,8 @@ def test_cli_reports_bad_folder_with_exit_2(
     assert (
         main(
             [
-                "import-folder",
+                "import",
+                "folder",
                 str(tmp_path),
                 "--db",
                 str(tmp_path / "s.sqlite"),
@@ -174,7 +175,7 @@ def test_import_folder_from_any_working_folder_finds_the_shipped_robot(tmp_path:
     elsewhere.mkdir()
     db = tmp_path / "s.sqlite"
     done = subprocess.run(
-        [sys.executable, "-m", "topomap.cli", "import-folder", str(folder), "--db", str(db)],
+        [sys.executable, "-m", "topomap.cli", "import", "folder", str(folder), "--db", str(db)],
         cwd=elsewhere,
         capture_output=True,
         text=True,

@@ -126,9 +126,9 @@ def test_a_0001_store_upgrades_to_image_labels_and_keeps_its_maps(
     con.execute("UPDATE alembic_version SET version_num = '0001'")
     con.commit()
     con.close()
-    with pytest.raises(StoreError, match=r"schema version '0001'.*db-upgrade"):
+    with pytest.raises(StoreError, match=r"schema version '0001'.*db upgrade"):
         Store.open(db)
-    assert main(["db-upgrade", "--db", str(db)]) == 0
+    assert main(["db", "upgrade", "--db", str(db)]) == 0
     with Store.open(db, create=False) as store:
         info = store.get_map("site-a")
         assert store.image_labels(info.id) == []
