@@ -10,6 +10,7 @@ from topomap.cli import DEPRECATED_NAMES, _commands, main
 from topomap.store import Store
 
 REPO = Path(__file__).resolve().parents[2]
+_EXAMPLE = re.compile(r"`+(topomap [^`]+?)`+")
 _OPTION = re.compile(r"(?<![\w-])(--[a-z0-9][\w.-]*)")
 
 
@@ -26,6 +27,24 @@ def _options(help_text: str) -> set[str]:
     for line in help_text.splitlines():
         if line.strip().startswith("-"):
             found.update(_OPTION.findall(line.strip().split("  ")[0]))
+    return found
+
+
+def _examples(doc: str) -> list[str]:
+    """Example command lines of a docstring: indented `topomap ...` lines (with their
+    continuation lines) and `topomap ...` in backticks."""
+    found = [" ".join(m.group(1).split()) for m in _EXAMPLE.finditer(doc)]
+    lines = doc.splitlines()
+    for k, line in enumerate(lines):
+        if not line.strip().startswith("topomap "):
+            continue
+        indent = len(line) - len(line.lstrip())
+        parts = [line.strip()]
+        for more in lines[k + 1 :]:
+            if not more.strip() or len(more) - len(more.lstrip()) <= indent:
+                break
+            parts.append(more.strip())
+        found.append(" ".join(parts))
     return found
 
 
@@ -50,6 +69,28 @@ def _check_example(example: str, commands: set[str], options: dict[str, set[str]
     if unknown:
         return f"{example!r}: `topomap {name.replace('.', ' ')}` has no option {unknown}"
     return None
+
+
+def test_every_command_renders_help_and_its_examples_name_real_commands_and_options(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    loaders = _commands()
+    options: dict[str, set[str]] = {}
+    for name in loaders:
+        text = _render_help(name.split("."), capsys)
+        assert f"usage: topomap {name.replace('.', ' ')}" in text
+        options[name] = _options(text)
+    assert {"--db", "--robot", "--no-images", "--json", "--camera"} <= options["ingest"]
+    assert {"--train.epochs", "--policy.no-freeze-backbone"} <= options["train.bc"]
+    problems = []
+    examples = 0
+    for name, load in loaders.items():
+        for example in _examples(load().__doc__ or ""):
+            examples += 1
+            if (problem := _check_example(example, set(loaders), options)) is not None:
+                problems.append(f"topomap {name.replace('.', ' ')}: {problem}")
+    assert not problems, "\n".join(problems)
+    assert examples > 2 * len(loaders)
 
 
 def test_readme_command_lines_name_real_commands_and_options(

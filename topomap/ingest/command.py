@@ -82,8 +82,8 @@ def ingest(
         recordings: .bag files, ROS 2 bag folders (with metadata.yaml) or .mcap files.
         db: The store (SQLite path or database URL); created if missing.
         robot: Robot config YAML (topics, cameras, GPS antenna, d, r, tolerance).
-        site: Site the map belongs to (default: the simulated site that the recordings'
-            .sim.json sidecars name, else 'default').
+        site: Site the map belongs to (default: the simulated site named in the sidecar
+            files of the recordings, RECORDING.sim.json, else 'default').
         map: Map name (default: the site name).
         gps_topic: sensor_msgs/NavSatFix topic (default: the robot config's).
         imu_topic: sensor_msgs/Imu topic for orientation (default: the robot config's).
