@@ -17,6 +17,9 @@ import numpy.typing as npt
 FloatArray = npt.NDArray[np.float64]
 ImageArray = npt.NDArray[np.uint8]
 
+INTERVENTION_TOPIC = "/topomap/intervention"
+"""Where a ROS robot's operator reports an intervention: std_msgs/String, the cause."""
+
 
 @dataclass(frozen=True, slots=True)
 class GpsReading:

@@ -28,7 +28,13 @@ from typing import IO, Self
 import cv2
 import numpy as np
 
-from robot.backends.base import GpsReading, ImageArray, Intervention, Observation
+from robot.backends.base import (
+    INTERVENTION_TOPIC,
+    GpsReading,
+    ImageArray,
+    Intervention,
+    Observation,
+)
 from robot.backends.sim import SimBackend
 from topomap.errors import ConfigError, TopomapError
 from topomap.robot_config import RobotConfig
@@ -38,7 +44,6 @@ logger = logging.getLogger(__name__)
 NODE_SCRIPT = Path(__file__).with_name("ros1_node.py")
 """The bridge node, run by the system Python."""
 SYSTEM_PYTHON = Path("/usr/bin/python3")
-INTERVENTION_TOPIC = "/topomap/intervention"
 
 
 class BridgeError(TopomapError):
