@@ -13,6 +13,7 @@ import math
 import os
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
+from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -134,6 +135,7 @@ def run_sim(
     from topomap.model import EdgeKind
     from topomap.robot_config import load_robot_config
     from topomap.store import Store
+    from topomap.store.target import parse_db
 
     size_x, size_y = parse_size(size)
     robot = load_robot_config(robot_path)
@@ -153,7 +155,8 @@ def run_sim(
     out.mkdir(parents=True, exist_ok=True)
     recording = _recording_path(record, db, name)
     settings = {
-        "site_seed": seed, "size": size, "robot": str(robot_path), "map": name, "db": str(db),
+        "site_seed": seed, "size": size, "robot": str(robot_path), "map": name,
+        "db": str(parse_db(db)),
         "selection": selection.value, "sensor_seed": sensor_seed,
         "trav": str(trav) if trav else "oracle", "bc": str(bc) if bc else "oracle",
         "plan_threshold": config.threshold, "zone_cells": cells,
@@ -334,6 +337,7 @@ def run_ros1(
     from topomap.frontiers import GridExtent, map_grid
     from topomap.robot_config import load_robot_config
     from topomap.store import Store
+    from topomap.store.target import parse_db
 
     robot = load_robot_config(robot_path)
     config = explorer_config(
@@ -344,7 +348,7 @@ def run_ros1(
     recording = _recording_path(record, db, map_name)
     settings = {
         "ros1": master_uri, "robot": str(robot_path), "map": map_name, "site": site,
-        "db": str(db), "selection": selection.value, "trav": str(trav), "bc": str(bc),
+        "db": str(parse_db(db)), "selection": selection.value, "trav": str(trav), "bc": str(bc),
         "explorer": _jsonable(asdict(config)),
         "record": str(recording) if recording else None,
         "live": _jsonable(asdict(live)) if live else None,
@@ -425,6 +429,7 @@ def explore(
     out: Path,
     sim: int | None = None,
     ros1: str | None = None,
+    ros2: bool = False,
     site: str = "field",
     size: str = "20x20",
     robot: Path = SIM_ROBOT,
@@ -451,7 +456,7 @@ def explore(
     (``data/models/trav-sim`` and ``bc-sim``, trained on simulated sites) unless ``--trav`` and
     ``--bc`` name other checkpoint folders; ``--oracle`` (or ``--trav oracle --bc oracle``)
     puts the simulator's ground-truth stand-ins in their place, an upper bound that the report
-    labels as such. A ROS robot (``--ros1``) needs both models named. Writes
+    labels as such. A ROS robot (``--ros1``, ``--ros2``) needs both models named. Writes
     ``OUT/report.json``, ``OUT/map.png`` and ``OUT/config.json``; ``--json`` prints the report as
     one JSON object instead of text.
 
@@ -472,13 +477,16 @@ def explore(
         topomap explore --sim 11 --record runs/x11.mcap --db runs/x.sqlite --out runs/x11
         topomap explore --ros1 http://husky:11311 --robot data/robots/husky-oakd.yaml
             --trav runs/A --bc runs/B --map gault-1 --db runs/field.sqlite --out runs/g1
+        topomap explore --ros2 --robot data/robots/husky-oakd.yaml --trav runs/A --bc runs/B
+            --map gault-2 --db runs/field.sqlite --out runs/g2
 
     Args:
         db: The store (SQLite path or database URL) the map is written into.
         out: Folder for the report, the map picture and the resolved config.
         sim: Seed of the simulated site to explore.
         ros1: ROS master URI of a ROS 1 robot to explore with (needs --trav and --bc).
-        site: Site name in the store, for --ros1 runs.
+        ros2: Explore with a ROS 2 robot (needs --trav and --bc; ROS_DOMAIN_ID picks the domain).
+        site: Site name in the store, for ROS runs.
         size: Simulated site size, metres east x north; the zone is the whole site.
         robot: Robot config (cameras, topics, d, r, λ, limits).
         map: Name of the new map (default: explore-SITE-SELECTION).
@@ -504,8 +512,8 @@ def explore(
     from robot.live_view import LiveViewConfig
     from topomap.errors import ConfigError
 
-    if (sim is None) == (ros1 is None):
-        raise ConfigError("give exactly one of --sim SEED and --ros1 MASTER_URI")
+    if [sim is not None, ros1 is not None, ros2].count(True) != 1:
+        raise ConfigError("give exactly one of --sim SEED and --ros1 MASTER_URI, or --ros2 alone")
     if not mcap and record is not None:
         raise ConfigError(f"--record {record} and --no-mcap contradict each other; give one")
     if record is not None and record.suffix != ".mcap":
@@ -516,15 +524,19 @@ def explore(
     threshold = _parse_threshold(plan_threshold)
     if oracle and {trav, bc} - {None, ORACLE}:
         raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")
-    if ros1 is not None:
+    if ros1 is not None or ros2:
         if trav in (None, ORACLE) or bc in (None, ORACLE) or oracle:
             raise ConfigError(
-                "--ros1 needs trained models: --trav FOLDER and --bc FOLDER (the shipped "
-                "models are trained on simulated sites only, and a real robot has no oracle)"
+                f"--{'ros2' if ros2 else 'ros1'} needs trained models: --trav FOLDER and --bc "
+                "FOLDER (the shipped models are trained on simulated sites only, and a real "
+                "robot has no oracle)"
             )
         assert trav is not None and bc is not None
-        report = run_ros1(
-            ros1, db, out, robot_path=robot, trav=resolve_model(trav, "trav"),
+        from robot.explore_ros import run_ros2
+
+        run_ros = partial(run_ros1, ros1) if ros1 is not None else run_ros2
+        report = run_ros(
+            db, out, robot_path=robot, trav=resolve_model(trav, "trav"),
             bc=resolve_model(bc, "bc"), map_name=map or f"explore-{site}",
             site=site, selection=chosen, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
             backbone_weights=backbone_weights, record=target, live=view,

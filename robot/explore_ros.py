@@ -17,12 +17,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from robot.explore_cli import (
+    PlanThreshold,
     RecordTarget,
     _jsonable,
     _record,
     _recording_path,
     _start_live,
     explorer_config,
+    plan_threshold_of,
 )
 from topomap.planning.heuristic import Selection
 
@@ -79,6 +81,7 @@ def explore_robot(
     selection: Selection = Selection.KINEMATIC,
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
+    threshold: float = 0.5,
     origin: GeoOrigin | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
@@ -99,6 +102,7 @@ def explore_robot(
         selection: Frontier ranking.
         max_minutes: The run ends after this much time.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.
+        threshold: The probability at or above which a predicted edge is planned on.
         origin: WGS84 anchor of the map frame (default: the first GPS fix).
         record: Where the run's MCAP goes (``"auto"``: ``MAP.mcap`` next to the store).
         live: Serve the live view of the run.
@@ -116,7 +120,9 @@ def explore_robot(
     from topomap.frontiers import GridExtent, map_grid
     from topomap.store import Store
 
-    config = explorer_config(robot, selection, goal_timeout_s, max_minutes, is_realtime=True)
+    config = explorer_config(
+        robot, selection, goal_timeout_s, max_minutes, is_realtime=True, threshold=threshold
+    )
     out.mkdir(parents=True, exist_ok=True)
     recording = _recording_path(record, db, map_name)
     resolved = settings | {
@@ -167,6 +173,7 @@ def run_ros2(
     backbone_weights: Path | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
+    plan_threshold: PlanThreshold = 0.5,
     domain_id: int | None = None,
 ) -> RunReport:
     """Explore with a ROS 2 robot (Trav_θ and π_θ required), in real time; write the report.
@@ -174,11 +181,17 @@ def run_ros2(
     The robot is reached over rclpy on the robot config's topics (see
     :mod:`robot.backends.ros2`); ``domain_id`` None takes ``ROS_DOMAIN_ID`` (else 0). The other
     arguments are as for :func:`robot.explore_cli.run_ros1`.
+
+    Raises:
+        ConfigError: a bad robot config or plan threshold.
+        Ros2Error: rclpy or the message packages are not installed.
+        CheckpointError: a model folder that does not load.
     """
     from robot.backends.ros2 import Ros2Backend
     from topomap.robot_config import load_robot_config
 
     robot = load_robot_config(robot_path)
+    threshold = plan_threshold_of(plan_threshold, trav)
     scorer, controller = load_learned(robot, trav, bc, backbone_weights)
     settings: dict[str, object] = {
         "ros2": {"domain_id": domain_id}, "robot": str(robot_path), "trav": str(trav),
@@ -190,6 +203,6 @@ def run_ros2(
             backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
             site=site, settings=settings, models={"trav": str(trav), "bc": str(bc)},
             selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            record=record, live=live,
+            threshold=threshold, record=record, live=live,
         )  # fmt: skip
     return run.report

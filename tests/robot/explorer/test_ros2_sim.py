@@ -20,10 +20,12 @@ from polling import wait_for
 from robot.backends.oracle import OracleController, OracleEdgeScorer
 from robot.backends.ros2 import Ros2Backend, Ros2Node, sensor_qos
 from robot.backends.ros2_sim import transform_messages
+from robot.explore_cli import explore
 from robot.explore_ros import explore_robot
 from robot.sim.site import Site, SiteConfig, generate_site
 from robot.sim.truth import compute_truth
 from topomap.config import FrontierConfig
+from topomap.errors import ConfigError
 from topomap.geometry.geodesy import LocalFrame
 from topomap.ingest import Recording
 from topomap.robot_config import RobotConfig
@@ -155,8 +157,9 @@ def test_explorer_over_ros2_maps_into_the_store_and_records_the_run(
     assert (out / "map.png").read_bytes()[:4] == b"\x89PNG"
     config = json.loads((out / "config.json").read_text())
     assert config["record"] == str(mcap) and config["explorer"]["is_realtime"]
-    # The run over ROS 2 is recorded like a simulated one: a frame per camera per node, and a
-    # command and a fix per tick.
+    # The run over ROS 2 is recorded like a simulated one: a frame per camera per node, a
+    # command per tick, and each new fix a tick saw (the simulator's 5 Hz and the explorer's are
+    # not in step, so a tick now and then sees the fix of the one before).
     with Recording.open(mcap) as recording:
         topics = recording.topics
     for spec in robot.cameras:
@@ -164,4 +167,78 @@ def test_explorer_over_ros2_maps_into_the_store_and_records_the_run(
     assert robot.topics.cmd is not None and robot.topics.gps is not None
     ticks = len(result.trajectory)
     assert topics[robot.topics.cmd].count >= ticks - len(result.stops)
-    assert topics[robot.topics.gps].count >= ticks - len(result.stops)
+    assert 0.8 * (ticks - len(result.stops)) <= topics[robot.topics.gps].count <= ticks
+
+
+def _tiny_checkpoints(folder: Path) -> tuple[Path, Path]:
+    """Untrained Trav_θ and π_θ checkpoint folders (small backbones, seeded): a real robot's
+    models, but only the plumbing of the run is under test."""
+    import torch
+
+    from models.backbones.tiny import SmallEncoder
+    from models.checkpoint import save_trav_checkpoint
+    from models.policy.config import BCConfig
+    from models.policy.network import build_backbone
+    from models.policy.policy import BCPolicy, save_policy
+    from models.trav.config import BackboneKind, TravConfig
+    from models.trav.network import TravModel
+
+    torch.manual_seed(0)
+    trav_config = TravConfig(
+        backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1,
+        freeze_backbone=False,
+    )  # fmt: skip
+    trav = folder / "trav"
+    model = TravModel(trav_config, SmallEncoder(64, seed=3)).eval()
+    save_trav_checkpoint(trav, model, backbone_weights=None, meta={}, stats={})
+    bc_config = BCConfig(
+        image_size_px=56, embed_dim=16, reduce_dims=(8, 4), code_dim=8, hidden_dim=64,
+        hidden_layers=1, freeze_backbone=False,
+    )  # fmt: skip
+    bc = folder / "bc"
+    save_policy(BCPolicy(bc_config, build_backbone(bc_config, is_random_init=True)), bc)
+    return trav, bc
+
+
+def test_explore_ros2_runs_the_models_on_the_robot_into_the_store_and_a_recording(
+    sim_robot: RobotConfig,
+    sim_over_ros2: Site,
+    ros2_domain: int,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    trav, bc = _tiny_checkpoints(tmp_path / "models")
+    db, out = tmp_path / "field.sqlite", tmp_path / "run"
+    robot = Path(__file__).resolve().parents[3] / "data" / "robots" / "sim-husky.yaml"
+    explore(
+        db=str(db), out=out, ros2=True, robot=robot, trav=str(trav), bc=str(bc),
+        map="ros2-cli", site="field-sim", max_minutes=0.25, json=True,
+    )  # fmt: skip
+    printed = json.loads(capsys.readouterr().out)
+    assert printed == json.loads((out / "report.json").read_text())
+    assert printed["models"] == {"trav": str(trav), "bc": str(bc)}
+    assert not printed["is_upper_bound"] and printed["nodes"] >= 1
+    config = json.loads((out / "config.json").read_text())
+    assert config["ros2"] == {"domain_id": ros2_domain} and config["trav"] == str(trav)
+    with Store.open(db) as store:
+        info = store.get_map("ros2-cli")
+        built = store.load_built(info.id)
+    assert info.site == "field-sim"
+    assert built is not None and int(built.topo.visited_mask.sum()) == printed["nodes"]
+    # Recorded by default as MAP.mcap next to the store, readable by topomap ingest.
+    with Recording.open(tmp_path / "ros2-cli.mcap") as recording:
+        topics = recording.topics
+    assert sim_robot.topics.gps is not None and topics[sim_robot.topics.gps].count > 10
+    # π_θ looks at the cameras every tick, so each tick's frames are recorded, not only nodes'.
+    for spec in sim_robot.cameras:
+        assert topics[spec.topic].count >= max(printed["nodes"], 10), spec.name
+
+
+def test_explore_ros2_needs_trained_models_and_no_other_robot(tmp_path: Path) -> None:
+    db, out = str(tmp_path / "x.sqlite"), tmp_path / "x"
+    with pytest.raises(ConfigError, match=r"--ros2 needs trained models: --trav FOLDER"):
+        explore(db=db, out=out, ros2=True, trav="runs/A")
+    with pytest.raises(ConfigError, match=r"--ros2 needs trained models"):
+        explore(db=db, out=out, ros2=True, oracle=True)
+    with pytest.raises(ConfigError, match=r"exactly one of --sim SEED and --ros1 .* or --ros2"):
+        explore(db=db, out=out, ros2=True, sim=3)
