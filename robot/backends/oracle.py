@@ -87,6 +87,15 @@ class OracleEdgeScorer:
 
 
 _OFFSETS = ((0, 1), (1, 0), (1, 1), (1, -1))
+_HALF_LENGTH_M, _HALF_WIDTH_M = 0.495, 0.335
+_OUTLINE = np.array(
+    [(_HALF_LENGTH_M, w) for w in np.linspace(-_HALF_WIDTH_M, _HALF_WIDTH_M, 5)]
+    + [(x, side * _HALF_WIDTH_M) for x in (0.25, 0.0, -0.25, -_HALF_LENGTH_M) for side in (1, -1)]
+)
+"""Points on the Husky's chassis outline, base_link frame (front edge, then the sides)."""
+_OUTLINE_MARGIN_M = 0.06
+"""A chassis point nearer than this to a hazard counts as a collision to come."""
+_LOOKAHEAD_S, _LOOKAHEAD_STEPS = 0.6, 3
 _TURN_CLEARANCE_M = 0.62
 """Clearance needed to turn a Husky on the spot (half its diagonal plus a little)."""
 
@@ -176,11 +185,42 @@ class OracleController:
             rc = self.truth.cell_of(xy[None, :])[0]
             # Turning on the spot sweeps the chassis corners (0.6 m out): creep where tight.
             creep = 0.0 if self.truth.clearance_m[rc[0], rc[1]] >= _TURN_CLEARANCE_M else 0.15
-            return creep, math.copysign(self.max_turn_radps * 0.8, error)
+            omega = math.copysign(self.max_turn_radps * 0.8, error)
+            if creep and self._chassis_would_hit(xy, yaw, creep, omega):
+                creep = 0.0
+            return creep, omega
         to_goal = float(np.linalg.norm(goal - xy))
         v = self.max_speed_mps * max(0.2, 1.0 - abs(error) / 1.0) * min(1.0, 0.3 + to_goal)
         omega = float(np.clip(2.0 * error, -self.max_turn_radps, self.max_turn_radps))
+        if self._chassis_would_hit(xy, yaw, v, omega):
+            # The centre's route is clear but the chassis is not (its front and corners reach
+            # past the half width the truth keeps): turn toward the route before driving on.
+            return 0.0, math.copysign(self.max_turn_radps * 0.8, error if error else 1.0)
         return v, omega
+
+    def _chassis_would_hit(self, xy: FloatArray, yaw: float, v: float, omega: float) -> bool:
+        """Whether the chassis outline meets a hazard within :data:`_LOOKAHEAD_S` of driving."""
+        poses = []
+        x, y, heading = float(xy[0]), float(xy[1]), yaw
+        for _ in range(_LOOKAHEAD_STEPS):
+            dt = _LOOKAHEAD_S / _LOOKAHEAD_STEPS
+            x, y = x + v * dt * math.cos(heading), y + v * dt * math.sin(heading)
+            heading += omega * dt
+            poses.append((x, y, heading))
+        points = []
+        for px, py, h in poses:
+            c, s = math.cos(h), math.sin(h)
+            points.append(
+                np.stack(
+                    [
+                        px + c * _OUTLINE[:, 0] - s * _OUTLINE[:, 1],
+                        py + s * _OUTLINE[:, 0] + c * _OUTLINE[:, 1],
+                    ],
+                    axis=1,
+                )
+            )
+        rc = self.truth.cell_of(np.concatenate(points))
+        return bool((self.truth.clearance_m[rc[:, 0], rc[:, 1]] < _OUTLINE_MARGIN_M).any())
 
 
 def _nearest_ok(truth: TruthGrid, rc: IndexArray, max_cells: int = 6) -> int | None:
