@@ -119,6 +119,7 @@ def explore_robot(
     )
     from topomap.frontiers import GridExtent, map_grid
     from topomap.store import Store
+    from topomap.store.target import parse_db
 
     config = explorer_config(
         robot, selection, goal_timeout_s, max_minutes, is_realtime=True, threshold=threshold
@@ -126,7 +127,7 @@ def explore_robot(
     out.mkdir(parents=True, exist_ok=True)
     recording = _recording_path(record, db, map_name)
     resolved = settings | {
-        "robot_name": robot.name, "map": map_name, "site": site, "db": str(db),
+        "robot_name": robot.name, "map": map_name, "site": site, "db": str(parse_db(db)),
         "selection": selection.value, "explorer": _jsonable(asdict(config)),
         "record": str(recording) if recording else None,
         "live": _jsonable(asdict(live)) if live else None,
