@@ -125,6 +125,9 @@ executes the first action and predicts again (MPC style).
   sites {dart_sites}, 3 drives of 60 s each; drives that collided are left out.
 - Hindsight relabelling of goals along each drive; best checkpoint by the validation loss on
   held-out episodes. Seed 0.
+- A smaller protocol than the project's best π_θ so far (`runs/bc-final` of 2026-12-15, never
+  shipped: DART drives on 37 sites, 0.92 of the goals on sites 1000-1002), chosen to rebuild in
+  under an hour here.
 
 ## Metrics
 
@@ -289,9 +292,10 @@ def install(name: str, work: Path) -> Path:
     metrics, fields = (_trav_metrics if name == "trav-sim" else _bc_metrics)(work)
     MODELS.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{name}-", dir=MODELS))
+    staging.chmod(0o755)
     try:
         for file in protocol["files"]:
-            shutil.copy2(source / file, staging / file)
+            shutil.copyfile(source / file, staging / file)
         (staging / "metrics.json").write_text(json.dumps(metrics, indent=1) + "\n")
         checker = trav_check if name == "trav-sim" else bc_check
         with tempfile.TemporaryDirectory() as tmp:
