@@ -1,16 +1,12 @@
-"""A subset of the store suite against a throwaway PostgreSQL server (Debian's postgresql)."""
+"""A subset of the store suite against a throwaway PostgreSQL server (Debian's postgresql).
+
+The server and its ``postgres_url`` database are shared by the session (``tests/conftest.py``).
+"""
 
 from __future__ import annotations
 
 import json
-import os
-import pwd
-import shutil
-import socket
-import subprocess
-import tempfile
 from collections.abc import Iterator
-from pathlib import Path
 
 import pytest
 from store_factories import ORIGIN, l_shaped_map, recording_write
@@ -21,46 +17,7 @@ from topomap.robot_config import RobotConfig
 from topomap.store.records import LabelRecord, MapInfo
 from topomap.store.store import Store
 
-
-def _pg_bin() -> Path | None:
-    found = sorted(Path("/usr/lib/postgresql").glob("*/bin/initdb"))
-    return found[-1].parent if found else None
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-@pytest.fixture(scope="module")
-def postgres_url() -> Iterator[str]:
-    bin_dir = _pg_bin()
-    if bin_dir is None:
-        pytest.skip("PostgreSQL is not installed (apt-get install -y postgresql)")
-    pytest.importorskip("psycopg2", reason="psycopg2-binary is not installed")
-    # Not under pytest's tmp dir: its 0700 parents would keep the postgres user out.
-    root = Path(tempfile.mkdtemp(prefix="topomap-pg-"))
-    data = root / "data"
-    prefix: list[str] = []
-    if os.geteuid() == 0:  # initdb refuses root: run the server as the postgres user
-        try:
-            pwd.getpwnam("postgres")
-        except KeyError:
-            pytest.skip("running as root and there is no 'postgres' user")
-        shutil.chown(root, "postgres")
-        prefix = ["runuser", "-u", "postgres", "--"]
-    port = _free_port()
-    run = lambda *args: subprocess.run([*prefix, *args], check=True, capture_output=True)  # noqa: E731
-    run(str(bin_dir / "initdb"), "-D", str(data), "--auth=trust", "-U", "topomap")
-    run(str(bin_dir / "pg_ctl"), "-D", str(data), "-w", "-l", str(root / "log"), "-o",
-        f"-p {port} -k {root} -c listen_addresses=127.0.0.1", "start")  # fmt: skip
-    try:
-        run(str(bin_dir / "createdb"), "-h", "127.0.0.1", "-p", str(port), "-U", "topomap", "maps")
-        yield f"postgresql+psycopg2://topomap@127.0.0.1:{port}/maps"
-    finally:
-        run(str(bin_dir / "pg_ctl"), "-D", str(data), "-w", "-m", "fast", "stop")
-        shutil.rmtree(root, ignore_errors=True)
+pytestmark = pytest.mark.postgres
 
 
 @pytest.fixture
@@ -71,7 +28,7 @@ def store(postgres_url: str) -> Iterator[Store]:
 
 @pytest.fixture
 def pg_map(store: Store, robot: RobotConfig, request: pytest.FixtureRequest) -> MapInfo:
-    """A map of its own for each test (the server is shared by the module)."""
+    """A map of its own for each test (the database is shared by the session)."""
     name = request.node.name
     info = store.get_or_create_map("pg-site", name, ORIGIN, robot)
     store.add_recording(info.id, recording_write(robot, l_shaped_map(robot), tag=name))
