@@ -12,6 +12,7 @@ from typing import Protocol
 import numpy as np
 import numpy.typing as npt
 
+from topomap.errors import StoreError
 from topomap.model import TopoMap, Traversability
 from topomap.queue import QueueKind, probability_array, rank_edges, vote_counts
 from topomap.store.records import LabelRecord, MapInfo
@@ -31,9 +32,19 @@ class Leases(Protocol):
     """Who may label which edge right now: one holder per edge until its lease expires."""
 
     def acquire(
-        self, map_id: int, candidates: Sequence[int], holder: str, duration_s: float
+        self,
+        map_id: int,
+        candidates: Sequence[int],
+        holder: str,
+        duration_s: float,
+        *,
+        skip_labelled: bool = False,
     ) -> int | None:
-        """Lease the first candidate no one else holds (renewing one's own); None if none."""
+        """Lease the first candidate no one else holds (renewing one's own); None if none.
+
+        With ``skip_labelled``, candidates that have a standing human label by the time the
+        lease is taken are passed over too.
+        """
         ...
 
     def release(self, map_id: int, edge: int, holder: str) -> None:
@@ -48,12 +59,20 @@ class StoreLeases:
         self.store = store
 
     def acquire(
-        self, map_id: int, candidates: Sequence[int], holder: str, duration_s: float
+        self,
+        map_id: int,
+        candidates: Sequence[int],
+        holder: str,
+        duration_s: float,
+        *,
+        skip_labelled: bool = False,
     ) -> int | None:
         """Lease the first free candidate, asking the store in batches of LEASE_BATCH."""
         for start in range(0, len(candidates), LEASE_BATCH):
             batch = candidates[start : start + LEASE_BATCH]
-            edge = self.store.acquire_lease(map_id, batch, holder, duration_s)
+            edge = self.store.acquire_lease(
+                map_id, batch, holder, duration_s, skip_labelled=skip_labelled
+            )
             if edge is not None:
                 return edge
         return None
@@ -68,21 +87,50 @@ class LeaseBook:
 
     Thread-safe (viser callbacks run on a thread pool). Two labeling servers on one database do
     not see each other's leases here; use :class:`StoreLeases` for that.
+
+    Args:
+        clock: Seconds, for expiry.
+        labelled: (map id, edge indices) -> those with a standing human label, e.g.
+            ``store.labelled_among``; needed for ``acquire(skip_labelled=True)``.
     """
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        clock: Callable[[], float] = time.monotonic,
+        labelled: Callable[[int, Sequence[int]], set[int]] | None = None,
+    ) -> None:
         self._clock = clock
+        self._labelled = labelled
         self._lock = threading.Lock()
         self._held: dict[tuple[int, int], tuple[str, float]] = {}
         """(map id, edge index) -> (holder, expiry in clock seconds)."""
 
     def acquire(
-        self, map_id: int, candidates: Sequence[int], holder: str, duration_s: float
+        self,
+        map_id: int,
+        candidates: Sequence[int],
+        holder: str,
+        duration_s: float,
+        *,
+        skip_labelled: bool = False,
     ) -> int | None:
-        """Lease the first candidate no one else holds (renewing one's own); None if none."""
+        """Lease the first candidate no one else holds (renewing one's own); None if none.
+
+        Raises:
+            ValueError: ``skip_labelled`` on a book made without ``labelled``.
+        """
+        if skip_labelled and self._labelled is None:
+            raise ValueError("this LeaseBook cannot tell labelled edges: give it labelled=")
         now = self._clock()
         with self._lock:
+            labelled = (
+                self._labelled(map_id, candidates)
+                if skip_labelled and self._labelled is not None
+                else set()
+            )
             for edge in candidates:
+                if int(edge) in labelled:
+                    continue
                 key = (map_id, int(edge))
                 held = self._held.get(key)
                 if held is None or held[0] == holder or held[1] <= now:
@@ -240,7 +288,15 @@ class Labeler:
         ranked = self.candidates(session)
         session.remaining = len(ranked)
         ordered = [int(e) for e in ranked]
-        edge = self.leases.acquire(map_id, ordered, session.lease_holder, self.lease_s)
+        # The queue was ranked from labels read before this lease: skip what others labelled
+        # since (all queues but DISAGREEMENT leave labelled edges out).
+        edge = self.leases.acquire(
+            map_id,
+            ordered,
+            session.lease_holder,
+            self.lease_s,
+            skip_labelled=session.queue is not QueueKind.DISAGREEMENT,
+        )
         session.current_edge = edge
         later = ordered[ordered.index(edge) + 1 :] if edge is not None else []
         session.upcoming = tuple(later[:2])
@@ -292,18 +348,40 @@ class Labeler:
             return self._next_locked(session)
 
     def undo(self, session: ClientSession) -> int | None:
-        """Retract this session's latest label and reopen its edge; None if nothing to undo."""
+        """Retract this session's latest label and reopen its edge; None if nothing to undo.
+
+        The edge is leased before the label is retracted, so no other annotator can take the
+        reopened edge in between. If someone else holds it already (they were handed it just
+        before this label was committed), the label is still retracted but the session stays
+        on its current edge.
+
+        Returns:
+            The edge whose label was retracted.
+        """
         with session.lock:
             if not session.history:
                 return None
-            label_id, edge = session.history.pop()
-            self.store.retract_label(label_id)
+            label_id, edge = session.history[-1]
             map_id = session.context.info.id
-            if session.current_edge is not None and session.current_edge != edge:
-                self.leases.release(map_id, session.current_edge, session.lease_holder)
-            self.leases.acquire(map_id, [edge], session.lease_holder, self.lease_s)
-            session.current_edge = edge
-            logger.info("retracted label %d on edge %d", label_id, edge)
+            holder = session.lease_holder
+            is_reopened = self.leases.acquire(map_id, [edge], holder, self.lease_s) is not None
+            try:
+                self.store.retract_label(label_id)
+            except StoreError:
+                if is_reopened and edge != session.current_edge:
+                    self.leases.release(map_id, edge, holder)
+                raise
+            session.history.pop()
+            if is_reopened:
+                if session.current_edge is not None and session.current_edge != edge:
+                    self.leases.release(map_id, session.current_edge, holder)
+                session.current_edge = edge
+            logger.info(
+                "retracted label %d on edge %d%s",
+                label_id,
+                edge,
+                "" if is_reopened else " (someone else is labelling it now)",
+            )
             return edge
 
     def release(self, session: ClientSession) -> None:

@@ -102,7 +102,7 @@ def test_labeler_submit_commits_and_undo_reopens(site_db: tuple[Path, int]) -> N
         built = store.load_built(map_id)
         assert built is not None
         session = ClientSession(1, "ann", MapContext(store.get_map("forest-a"), built.topo))
-        labeler = Labeler(store, LeaseBook())
+        labeler = Labeler(store, LeaseBook(labelled=store.labelled_among))
         first = labeler.next_edge(session)
         result = labeler.submit(session, U, "rock")
         assert result is not None and result[1] != first

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from labeltool.session import ClientSession, Labeler, MapContext, StoreLeases
@@ -43,3 +44,96 @@ def test_released_lease_goes_to_the_next_annotator(site_db: tuple[Path, int]) ->
         assert labeler.next_edge(bob) != first
         labeler.release(ann)
         assert labeler.open_edge(bob, first) is True
+
+
+class HookedLeases(StoreLeases):
+    """Store leases that let something happen just before this labeler's next lease call
+    (where a real server's thread could be interrupted by another server's)."""
+
+    def __init__(self, store: Store) -> None:
+        super().__init__(store)
+        self.before_next: Callable[[], object] | None = None
+
+    def _run_hook(self) -> None:
+        hook, self.before_next = self.before_next, None
+        if hook is not None:
+            hook()
+
+    def acquire(
+        self,
+        map_id: int,
+        candidates: Sequence[int],
+        holder: str,
+        duration_s: float,
+        *,
+        skip_labelled: bool = False,
+    ) -> int | None:
+        self._run_hook()
+        return super().acquire(map_id, candidates, holder, duration_s, skip_labelled=skip_labelled)
+
+    def release(self, map_id: int, edge: int, holder: str) -> None:
+        self._run_hook()
+        super().release(map_id, edge, holder)
+
+
+def _context(store: Store, map_id: int) -> MapContext:
+    built = store.load_built(map_id)
+    assert built is not None
+    return MapContext(store.get_map("forest-a"), built.topo)
+
+
+def test_an_edge_labelled_after_the_queue_was_ranked_is_not_handed_out(
+    site_db: tuple[Path, int],
+) -> None:
+    db, map_id = site_db
+    with Store.open(db) as ann_store, Store.open(db) as bob_store:
+        context = _context(ann_store, map_id)
+        ann_labeler = Labeler(ann_store, StoreLeases(ann_store))
+        bob_leases = HookedLeases(bob_store)
+        bob_labeler = Labeler(bob_store, bob_leases)
+        ann = ClientSession(1, "ann", context, QueueKind.ALL)
+        bob = ClientSession(2, "bob", context, QueueKind.ALL)
+        first = ann_labeler.next_edge(ann)
+        # Bob's queue is ranked with `first` open; ann labels it and moves on before bob leases.
+        bob_leases.before_next = lambda: ann_labeler.submit(ann, Traversability.TRAVERSABLE)
+        offered = bob_labeler.next_edge(bob)
+        assert ann_store.labelled_edges(map_id) == {first}
+        assert offered is not None and offered not in (first, ann.current_edge)
+
+
+def test_undo_keeps_the_reopened_edge_from_an_annotator_choosing_at_that_moment(
+    site_db: tuple[Path, int],
+) -> None:
+    db, map_id = site_db
+    with Store.open(db) as ann_store, Store.open(db) as bob_store:
+        context = _context(ann_store, map_id)
+        ann_leases = HookedLeases(ann_store)
+        ann_labeler = Labeler(ann_store, ann_leases)
+        bob_labeler = Labeler(bob_store, StoreLeases(bob_store))
+        ann = ClientSession(1, "ann", context, QueueKind.ALL)
+        bob = ClientSession(2, "bob", context, QueueKind.ALL)
+        first = ann_labeler.next_edge(ann)
+        ann_labeler.submit(ann, Traversability.TRAVERSABLE)
+        ann_leases.before_next = lambda: bob_labeler.next_edge(bob)  # inside ann's undo
+        assert ann_labeler.undo(ann) == first
+        assert ann.current_edge == first and bob.current_edge not in (None, first)
+        assert bob_store.acquire_lease(map_id, [first], "probe", 60.0) is None  # ann holds it
+        assert ann_store.labels(map_id) == []
+
+
+def test_undo_of_an_edge_someone_else_took_retracts_and_stays_put(
+    site_db: tuple[Path, int],
+) -> None:
+    db, map_id = site_db
+    with Store.open(db) as store:
+        context = _context(store, map_id)
+        labeler = Labeler(store, StoreLeases(store))
+        ann = ClientSession(1, "ann", context, QueueKind.ALL)
+        bob = ClientSession(2, "bob", context, QueueKind.ALL)
+        first = labeler.next_edge(ann)
+        result = labeler.submit(ann, Traversability.TRAVERSABLE)
+        assert first is not None and result is not None and result[1] is not None
+        assert labeler.open_edge(bob, first)  # bob clicked it on the map
+        assert labeler.undo(ann) == first
+        assert store.labels(map_id) == []
+        assert ann.current_edge == result[1] and bob.current_edge == first

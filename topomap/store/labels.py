@@ -213,6 +213,39 @@ class LabelStore(PredictionStore):
         with self._read() as s:
             return {idx for idx, _ in self._latest_labels(s, map_id, annotators)}
 
+    def labelled_among(
+        self, map_id: int, edge_indices: Sequence[int], annotators: Sequence[str] | None = None
+    ) -> set[int]:
+        """Those of ``edge_indices`` with a standing label (default: by any human).
+
+        The rule of :meth:`labelled_edges`, for a few edges without reading the map's labels.
+        """
+        with self._read() as s:
+            return self._labelled_among(s, map_id, edge_indices, annotators)
+
+    @staticmethod
+    def _labelled_among(
+        s: Session, map_id: int, edge_indices: Sequence[int], annotators: Sequence[str] | None
+    ) -> set[int]:
+        wanted = sorted({int(e) for e in edge_indices})
+        if not wanted:
+            return set()
+        query = (
+            select(EdgeRow.idx)
+            .join(LabelRow, LabelRow.edge_id == EdgeRow.id)
+            .where(
+                EdgeRow.map_id == map_id,
+                EdgeRow.idx.in_(wanted),
+                LabelRow.retracted_ns.is_(None),
+            )
+            .distinct()
+        )
+        if annotators is None:
+            query = query.where(LabelRow.annotator != ORACLE_ANNOTATOR)
+        else:
+            query = query.where(LabelRow.annotator.in_(list(annotators)))
+        return {int(idx) for idx in s.scalars(query)}
+
     def snapshot_labels(self, description: str = "") -> int:
         """Freeze the current set of labels; returns a snapshot id for :meth:`labels`."""
         with self._write() as s:
@@ -225,15 +258,33 @@ class LabelStore(PredictionStore):
             return row.id
 
     def acquire_lease(
-        self, map_id: int, candidates: Sequence[int], annotator: str, duration_s: float
+        self,
+        map_id: int,
+        candidates: Sequence[int],
+        annotator: str,
+        duration_s: float,
+        *,
+        skip_labelled: bool = False,
     ) -> int | None:
         """Lease the first candidate edge not leased to another annotator, atomically.
 
         A live lease held by ``annotator`` is renewed. Returns the edge index, or None when
-        every candidate is leased to someone else.
+        every candidate is leased to someone else (or, with ``skip_labelled``, labelled).
+
+        ``skip_labelled`` also passes over candidates with a standing human label, read in the
+        same transaction after the leases: a queue ranked a moment ago may still list an edge
+        that another annotator has labelled since and given back (the label is committed
+        before the lease is released, so reading the leases first and then the labels never
+        misses it).
+
+        Lease writes on one map are serialised: SQLite's ``BEGIN IMMEDIATE`` does it for every
+        write; on PostgreSQL the map's row is locked first (``FOR NO KEY UPDATE``, which does
+        not block inserts that reference the map), so two annotators choosing at once never
+        both see an edge free and then collide on its lease row.
         """
         now = now_ns()
         with self._write() as s:
+            s.execute(select(MapRow.id).where(MapRow.id == map_id).with_for_update(key_share=True))
             by_idx = self._edge_ids_of(s, map_id, candidates)
             wanted = [by_idx[c] for c in candidates if c in by_idx]
             index_of = {i: idx for idx, i in by_idx.items()}
@@ -245,7 +296,12 @@ class LabelStore(PredictionStore):
                     ).where(EdgeLeaseRow.edge_id.in_(wanted))
                 )
             }
+            labelled = (
+                self._labelled_among(s, map_id, list(by_idx), None) if skip_labelled else set()
+            )
             for edge_id in wanted:
+                if index_of[edge_id] in labelled:
+                    continue
                 owner_expires = held.get(edge_id)
                 if owner_expires is not None:
                     owner, expires = owner_expires

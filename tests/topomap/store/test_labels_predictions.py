@@ -43,6 +43,19 @@ def test_leases_never_hand_one_edge_to_two_annotators(tmp_path: Path, robot: Rob
     store.close()
 
 
+def test_lease_can_pass_over_edges_labelled_since_the_queue_was_ranked(
+    tmp_path: Path, robot: RobotConfig
+) -> None:
+    store, map_id, edges = _store(tmp_path, robot)
+    store.add_labels(map_id, [LabelRecord(edges[0], T, "ann")])
+    store.add_labels(map_id, [LabelRecord(edges[1], T, "oracle")])  # the oracle's don't count
+    assert store.labelled_among(map_id, edges[:3]) == {edges[0]}
+    assert store.acquire_lease(map_id, edges[:3], "bob", 60.0, skip_labelled=True) == edges[1]
+    assert store.acquire_lease(map_id, edges[:1], "cid", 60.0, skip_labelled=True) is None
+    assert store.acquire_lease(map_id, edges[:1], "cid", 60.0) == edges[0]  # DISAGREEMENT
+    store.close()
+
+
 def test_concurrent_leases_from_threads_are_disjoint(tmp_path: Path, robot: RobotConfig) -> None:
     store, map_id, edges = _store(tmp_path, robot)
     got: dict[str, list[int]] = {"a": [], "b": []}
