@@ -113,6 +113,7 @@ def test_undo_keeps_the_reopened_edge_from_an_annotator_choosing_at_that_moment(
         ann = ClientSession(1, "ann", context, QueueKind.ALL)
         bob = ClientSession(2, "bob", context, QueueKind.ALL)
         first = ann_labeler.next_edge(ann)
+        assert first is not None
         ann_labeler.submit(ann, Traversability.TRAVERSABLE)
         ann_leases.before_next = lambda: bob_labeler.next_edge(bob)  # inside ann's undo
         assert ann_labeler.undo(ann) == first
