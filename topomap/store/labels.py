@@ -211,7 +211,7 @@ class LabelStore(PredictionStore):
     def labelled_edges(self, map_id: int, annotators: Sequence[str] | None = None) -> set[int]:
         """Indices of edges with a standing label (default: by any human annotator)."""
         with self._read() as s:
-            return {idx for idx, _ in self._latest_labels(s, map_id, annotators)}
+            return self._labelled_among(s, map_id, None, annotators)
 
     def labelled_among(
         self, map_id: int, edge_indices: Sequence[int], annotators: Sequence[str] | None = None
@@ -225,21 +225,23 @@ class LabelStore(PredictionStore):
 
     @staticmethod
     def _labelled_among(
-        s: Session, map_id: int, edge_indices: Sequence[int], annotators: Sequence[str] | None
+        s: Session,
+        map_id: int,
+        edge_indices: Sequence[int] | None,
+        annotators: Sequence[str] | None,
     ) -> set[int]:
-        wanted = sorted({int(e) for e in edge_indices})
-        if not wanted:
-            return set()
+        """Edges with a standing label by ``annotators`` (None: humans), of all or a few."""
         query = (
             select(EdgeRow.idx)
             .join(LabelRow, LabelRow.edge_id == EdgeRow.id)
-            .where(
-                EdgeRow.map_id == map_id,
-                EdgeRow.idx.in_(wanted),
-                LabelRow.retracted_ns.is_(None),
-            )
+            .where(EdgeRow.map_id == map_id, LabelRow.retracted_ns.is_(None))
             .distinct()
         )
+        if edge_indices is not None:
+            wanted = sorted({int(e) for e in edge_indices})
+            if not wanted:
+                return set()
+            query = query.where(EdgeRow.idx.in_(wanted))
         if annotators is None:
             query = query.where(LabelRow.annotator != ORACLE_ANNOTATOR)
         else:
