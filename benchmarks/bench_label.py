@@ -1,14 +1,23 @@
-"""Labeling app speed: label -> next edge sent (p50/p95) and queue selection on 10^5 edges.
+"""Labeling app speed: label -> next edge sent (p50/p95), queue selection on 10^5 edges, and
+many annotators at once on one 10^4-edge map (16 on PostgreSQL, 4 on SQLite).
 
 Run by hand from the repository root:
-``PYTHONPATH=. .venv/bin/python benchmarks/bench_label.py``.
+``PYTHONPATH=. .venv/bin/python benchmarks/bench_label.py [--load-only] [--postgres-url URL]``.
 Targets: p95 < 150 ms per label at 640x480 and 4056x3040, queue < 5 ms. Baselines timed
 in the same run: full-size JPEG decode (no libjpeg reduction) for the latency, a per-edge
-Python loop for the queue.
+Python loop for the queue, one annotator alone on the same backend for the load.
+
+The load part runs each annotator in its own thread with its own store connection, through
+the labeling app's session code (lease, label, undo every 10th label; 200 labels each), then
+checks the store: every acknowledged label is there, every undo retracted, no edge was held by
+two annotators at once, no edge was handed out after someone had labelled it. Without
+``--postgres-url`` it starts a throwaway PostgreSQL server (Debian's postgresql, default
+settings, loopback only) in a temp folder, as the tests do (``tests/pg_server.py``).
 """
 
 from __future__ import annotations
 
+import argparse
 import sys
 import tempfile
 import time
@@ -18,7 +27,12 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "labeltool"))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+# The repository before tests/, whose folders are named like its packages.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from annotators import AnnotatorLog, check, run_annotators
+from pg_server import running_postgres
 from site_factory import ORIGIN, camera_image, sim_robot, write_site
 
 from labeltool.app import AppConfig, LabelApp
@@ -36,6 +50,12 @@ from topomap.store.store import Store
 T = Traversability.TRAVERSABLE
 
 LABELS = 40
+
+LOAD_LABELS = 200
+"""Labels per annotator in the load run (each stops by itself after these)."""
+LOAD_UNDO_EVERY = 10
+LOAD_ROWS, LOAD_ROW_LENGTH = 12, 110
+"""The load map's lawnmower drive: 9,949 edges, 8,602 of them to label."""
 
 
 def _latency(db: Path, map_id: int, *, is_prefetching: bool) -> list[float]:
@@ -174,7 +194,84 @@ def _queue_loop_baseline(topo: TopoMap, labelled: np.ndarray) -> list[int]:
     return frontier + out
 
 
+def _load_run(db: str, sessions: int, labels: int) -> tuple[list[AnnotatorLog], float, str]:
+    """``sessions`` annotators at once on a new load map; returns logs, wall s, findings."""
+    name = f"load-{sessions}"
+    write_site(db, rows=LOAD_ROWS, row_length=LOAD_ROW_LENGTH, image_size=(32, 24), map_name=name)
+    with Store.open(db, create=False) as store:
+        info = store.get_map(name)
+        built = store.load_built(info.id)
+        assert built is not None
+        context = MapContext(info, built.topo)
+        names = [f"s{sessions}-a{i}" for i in range(sessions)]
+        logs, wall_s = run_annotators(db, context, names, labels, LOAD_UNDO_EVERY)
+        found = check(store, info.id, logs)
+    verdict = (
+        f"lost {len(found.lost)}, undone but standing {len(found.not_retracted)}, "
+        f"unacknowledged {len(found.unexpected)}, held by two at once {len(found.double_leases)}, "
+        f"labelled edge handed out again {found.relabelled}, errors {len(found.errors)}"
+    )
+    for error in found.errors[:3]:
+        verdict += f"\n    {error}"
+    return logs, wall_s, verdict
+
+
+def _load(backend: str, db: str, sessions: int) -> None:
+    """One annotator alone (the baseline), then ``sessions`` at once, each on a new map."""
+    rows = []
+    for n, labels in ((1, LOAD_LABELS // 2), (sessions, LOAD_LABELS)):
+        logs, wall_s, verdict = _load_run(db, n, labels)
+        times_ms = np.array([t for log in logs for t in log.latencies_s]) * 1000
+        acked = sum(len(log.acked) for log in logs)
+        undone = sum(len(log.undone) for log in logs)
+        rows.append((n, acked, undone, wall_s, acked / wall_s, times_ms, verdict))
+    for n, acked, undone, wall_s, rate, times_ms, verdict in rows:
+        print(
+            f"{backend:>10} {n:>8} {acked:>7,} {undone:>6} {wall_s:7.1f} {rate:9.1f} "
+            f"{np.percentile(times_ms, 50):7.0f} {np.percentile(times_ms, 95):7.0f} "
+            f"{times_ms.max():7.0f}"
+        )
+        print(f"{'':>10} checks: {verdict}")
+    print(
+        f"{'':>10} {rows[1][0]} at once: {rows[1][4] / rows[0][4]:.2f}x the labels/s of one "
+        f"alone, p95 {np.percentile(rows[1][5], 95) / np.percentile(rows[0][5], 95):.1f}x"
+    )
+
+
+def load_benchmark(postgres_url: str | None) -> None:
+    """16 annotators on PostgreSQL and 4 on SQLite, on 10^4-edge maps."""
+    print(
+        f"\nannotators at once on one {LOAD_ROWS * LOAD_ROW_LENGTH:,}-node map, own thread and "
+        f"connection each, {LOAD_LABELS} labels each, undo every {LOAD_UNDO_EVERY}th "
+        f"(label -> next edge = submit + status)"
+    )
+    print(
+        f"{'backend':>10} {'sessions':>8} {'labels':>7} {'undos':>6} {'wall s':>7} "
+        f"{'labels/s':>9} {'p50 ms':>7} {'p95 ms':>7} {'max ms':>7}"
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        _load("sqlite", str(Path(tmp) / "load.sqlite"), sessions=4)
+    if postgres_url is not None:
+        _load("postgresql", postgres_url, sessions=16)
+        return
+    with running_postgres() as server:
+        _load("postgresql", server.create_database("load"), sessions=16)
+
+
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--load-only", action="store_true", help="only the annotators at once")
+    parser.add_argument(
+        "--postgres-url", help="an empty PostgreSQL database (default: a throwaway server)"
+    )
+    args = parser.parse_args()
+    if not args.load_only:
+        latency_benchmark()
+    load_benchmark(args.postgres_url)
+
+
+def latency_benchmark() -> None:
+    """One annotator's label -> next edge with images, and queue selection on 10^5 edges."""
     print("label -> next edge sent (server side, SQLite store, 3 cameras per node)")
     print(f"{'images':>12} {'cache':>9} {'p50 ms':>8} {'p95 ms':>8} {'max ms':>8}")
     with tempfile.TemporaryDirectory() as tmp:
