@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from annotators import AnnotatorLog, check, run_annotators
 from pg_server import running_postgres
-from site_factory import ORIGIN, camera_image, sim_robot, write_site
+from site_factory import ORIGIN, camera_image, lawnmower_map, sim_robot, write_site
 
 from labeltool.app import AppConfig, LabelApp
 from labeltool.panels import edge_view
@@ -238,11 +238,15 @@ def _load(backend: str, db: str, sessions: int) -> None:
     )
 
 
+def _load_map_edges() -> int:
+    return lawnmower_map(sim_robot(), LOAD_ROWS, LOAD_ROW_LENGTH).topo.num_edges
+
+
 def load_benchmark(postgres_url: str | None) -> None:
     """16 annotators on PostgreSQL and 4 on SQLite, on 10^4-edge maps."""
     print(
-        f"\nannotators at once on one {LOAD_ROWS * LOAD_ROW_LENGTH:,}-node map, own thread and "
-        f"connection each, {LOAD_LABELS} labels each, undo every {LOAD_UNDO_EVERY}th "
+        f"\nannotators at once, each run on a new map of {_load_map_edges():,} edges, own thread "
+        f"and connection each, {LOAD_LABELS} labels each, undo every {LOAD_UNDO_EVERY}th "
         f"(label -> next edge = submit + status)"
     )
     print(
