@@ -99,6 +99,9 @@ Edges combine their images by Definition 2.
 - Training seed {seed}, {epochs} epochs; checkpoint: the epoch with the best validation
   accuracy at the threshold that keeps the validation FP rate at or below 5 %.
 - Validation (threshold {threshold:.3f}, the epoch): sites {val_sites}, dense {dense_val_sites}.
+- A smaller protocol than the project's best Trav_θ so far (`deep2` of 2026-12-15, never
+  shipped: 52 training sites, 90.7 % accuracy at 4.8 % FP on its test sites), chosen to rebuild
+  in about an hour here.
 
 ## Metrics
 
@@ -193,6 +196,7 @@ def _trav_metrics(work: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         "test_at_0.5": {g: at_half[g] for g in ("test", "dense test", "all test") if g in at_half},
         "per_site": {
             r["map"]: {k: r[k] for k in ("n", "accuracy", "f1", "fp_rate")}
+            | {"negatives": sum(r["confusion"][0])}
             for r in at_thr["per_map"]
         },
     }
@@ -213,10 +217,11 @@ def _trav_metrics(work: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         )
     for site, r in metrics["per_site"].items():
         rows.append(
-            f"| {site} | {r['n']} | | {_pct(r['accuracy'])} | {_pct(r['fp_rate'])} | "
-            f"{_pct(r['f1'])} | |"
+            f"| {site} | {r['n']} | {r['negatives']} | {_pct(r['accuracy'])} | "
+            f"{_pct(r['fp_rate'])} | {_pct(r['f1'])} | |"
         )
     data = stats.get("data", {})
+    train_balance = data.get("balance", {}).get("train", {})
     train_cfg = stats.get("train", {}) if isinstance(stats.get("train"), dict) else {}
     fields = {
         "train_sites": "31-38",
@@ -224,8 +229,8 @@ def _trav_metrics(work: Path) -> tuple[dict[str, Any], dict[str, Any]]:
         "val_sites": "39, 40, 45, 46",
         "dense_val_sites": "60-63",
         "snapshot": data.get("label_snapshot_id", "n/a"),
-        "samples": data.get("balance", {}).get("total", "n/a"),
-        "untrav": data.get("balance", {}).get("untraversable", "n/a"),
+        "samples": f"{sum(train_balance.values()):,}",
+        "untrav": f"{train_balance.get('untraversable', 0):,}",
         "seed": train_cfg.get("seed", 0),
         "epochs": train_cfg.get("epochs", 10),
         "threshold": stats["threshold"],

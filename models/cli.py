@@ -10,10 +10,13 @@ import json as jsonlib
 import logging
 import tempfile
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from models.trav.config import BackboneKind, GoalEncoding, Precision
 from topomap.errors import ConfigError
+
+if TYPE_CHECKING:
+    from topomap.store import Store
 
 BackboneName = Literal["dinov2-s14", "small"]
 GoalEncodingName = Literal["patch-depth", "camera-xyz"]
@@ -353,9 +356,9 @@ def predict_trav(
     )
     config = read_checkpoint_config(model)
     data = config.get("data")
-    snapshot = data.get("label_snapshot_id") if isinstance(data, dict) else None
     model_name = name or model.resolve().name
     with Store.open(db, create=False) as store:
+        snapshot = _local_snapshot(store, data if isinstance(data, dict) else {})
         names = _names(map) or [m.name for m in store.list_maps()]
         for map_name in names:
             prediction = predict_map(store, map_name, predictor)
@@ -373,6 +376,29 @@ def predict_trav(
                 f"{map_name}: {len(prediction.edge_probabilities)} edges scored "
                 f"({n_trav} traversable), {len(prediction.image_probabilities)} images-goals"
             )
+
+
+def _local_snapshot(store: Store, provenance: dict[str, object]) -> int | None:
+    """The checkpoint's label snapshot when it was trained from this store, else None.
+
+    A model trained elsewhere (a shipped one) records a snapshot id of its own store, which
+    means nothing here: this store holds its training maps only if it is that store.
+    """
+    snapshot = provenance.get("label_snapshot_id")
+    maps = provenance.get("maps")
+    if not isinstance(snapshot, int) or not isinstance(maps, dict) or not maps:
+        return None
+    here = {info.name: info.site for info in store.list_maps()}
+    trained_here = all(
+        isinstance(m, dict) and here.get(name) == m.get("site") for name, m in maps.items()
+    )
+    if not trained_here:
+        logger.info(
+            "the model was trained from another store: its label snapshot %d is not recorded",
+            snapshot,
+        )
+        return None
+    return snapshot
 
 
 def eval_trav(

@@ -53,3 +53,36 @@ def test_explore_rejects_contradicting_model_choices(tmp_path: Path) -> None:
         explore(db=db, out=out, ros1="http://localhost:1", trav="oracle", bc="oracle")
     with pytest.raises(ConfigError, match=r"--trav no-such-model: no such checkpoint folder"):
         explore(db=db, out=out, sim=5, trav="no-such-model", bc="oracle")
+
+
+def test_explore_sim_uses_the_shipped_models_by_default(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from models.shipped import SHIPPED_BC, SHIPPED_TRAV
+
+    out = tmp_path / "run"
+    explore(db=str(tmp_path / "x.sqlite"), out=out, sim=5, size="10x10", max_minutes=0.5)
+    text = capsys.readouterr().out
+    assert f"models: trav {SHIPPED_TRAV}, bc {SHIPPED_BC}" in text and "upper bound" not in text
+    report = json.loads((out / "report.json").read_text())
+    assert report["models"] == {"trav": str(SHIPPED_TRAV), "bc": str(SHIPPED_BC)}
+    assert report["is_upper_bound"] is False
+    config = json.loads((out / "config.json").read_text())
+    assert config["trav"] == str(SHIPPED_TRAV) and config["bc"] == str(SHIPPED_BC)
+
+
+def test_plan_threshold_is_a_probability_or_the_models_own(tmp_path: Path) -> None:
+    from robot.explore_cli import plan_threshold_of
+
+    model = tmp_path / "trav"
+    model.mkdir()
+    (model / "stats.json").write_text(json.dumps({"threshold": 0.62}))
+    assert plan_threshold_of("model", model) == 0.62
+    assert plan_threshold_of(0.7, None) == 0.7
+    with pytest.raises(ConfigError, match=r"needs a Trav_θ checkpoint, not the oracle"):
+        plan_threshold_of("model", None)
+    (model / "stats.json").write_text(json.dumps({"threshold": 1.5}))
+    with pytest.raises(ConfigError, match=r"stats.json: no validation 'threshold' in \(0, 1\)"):
+        plan_threshold_of("model", model)
+    with pytest.raises(ConfigError, match=r"--plan-threshold high: give a probability"):
+        explore(db=str(tmp_path / "x.sqlite"), out=tmp_path / "x", sim=5, plan_threshold="high")

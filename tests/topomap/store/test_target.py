@@ -65,21 +65,16 @@ def test_an_unknown_database_dialect_is_a_store_error() -> None:
         Store.open("nosuchdb://u:pw@h/db")
 
 
-# topomap/demo.py is being reworked apart from this change; its --db (the demo's own SQLite
-# file) is still a Path there.
-_DB_STILL_A_PATH = {"demo"}
-
-
 def test_every_command_takes_db_as_text_for_parse_db() -> None:
     """pathlib folds the '//' of a URL, so no command may take --db as a Path."""
     found = []
     for name, load in _commands().items():
         command = load()
-        if "db" in inspect.signature(command).parameters and name not in _DB_STILL_A_PATH:
+        if "db" in inspect.signature(command).parameters:
             hint = typing.get_type_hints(command)["db"]
             found.append(name)
             assert hint is str, f"topomap {name}: --db is {hint}, not str"
-    assert {"stats", "ingest", "label", "train.trav", "sim.label"} <= set(found)
+    assert {"stats", "ingest", "label", "train.trav", "sim.label", "demo"} <= set(found)
 
 
 def test_store_target_is_what_the_store_reports(tmp_path: Path) -> None:
