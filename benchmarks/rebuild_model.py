@@ -16,7 +16,9 @@ already done in WORK are reused, so a rerun after a failure continues; ``--insta
 installs what WORK holds.
 
 Wall time measured here (2-core CPU, 2026-12-17, the two rebuilds side by side with other
-work): trav-sim 65 min, bc-sim 50 min (recording the drives is most of both).
+work): trav-sim 86 min (68 sites recorded, 65 min of it; training 12 min), bc-sim about 75 min
+(52 clean and 111 DART drives, 40 min; export 2-3 min; training 8.5 min; six evaluation sites
+8 min).
 """
 
 from __future__ import annotations
@@ -49,10 +51,10 @@ PROTOCOLS: dict[str, dict[str, Any]] = {
     },
     "bc-sim": {
         "script": "eval_bc_sim.py",
-        "run": "bc-sim",
+        "run": "bc-sim-37",
         "args": [
-            "--train", "1-13", "--parts", "4", "--dart-sites", "14-30", "--val", "500-502",
-            "--test", "1010-1012", "--goals", "20", "--name", "bc-sim",
+            "--train", "1-13", "--parts", "4", "--dart-sites", "14-30,68-87", "--val", "500-502",
+            "--test", "1013-1015", "--goals", "20", "--name", "bc-sim-37",
         ],
         "files": ("config.json", "stats.json", "weights.safetensors", "train_config.json"),
     },
@@ -128,9 +130,10 @@ executes the first action and predicts again (MPC style).
   sites {dart_sites}, 3 drives of 60 s each; drives that collided are left out.
 - Hindsight relabelling of goals along each drive; best checkpoint by the validation loss on
   held-out episodes. Seed 0.
-- A smaller protocol than the project's best π_θ so far (`runs/bc-final` of 2026-12-15, never
-  shipped: DART drives on 37 sites, 0.92 of the goals on sites 1000-1002), chosen to rebuild in
-  under an hour here.
+- The protocol of the project's best π_θ before it (`runs/bc-final` of 2026-12-15, never
+  shipped: 0.92 of the goals on sites 1000-1002). The same protocol with DART drives on sites
+  14-30 only tied it on validation (0.85, 8 collisions, 7.8 s against 0.85, 9, 7.1 s) and
+  reached 0.73 on test sites 1010-1012; this one, with twice the DART sites, is kept.
 
 ## Metrics
 
@@ -260,7 +263,7 @@ def _bc_metrics(work: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     fields = {
         "train_sites": "1-13",
         "parts": 4,
-        "dart_sites": "14-30",
+        "dart_sites": "14-30 and 68-87",
         "metrics_table": "\n".join(rows),
     }
     return metrics, fields
