@@ -283,7 +283,7 @@ def test_explore_live_starts_the_view_for_the_run_and_stops_it_after(
     out = tmp_path / "run"
     explore(
         db=str(tmp_path / "x.sqlite"), out=out, sim=5, size="10x10", max_minutes=0.2,
-        live=True, port=port, mcap=False,
+        live=True, port=port, mcap=False, oracle=True,
     )  # fmt: skip
     settings = json.loads((out / "config.json").read_text())
     assert settings["live"]["port"] == port and settings["record"] is None

@@ -63,7 +63,8 @@ def test_explore_record_writes_an_mcap_that_topomap_ingest_reads(
     db, out, mcap = tmp_path / "explore.sqlite", tmp_path / "run", tmp_path / "runs" / "r.mcap"
     mcap.parent.mkdir()
     status = main(
-        ["explore", "--sim", "5", "--size", "10x10", "--max-minutes", "0.4", "--db", str(db),
+        ["explore", "--sim", "5", "--oracle", "--size", "10x10", "--max-minutes", "0.4",
+         "--db", str(db),
          "--out", str(out), "--record", str(mcap), "--json"]
     )  # fmt: skip
     assert status == 0
