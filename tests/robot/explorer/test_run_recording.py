@@ -122,7 +122,7 @@ _CHILD = """
 import sys
 from robot.explore_cli import explore
 explore(db=sys.argv[1], out=__import__("pathlib").Path(sys.argv[2]), sim=5, size="10x10",
-        record=__import__("pathlib").Path(sys.argv[3]))
+        record=__import__("pathlib").Path(sys.argv[3]), oracle=True)
 """
 
 
