@@ -16,6 +16,21 @@ distance and simulated time; writes them to WORK/summary.json.
 
 Sites 301-304 shaped the explorer's failure handling: they are validation sites, for choices.
 Report test sites (2001 on) once.
+
+Measured 2026-12-17 on the 2-core CPU (two runs side by side), sites 2001-2006, noise seed 0,
+the shipped models of that day and the oracle stand-ins (after their chassis check),
+``--config shipped --config oracle``: mean ± sd over the six runs
+
+=========  ==============  ====================  ==============  ==============  ===========
+config     coverage %      interventions/100 m   of which Trav   of which π_θ    distance m
+=========  ==============  ====================  ==============  ==============  ===========
+shipped    94.5 ± 4.1      18.6 ± 12.4 (21.1)    7.7 ± 7.8       10.9 ± 6.2      384 ± 116
+oracle     97.2 ± 2.7      0.3 ± 0.3 (0.34)      0.0             0.3 ± 0.3       293 ± 100
+=========  ==============  ====================  ==============  ==============  ===========
+
+(in brackets: pooled over the runs' distance). With the shipped models 2 of 6 runs reached
+95 % of the reachable cells (site 2004 hit the 30 min limit at 89.6 % with 207 interventions);
+the oracle 5 of 6 (site 2005: 92.7 %, no reachable frontier left).
 """
 
 from __future__ import annotations
