@@ -159,7 +159,8 @@ def test_explorer_over_ros2_maps_into_the_store_and_records_the_run(
     assert config["record"] == str(mcap) and config["explorer"]["is_realtime"]
     # The run over ROS 2 is recorded like a simulated one: a frame per camera per node, a
     # command per tick, and each new fix a tick saw (the simulator's 5 Hz and the explorer's are
-    # not in step, so a tick now and then sees the fix of the one before).
+    # not in step, so a tick now and then sees the fix of the one before, and the recorder may
+    # keep a fix that arrived after the last tick: 113 fixes for 112 ticks was seen on CI).
     with Recording.open(mcap) as recording:
         topics = recording.topics
     for spec in robot.cameras:
@@ -167,7 +168,7 @@ def test_explorer_over_ros2_maps_into_the_store_and_records_the_run(
     assert robot.topics.cmd is not None and robot.topics.gps is not None
     ticks = len(result.trajectory)
     assert topics[robot.topics.cmd].count >= ticks - len(result.stops)
-    assert 0.8 * (ticks - len(result.stops)) <= topics[robot.topics.gps].count <= ticks
+    assert 0.8 * (ticks - len(result.stops)) <= topics[robot.topics.gps].count <= ticks + 2
 
 
 def _tiny_checkpoints(folder: Path) -> tuple[Path, Path]:
