@@ -319,76 +319,24 @@ def run_ros1(
     Without ground truth every cell of the zone counts as reachable, so the coverage reported
     is a lower bound. ``record`` and ``live`` are as for :func:`run_sim`.
     """
-    import numpy as np
-
-    from models.policy.controller import BCController
-    from models.policy.policy import load_policy
-    from models.trav.predict import TravPredictor
-    from robot.backends.learned import BCGoalController, TravEdgeScorer
     from robot.backends.ros1 import Ros1Backend
-    from robot.explorer import Explorer
-    from robot.report import (
-        Coverage,
-        classify_interventions,
-        make_report,
-        save_map_picture,
-        save_report_json,
-    )
-    from topomap.frontiers import GridExtent, map_grid
+    from robot.explore_ros import explore_robot, load_learned
     from topomap.robot_config import load_robot_config
-    from topomap.store import Store
-    from topomap.store.target import parse_db
 
     robot = load_robot_config(robot_path)
-    config = explorer_config(
-        robot, selection, goal_timeout_s, max_minutes, is_realtime=True,
-        threshold=plan_threshold_of(plan_threshold, trav),
-    )  # fmt: skip
-    out.mkdir(parents=True, exist_ok=True)
-    recording = _recording_path(record, db, map_name)
-    settings = {
-        "ros1": master_uri, "robot": str(robot_path), "map": map_name, "site": site,
-        "db": str(parse_db(db)), "selection": selection.value, "trav": str(trav), "bc": str(bc),
-        "explorer": _jsonable(asdict(config)),
-        "record": str(recording) if recording else None,
-        "live": _jsonable(asdict(live)) if live else None,
+    threshold = plan_threshold_of(plan_threshold, trav)
+    scorer, controller = load_learned(robot, trav, bc, backbone_weights)
+    settings: dict[str, object] = {
+        "ros1": master_uri, "robot": str(robot_path), "trav": str(trav), "bc": str(bc),
     }  # fmt: skip
-    (out / "config.json").write_text(json.dumps(settings, indent=2) + "\n")
-    cameras = tuple(c.model() for c in robot.cameras)
-    scorer = TravEdgeScorer(
-        TravPredictor.from_checkpoint(trav, backbone_weights=backbone_weights),
-        cameras,
-        f"trav:{trav.name}",
-    )
-    controller = BCGoalController(BCController(load_policy(bc, backbone_weights)), f"bc:{bc.name}")
-    with (
-        Ros1Backend(robot, master_uri) as backend,
-        Store.open(db, create=True) as store,
-        ExitStack() as stack,
-    ):
-        driven, state = _record(stack, backend, robot, recording)
-        explorer = Explorer(
-            driven, store, robot, scorer, controller, site=site, map_name=map_name,
-            config=config, trav_path=str(trav),
+    with Ros1Backend(robot, master_uri) as backend:
+        run = explore_robot(
+            backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
+            site=site, settings=settings, models={"trav": str(trav), "bc": str(bc)},
+            selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
+            threshold=threshold, record=record, live=live,
         )  # fmt: skip
-        _start_live(stack, db, map_name, live, scorer.name, config, state, explorer)
-        result = explorer.run()
-        stack.close()
-        topo = store.load_map(result.map_id, model=scorer.name)
-    grid = map_grid(topo, robot.frontiers, GridExtent.ZONE)
-    zone = robot.frontiers.zone_cells**2
-    visited = 0
-    if grid is not None:
-        cells = grid.cells_of(topo.positions[topo.visited_mask])
-        visited = len(np.unique(cells[grid.contains(cells)], axis=0))
-    coverage = Coverage(zone, visited, np.zeros((0, 2), np.int64), zone, visited)
-    report = make_report(
-        result, coverage, robot.frontiers, selection.value, classify_interventions(result),
-        models={"trav": str(trav), "bc": str(bc)},
-    )  # fmt: skip
-    save_report_json(report, out / "report.json")
-    save_map_picture(topo, out / "map.png", result.trajectory[:, :2], robot.frontiers)
-    return report
+    return run.report
 
 
 def _parse_threshold(text: str) -> PlanThreshold:
