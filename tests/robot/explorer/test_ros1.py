@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from polling import wait_for
 
 from robot.backends.oracle import OracleController, OracleEdgeScorer
 from robot.backends.recording import RecordingBackend
@@ -52,16 +53,6 @@ MISSING = _ros1_missing()
 pytestmark = pytest.mark.skipif(MISSING is not None, reason=f"ROS 1 unavailable: {MISSING}")
 
 
-def _wait_for(condition, timeout_s: float, what: str):  # type: ignore[no-untyped-def]
-    deadline = time.monotonic() + timeout_s
-    while True:
-        value = condition()
-        if value:
-            return value
-        assert time.monotonic() < deadline, f"timed out after {timeout_s} s waiting for {what}"
-        time.sleep(0.1)
-
-
 @pytest.fixture
 def master(tmp_path: Path) -> Iterator[str]:
     with socket.socket() as s:
@@ -78,7 +69,7 @@ def master(tmp_path: Path) -> Iterator[str]:
             return s.connect_ex(("127.0.0.1", port)) == 0
 
     try:
-        _wait_for(is_up, 30.0, "roscore")
+        wait_for(is_up, 30.0, "roscore")
         yield uri
     finally:
         core.terminate()
@@ -119,7 +110,7 @@ def test_round_trip_sensors_commands_and_interventions(
 ) -> None:
     frame = LocalFrame(Site.flat(12.0, 12.0).origin)
     with Ros1Backend(sim_robot, sim_over_ros) as backend:
-        first = _wait_for(
+        first = wait_for(
             lambda: (
                 (o := backend.observe(with_images=True)).gps is not None
                 and len(o.images) == 3
@@ -138,7 +129,7 @@ def test_round_trip_sensors_commands_and_interventions(
             backend.command(0.5, 0.0)
             time.sleep(0.2)
         backend.command(0.0, 0.0)
-        later = _wait_for(
+        later = wait_for(
             lambda: (
                 (o := backend.observe()).gps is not None
                 and o.gps.stamp_ns > first.gps.stamp_ns + 2_000_000_000
@@ -157,7 +148,7 @@ def test_round_trip_sensors_commands_and_interventions(
             capture_output=True,
             timeout=30,
         )
-        seen = _wait_for(lambda: backend.observe().interventions, 10.0, "the intervention message")
+        seen = wait_for(lambda: backend.observe().interventions, 10.0, "the intervention message")
         assert [i.cause for i in seen] == ["e-stop"]
 
 
