@@ -49,3 +49,11 @@ class CheckpointError(TopomapError):
 
 class MapInputError(TopomapError):
     """Poses given to map building are malformed; the message names the field and the value."""
+
+
+class ImageDecodeError(TopomapError):
+    """Image bytes or an image message cannot be decoded.
+
+    Raised by :mod:`topomap.codec` and :mod:`topomap.ingest.images`; callers add the file, topic
+    or camera to the message.
+    """

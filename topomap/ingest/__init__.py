@@ -2,7 +2,8 @@
 
 from __future__ import annotations
 
-from topomap.ingest.images import ImageDecodeError, StoredImage
+from topomap.errors import ImageDecodeError
+from topomap.ingest.images import StoredImage
 from topomap.ingest.messages import StaticTransform
 from topomap.ingest.pipeline import IngestOptions, IngestResult, ingest_many, ingest_recording
 from topomap.ingest.recording import Recording, RecordingFormat, TopicInfo, content_sha256

@@ -4,11 +4,12 @@ Decoded images are numpy arrays in a fixed colour order: ``(H, W, 3)`` RGB for c
 ``(H, W)`` for mono and depth (uint8 or uint16). Stored images are compressed bytes:
 
 * CompressedImage JPEG/PNG bytes are kept exactly as recorded when their colour order is the
-  standard one (what ``cv2.imdecode`` reads as BGR holds true colours), so nothing is
-  re-encoded;
+  standard one (what a JPEG/PNG holds as BGR are true colours), so nothing is re-encoded;
 * raw Images, and compressed images whose payload has swapped channels (e.g. format
   ``'bgr8; jpeg compressed rgb8'``), are encoded to PNG, which is lossless and keeps 16-bit
   depth.
+
+The JPEG/PNG codec itself is :mod:`topomap.codec`; this module adds what ROS messages mean.
 """
 
 from __future__ import annotations
@@ -22,18 +23,10 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from topomap.errors import TopomapError
+from topomap.codec import PixelArray, decode_pixels, encode_png, validate_jpeg
+from topomap.errors import ImageDecodeError
 
 logger = logging.getLogger(__name__)
-
-PixelArray = npt.NDArray[np.uint8] | npt.NDArray[np.uint16]
-
-PNG_COMPRESSION = 3
-"""zlib level used when raw images are encoded to PNG for the store (0-9)."""
-
-
-class ImageDecodeError(TopomapError):
-    """An image message cannot be decoded; the ingest adds the file and topic to the message."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -204,26 +197,21 @@ def decode_compressed_image(fmt: CompressedFormat, data: bytes) -> PixelArray:
         payload = data[_COMPRESSED_DEPTH_HEADER.size :]
         if fmt.source_encoding == "32fc1":
             depth_params = (quant_a, quant_b)
-    decoded = cv2.imdecode(np.frombuffer(payload, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    if decoded is None:
-        raise ImageDecodeError(f"{len(payload)} bytes are not a readable {fmt.codec} image")
-    if decoded.dtype not in (np.uint8, np.uint16):
-        raise ImageDecodeError(f"{fmt.codec} image has unsupported pixel type {decoded.dtype}")
+    try:
+        decoded = decode_pixels(payload)
+    except ImageDecodeError as err:
+        message = f"{len(payload)} bytes are not a readable {fmt.codec} image"
+        raise ImageDecodeError(message) from err
     if depth_params is not None:
         quant_a, quant_b = depth_params
         inverse = decoded.astype(np.float64)
         with np.errstate(divide="ignore"):
             depth_m = np.where(inverse > 0, quant_a / (inverse - quant_b), 0.0)
         return np.clip(depth_m * 1000.0, 0, 65535).astype(np.uint16)
-    if decoded.ndim == 3:
-        if fmt.is_swapped:
-            decoded = decoded[..., :3]
-        else:
-            code = cv2.COLOR_BGRA2RGB if decoded.shape[2] == 4 else cv2.COLOR_BGR2RGB
-            decoded = cv2.cvtColor(decoded, code)
-    if decoded.dtype == np.uint16:
-        return np.asarray(decoded, dtype=np.uint16)
-    return np.asarray(decoded, dtype=np.uint8)
+    if decoded.ndim == 3 and fmt.is_swapped:
+        # The file's BGR slots hold R, G, B: undo the codec's BGR -> RGB swap.
+        decoded = decoded[..., ::-1].copy()
+    return decoded
 
 
 @dataclass(frozen=True, slots=True)
@@ -237,15 +225,6 @@ class StoredImage:
     height: int
 
 
-def encode_png(pixels: PixelArray) -> bytes:
-    """Lossless PNG bytes of (H, W, 3) RGB or (H, W) mono/depth pixels."""
-    bgr = cv2.cvtColor(pixels, cv2.COLOR_RGB2BGR) if pixels.ndim == 3 else pixels
-    ok, buffer = cv2.imencode(".png", bgr, [cv2.IMWRITE_PNG_COMPRESSION, PNG_COMPRESSION])
-    if not ok:
-        raise ImageDecodeError(f"PNG encoding failed for an image of shape {pixels.shape}")
-    return bytes(buffer)
-
-
 def store_compressed(fmt: CompressedFormat, data: bytes) -> tuple[StoredImage, PixelArray]:
     """The stored form of a CompressedImage, and its decoded pixels (which validate it).
 
@@ -256,52 +235,6 @@ def store_compressed(fmt: CompressedFormat, data: bytes) -> tuple[StoredImage, P
     if fmt.is_compressed_depth or fmt.is_swapped:
         return StoredImage(encode_png(pixels), "png", width, height), pixels
     return StoredImage(data, fmt.codec, width, height), pixels
-
-
-_SOF_MARKERS = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
-"""JPEG start-of-frame markers (the others in C0..CF are DHT, JPG and DAC)."""
-
-
-def jpeg_size(data: bytes) -> tuple[int, int]:
-    """(width, height) from a JPEG's start-of-frame segment, without decoding.
-
-    Raises:
-        ImageDecodeError: No SOI marker or no start-of-frame segment.
-    """
-    if data[:2] != b"\xff\xd8":
-        raise ImageDecodeError(f"{len(data)} bytes do not start with a JPEG SOI marker")
-    pos = 2
-    while pos + 4 <= len(data):
-        if data[pos] != 0xFF:
-            pos += 1
-            continue
-        marker = data[pos + 1]
-        if marker == 0xFF or 0xD0 <= marker <= 0xD9 or marker == 0x01:
-            pos += 2 if marker != 0xFF else 1
-            continue
-        (length,) = struct.unpack_from(">H", data, pos + 2)
-        if marker in _SOF_MARKERS and pos + 9 <= len(data):
-            height, width = struct.unpack_from(">HH", data, pos + 5)
-            return int(width), int(height)
-        pos += 2 + length
-    raise ImageDecodeError(f"{len(data)} bytes of JPEG have no start-of-frame segment")
-
-
-def validate_jpeg(data: bytes) -> tuple[int, int]:
-    """Check that a JPEG decodes, at 1/8 scale, and return its full (width, height).
-
-    libjpeg's DCT scaling still entropy-decodes every block, so broken streams are caught,
-    but the inverse DCT and colour conversion run on 1/64 of the pixels: about 3x cheaper than
-    a full decode. The size comes from the start-of-frame segment.
-
-    Raises:
-        ImageDecodeError: The bytes are not a readable JPEG.
-    """
-    width, height = jpeg_size(data)
-    reduced = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_REDUCED_COLOR_8)
-    if reduced is None or reduced.shape[:2] != (-(-height // 8), -(-width // 8)):
-        raise ImageDecodeError(f"{len(data)} bytes are not a readable jpeg image")
-    return width, height
 
 
 def store_compressed_fast(fmt: CompressedFormat, data: bytes) -> StoredImage:
@@ -387,3 +320,22 @@ def store_image_message(
         stored, _ = store_compressed(fmt, compressed.data.tobytes())
         return stored
     return store_compressed_fast(fmt, compressed.data.tobytes())
+
+
+__all__ = [
+    "IMAGE_MSGTYPE",
+    "RAW_ENCODINGS",
+    "CompressedFormat",
+    "ImageDecodeError",
+    "RawLayout",
+    "StoredImage",
+    "decode_compressed_image",
+    "decode_image_message",
+    "decode_raw_image",
+    "load_stored",
+    "parse_compressed_format",
+    "store_compressed",
+    "store_compressed_fast",
+    "store_image_message",
+    "store_raw",
+]

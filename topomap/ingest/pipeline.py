@@ -20,11 +20,11 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
-from topomap.errors import RecordingError, TopomapError
+from topomap.errors import ImageDecodeError, RecordingError, TopomapError
 from topomap.geometry.camera import CameraModel
 from topomap.geometry.geodesy import LocalFrame
 from topomap.graph import BuiltMap, MapBuilder, build_map
-from topomap.ingest.images import ImageDecodeError, StoredImage
+from topomap.ingest.images import StoredImage
 from topomap.ingest.plan import (
     NodePlan,
     camera_models,

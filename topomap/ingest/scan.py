@@ -13,9 +13,9 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import cast
 
-from topomap.errors import RecordingError
+from topomap.errors import ImageDecodeError, RecordingError
 from topomap.ingest import messages as m
-from topomap.ingest.images import ImageDecodeError, decode_image_message
+from topomap.ingest.images import decode_image_message
 from topomap.ingest.prefetch import ImagePrefetch
 from topomap.ingest.recording import RawMessage, Recording
 from topomap.ingest.wire import parse_fast

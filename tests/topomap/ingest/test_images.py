@@ -6,18 +6,17 @@ import cv2
 import numpy as np
 import pytest
 
+from topomap.codec import jpeg_size, validate_jpeg
 from topomap.ingest.images import (
     CompressedFormat,
     ImageDecodeError,
     decode_compressed_image,
     decode_raw_image,
-    jpeg_size,
     load_stored,
     parse_compressed_format,
     store_compressed,
     store_compressed_fast,
     store_raw,
-    validate_jpeg,
 )
 
 RED, GREEN, BLUE = (220, 40, 20), (30, 200, 60), (10, 50, 230)
@@ -215,13 +214,3 @@ def test_jpeg_size_and_reduced_validation_match_a_full_decode(
     fast = store_compressed_fast(parse_compressed_format("jpeg"), data)
     full, pixels = store_compressed(parse_compressed_format("jpeg"), data)
     assert fast == full and pixels.shape == (height, width, 3)
-
-
-def test_reduced_validation_catches_broken_jpegs() -> None:
-    ok, encoded = cv2.imencode(".jpg", np.full((64, 64, 3), 90, np.uint8))
-    assert ok
-    data = encoded.tobytes()
-    with pytest.raises(ImageDecodeError, match=r"not a readable jpeg"):
-        validate_jpeg(data[: len(data) // 2])
-    with pytest.raises(ImageDecodeError, match=r"do not start with a JPEG SOI marker"):
-        validate_jpeg(b"\x89PNG" + data)
