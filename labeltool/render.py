@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
-from topomap.errors import TopomapError
+from topomap.codec import decode_rgb
 from topomap.geometry.camera import CameraModel, project
 from topomap.geometry.frames import invert_transform, transform_from_pose, transform_points
 
@@ -28,13 +28,6 @@ DIM_FACTOR = 0.35
 """Brightness of an image in which the other node is not visible."""
 GROUND_SAMPLES = 24
 """Points along the ground line from the viewer toward the target."""
-
-_REDUCED = ((8, cv2.IMREAD_REDUCED_COLOR_8), (4, cv2.IMREAD_REDUCED_COLOR_4),
-            (2, cv2.IMREAD_REDUCED_COLOR_2))  # fmt: skip
-
-
-class ImageDecodeError(TopomapError):
-    """Stored image bytes are not a decodable JPEG or PNG."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,46 +95,15 @@ def decode_image(data: bytes, max_width_px: int) -> ImageArray:
     Raises:
         ImageDecodeError: the bytes are not an image.
     """
-    buffer = np.frombuffer(data, np.uint8)
-    flag = cv2.IMREAD_COLOR
-    width = _jpeg_width(data)
-    if width is not None:
-        for factor, reduced in _REDUCED:
-            if width // factor >= max_width_px:
-                flag = reduced
-                break
-    bgr = cv2.imdecode(buffer, flag)
-    if bgr is None:
-        raise ImageDecodeError(f"cannot decode {len(data)} image bytes starting {data[:8]!r}")
-    if bgr.shape[1] != max_width_px:
-        height = round(bgr.shape[0] * max_width_px / bgr.shape[1])
-        shrink = bgr.shape[1] > max_width_px
-        bgr = np.asarray(
-            cv2.resize(
-                bgr,
-                (max_width_px, height),
-                interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR,
-            ),
-            np.uint8,
-        )
-    rgb: ImageArray = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), np.uint8)
-    return rgb
-
-
-def _jpeg_width(data: bytes) -> int | None:
-    """Width from a JPEG's start-of-frame marker, or None for other formats."""
-    if data[:2] != b"\xff\xd8":
-        return None
-    i = 2
-    while i + 9 < len(data):
-        if data[i] != 0xFF:
-            return None
-        marker = data[i + 1]
-        length = int.from_bytes(data[i + 2 : i + 4], "big")
-        if marker in (0xC0, 0xC1, 0xC2):
-            return int.from_bytes(data[i + 7 : i + 9], "big")
-        i += 2 + length
-    return None
+    rgb = decode_rgb(data, min_width_px=max_width_px)
+    if rgb.shape[1] == max_width_px:
+        return rgb
+    height = round(rgb.shape[0] * max_width_px / rgb.shape[1])
+    shrink = rgb.shape[1] > max_width_px
+    resized = cv2.resize(
+        rgb, (max_width_px, height), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_LINEAR
+    )
+    return np.asarray(resized, np.uint8)
 
 
 def _ground_line(
@@ -275,7 +237,6 @@ __all__ = [
     "DIM_FACTOR",
     "NODE_A_RGB",
     "NODE_B_RGB",
-    "ImageDecodeError",
     "RelativePosition",
     "Sighting",
     "compose_panorama",

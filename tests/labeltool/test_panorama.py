@@ -9,11 +9,11 @@ import pytest
 from labeltool.render import (
     DIM_FACTOR,
     NODE_B_RGB,
-    ImageDecodeError,
     compose_panorama,
     decode_image,
     relative_position,
 )
+from topomap.errors import ImageDecodeError
 from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import quaternion_from_yaw, transform_from_pose
 from topomap.robot_config import camera_extrinsics
