@@ -25,8 +25,9 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from topomap.codec import decode_rgb
 from topomap.consensus import latest_labels, majority
-from topomap.errors import ConfigError, StoreError, TopomapError
+from topomap.errors import ConfigError, ImageDecodeError, StoreError, TopomapError
 from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import transform_from_pose
 from topomap.graph import VisibilityTable
@@ -421,13 +422,14 @@ def decode_image(data: bytes, source: Path | str) -> npt.NDArray[np.uint8]:
     Raises:
         DatasetError: the bytes are not an image.
     """
-    image = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if image is None:
-        raise DatasetError(f"{source}: not a decodable JPEG/PNG image")
+    try:
+        image = decode_rgb(data)
+    except ImageDecodeError as err:
+        raise DatasetError(f"{source}: not a decodable JPEG/PNG image") from err
     h, w = image.shape[:2]
     interp = cv2.INTER_AREA if min(h, w) > IMAGE_SIZE_PX else cv2.INTER_LINEAR
     resized = cv2.resize(image, (IMAGE_SIZE_PX, IMAGE_SIZE_PX), interpolation=interp)
-    return np.ascontiguousarray(resized[:, :, ::-1])
+    return np.asarray(resized, np.uint8)
 
 
 def load_trav_index(root: Path) -> TravIndex:
