@@ -34,11 +34,12 @@ def main() -> None:
 
     from robot.sim.driver import ExpertDriver
     from robot.sim.husky import SimHusky
-    from robot.sim.record import RecordConfig, encode_jpeg, record_drive
+    from robot.sim.record import RecordConfig, record_drive
     from robot.sim.render import CameraRig
     from robot.sim.site import SiteConfig, generate_site
     from robot.sim.truth import compute_truth
     from robot.sim.world import build_world
+    from topomap.codec import encode_jpeg
     from topomap.robot_config import load_robot_config
 
     robot = load_robot_config(REPO / "data" / "robots" / "sim-husky.yaml")

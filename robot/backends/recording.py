@@ -33,7 +33,7 @@ from typing import Self
 import numpy as np
 
 from robot.backends.base import FloatArray, GpsReading, Observation, RobotBackend
-from robot.sim.record import encode_jpeg
+from topomap.codec import encode_jpeg
 from topomap.errors import ConfigError
 from topomap.geometry.frames import make_transform, quaternion_from_yaw
 from topomap.ingest.mcap_file import McapFileSink

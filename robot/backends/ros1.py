@@ -25,7 +25,6 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Self
 
-import cv2
 import numpy as np
 
 from robot.backends.base import (
@@ -36,7 +35,8 @@ from robot.backends.base import (
     Observation,
 )
 from robot.backends.sim import SimBackend
-from topomap.errors import ConfigError, TopomapError
+from topomap.codec import decode_rgb, encode_jpeg
+from topomap.errors import ConfigError, ImageDecodeError, TopomapError
 from topomap.robot_config import RobotConfig
 
 logger = logging.getLogger(__name__)
@@ -170,10 +170,10 @@ class _Bridge:
 
 
 def _decode(data: bytes, camera: str) -> ImageArray:
-    bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-    if bgr is None:
-        raise BridgeError(f"camera {camera!r}: cannot decode a {len(data)}-byte image")
-    return np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
+    try:
+        return decode_rgb(data)
+    except ImageDecodeError as err:
+        raise BridgeError(f"camera {camera!r}: cannot decode a {len(data)}-byte image") from err
 
 
 def _number(value: object) -> float:
@@ -310,16 +310,7 @@ def serve_sim_over_ros1(
         while time.monotonic() - started < duration_s and not (stop and stop.is_set()):
             tick = time.monotonic()
             obs = backend.observe(with_images=True)
-            blobs = []
-            for name in robot.camera_names:
-                ok, data = cv2.imencode(
-                    ".jpg",
-                    cv2.cvtColor(obs.images[name], cv2.COLOR_RGB2BGR),
-                    [cv2.IMWRITE_JPEG_QUALITY, jpeg_quality],
-                )
-                if not ok:
-                    raise BridgeError(f"JPEG encoding failed for camera {name!r}")
-                blobs.append(bytes(data))
+            blobs = [encode_jpeg(obs.images[name], jpeg_quality) for name in robot.camera_names]
             assert obs.gps is not None and obs.imu_orientation_xyzw is not None
             wall_ns = time.time_ns()
             header, _ = bridge.request(

@@ -41,8 +41,8 @@ from robot.backends.base import (
     Intervention,
     Observation,
 )
-from topomap.errors import ConfigError, TopomapError
-from topomap.ingest.images import ImageDecodeError, decode_image_message
+from topomap.errors import ConfigError, ImageDecodeError, TopomapError
+from topomap.ingest.images import decode_image_message
 from topomap.ingest.messages import COMPRESSED_IMAGE, IMAGE
 from topomap.robot_config import RobotConfig
 

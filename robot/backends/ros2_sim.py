@@ -40,7 +40,7 @@ from robot.backends.ros2 import (
     sensor_qos,
 )
 from robot.backends.sim import SimBackend
-from robot.sim.record import encode_jpeg
+from topomap.codec import encode_jpeg
 from topomap.errors import ConfigError
 from topomap.geometry.camera import Distortion
 from topomap.geometry.frames import quaternion_from_rotation, quaternion_from_yaw
