@@ -23,7 +23,12 @@ INTERVENTION_TOPIC = "/topomap/intervention"
 
 @dataclass(frozen=True, slots=True)
 class GpsReading:
-    """The latest GPS fix of the antenna (a NavSatFix)."""
+    """The latest GPS fix of the antenna, as the explorer reads it from any backend.
+
+    Not to be confused with :class:`topomap.ingest.messages.GpsFix` (a NavSatFix read from a
+    recording, with status and covariance) or :class:`robot.sim.husky.SimGpsFix` (the
+    simulator's raw fix).
+    """
 
     stamp_ns: int
     lat_deg: float

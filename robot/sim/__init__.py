@@ -7,7 +7,14 @@ MuJoCo itself is imported only when a world is built or rendered, so that the ca
 from __future__ import annotations
 
 from robot.sim.driver import DriverConfig, ExpertDriver
-from robot.sim.husky import GpsFix, HuskyConfig, Observation, SimHusky, StepReport, pose_on_terrain
+from robot.sim.husky import (
+    HuskyConfig,
+    SimGpsFix,
+    SimHusky,
+    SimObservation,
+    StepReport,
+    pose_on_terrain,
+)
 from robot.sim.oracle import (
     OracleConfig,
     OracleLabel,
@@ -17,7 +24,7 @@ from robot.sim.oracle import (
     view_mask,
 )
 from robot.sim.picture import save_site_geojson, save_site_picture, site_geojson, site_picture_rgb
-from robot.sim.record import RecordConfig, RecordSummary, encode_jpeg, record_drive, record_site
+from robot.sim.record import RecordConfig, RecordSummary, record_drive, record_site
 from robot.sim.render import CameraRig
 from robot.sim.site import (
     Brush,
@@ -41,18 +48,18 @@ __all__ = [
     "DriverConfig",
     "ExpertDriver",
     "FootprintConfig",
-    "GpsFix",
     "Hazard",
     "HuskyConfig",
     "Landmark",
     "Log",
-    "Observation",
     "OracleConfig",
     "OracleLabel",
     "RecordConfig",
     "RecordSummary",
     "Rock",
+    "SimGpsFix",
     "SimHusky",
+    "SimObservation",
     "Site",
     "SiteConfig",
     "StepReport",
@@ -62,7 +69,6 @@ __all__ = [
     "World",
     "build_world",
     "compute_truth",
-    "encode_jpeg",
     "generate_site",
     "has_safe_path",
     "image_traversable",

@@ -96,8 +96,12 @@ class HuskyConfig:
 
 
 @dataclass(frozen=True, slots=True)
-class GpsFix:
-    """A NavSatFix of the antenna."""
+class SimGpsFix:
+    """A NavSatFix of the simulated antenna, with its noise variance, as recordings store it.
+
+    :class:`robot.backends.base.GpsReading` is the stamped fix the explorer reads, and
+    :class:`topomap.ingest.messages.GpsFix` a NavSatFix read back from a recording.
+    """
 
     lat_deg: float
     lon_deg: float
@@ -107,11 +111,15 @@ class GpsFix:
 
 
 @dataclass(frozen=True, slots=True)
-class Observation:
-    """What the robot's sensors report at one control tick."""
+class SimObservation:
+    """Every simulated sensor at one control tick, as recordings store them.
+
+    :class:`robot.backends.sim.SimBackend` turns it into the explorer's
+    :class:`robot.backends.base.Observation`.
+    """
 
     stamp_ns: int
-    gps: GpsFix
+    gps: SimGpsFix
     imu_orientation_xyzw: FloatArray
     """(4,) base_link in ENU (the site frame), with noise."""
     imu_angular_velocity_radps: FloatArray
@@ -275,7 +283,7 @@ class SimHusky:
         )
         self._odom_v, self._odom_omega = v_meas, omega_meas
 
-    def _gps(self) -> GpsFix:
+    def _gps(self) -> SimGpsFix:
         cfg = self.config
         sigma = np.array([cfg.gps_noise_m, cfg.gps_noise_m, cfg.gps_noise_up_m])
         dt = 1.0 / cfg.control_hz
@@ -286,11 +294,11 @@ class SimHusky:
         antenna = transform_points(self._T, self.robot.gps_antenna_m[None, :])[0] + self._gps_error
         lat, lon, alt = self._frame.to_wgs84(antenna)
         var = sigma**2
-        return GpsFix(
+        return SimGpsFix(
             float(lat), float(lon), float(alt), (float(var[0]), float(var[1]), float(var[2]))
         )
 
-    def observe(self, with_images: bool = True) -> Observation:
+    def observe(self, with_images: bool = True) -> SimObservation:
         """Sensor readings at the current time; images only when asked and cameras exist."""
         cfg = self.config
         noise = self._rng.normal(0.0, cfg.imu_noise_rad, 3)
@@ -302,7 +310,7 @@ class SimHusky:
         accel = gravity_body + np.array([accel_forward, self._v * self._omega, 0.0])
         images = self._rig.render() if (with_images and self._rig is not None) else {}
         ox, oy, oyaw = self._odom
-        return Observation(
+        return SimObservation(
             stamp_ns=self._stamp_ns,
             gps=self._gps(),
             imu_orientation_xyzw=quaternion_from_rotation(R_imu),

@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from robot.sim.driver import DriverConfig, ExpertDriver
-from robot.sim.husky import HuskyConfig, Observation, SimHusky
+from robot.sim.husky import HuskyConfig, SimHusky, SimObservation
 from robot.sim.picture import save_site_picture
-from robot.sim.render import ImageArray
 from robot.sim.site import Site, SiteConfig, generate_site
 from robot.sim.truth import FootprintConfig, compute_truth
 from robot.sim.world import build_world
+from topomap.codec import encode_jpeg
 from topomap.errors import ConfigError
 from topomap.geometry.frames import make_transform
 from topomap.ingest.messages import StaticTransform
@@ -38,18 +38,6 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_START_NS = 1_781_258_400 * 1_000_000_000
 """2026-06-12 10:00 UTC: the simulated recordings' clock starts here."""
-
-
-def encode_jpeg(image: ImageArray, quality: int = 90) -> bytes:
-    """JPEG bytes of an (H, W, 3) RGB image."""
-    import cv2
-
-    ok, buffer = cv2.imencode(
-        ".jpg", np.ascontiguousarray(image[..., ::-1]), [cv2.IMWRITE_JPEG_QUALITY, quality]
-    )
-    if not ok:
-        raise RuntimeError("OpenCV failed to encode a JPEG")
-    return bytes(buffer.tobytes())
 
 
 @dataclass(frozen=True, slots=True)
@@ -157,7 +145,7 @@ def _static_transforms(robot: RobotConfig) -> list[StaticTransform]:
 def _write_tick(
     writer: RecordingWriter,
     robot: RobotConfig,
-    obs: Observation,
+    obs: SimObservation,
     quality: int,
 ) -> int:
     topics = robot.topics

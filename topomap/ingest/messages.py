@@ -165,7 +165,7 @@ def _vector(v: _Vector3) -> FloatArray:
 
 @dataclass(frozen=True, slots=True)
 class GpsFix:
-    """One sensor_msgs/NavSatFix."""
+    """One sensor_msgs/NavSatFix read from a recording (the robot backends have their own)."""
 
     stamp_ns: int
     lat_deg: float
