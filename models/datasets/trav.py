@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from models.datasets.folder import write_folder_atomically
 from topomap.consensus import latest_labels, majority
 from topomap.errors import ConfigError, StoreError, TopomapError
 from topomap.geometry.camera import CameraModel
@@ -276,7 +277,8 @@ def export_trav_dataset(
     Args:
         store: The open store.
         splits: Map name -> split (see :func:`assign_splits`).
-        out: Folder to create (must be empty or absent).
+        out: Folder to create (must be empty or absent). It is written into a temporary sibling
+            and renamed into place at the end, so a failed export leaves no folder behind.
         annotators: Whose labels count (None: every human; ``["oracle"]`` for simulator truth).
         label_snapshot_id: Use the labels of this snapshot; None takes a new snapshot now, so the
             export records exactly which labels it used.
@@ -287,14 +289,34 @@ def export_trav_dataset(
         StoreError: a map is not in the store.
         ConfigError: ``out`` is not empty, or a site is in both the training and test splits.
     """
-    import pyarrow as pa  # type: ignore[import-untyped]  # no stubs
-    import pyarrow.parquet as pq  # type: ignore[import-untyped]  # no stubs
-
     if out.exists() and any(out.iterdir()):
         raise ConfigError(f"{out}: export folder is not empty")
     _check_sites(store, splits)
     if label_snapshot_id is None:
         label_snapshot_id = store.snapshot_labels(f"trav dataset export to {out}")
+    with write_folder_atomically(out, ConfigError) as partial:
+        rows, balance = _write_folder(
+            store, splits, partial, annotators, label_snapshot_id, use_image_labels
+        )
+    n_images = len({r["image_sha256"] for r in rows})
+    logger.info(
+        "exported %d samples (%d images) to %s; balance %s", len(rows), n_images, out, balance
+    )
+    return ExportSummary(out, len(rows), n_images, balance, label_snapshot_id)
+
+
+def _write_folder(
+    store: Store,
+    splits: Mapping[str, Split],
+    out: Path,
+    annotators: Sequence[str] | None,
+    label_snapshot_id: int,
+    use_image_labels: bool,
+) -> tuple[list[dict[str, object]], dict[str, dict[str, int]]]:
+    """Write images/, index.parquet and info.json into ``out``; the sample rows and balance."""
+    import pyarrow as pa  # type: ignore[import-untyped]  # no stubs
+    import pyarrow.parquet as pq  # type: ignore[import-untyped]  # no stubs
+
     images_dir = out / "images"
     images_dir.mkdir(parents=True, exist_ok=True)
     rows: list[dict[str, object]] = []
@@ -349,11 +371,7 @@ def export_trav_dataset(
         },
     }
     (out / "info.json").write_text(json.dumps(info, indent=2))
-    n_images = len({r["image_sha256"] for r in rows})
-    logger.info(
-        "exported %d samples (%d images) to %s; balance %s", len(rows), n_images, out, balance
-    )
-    return ExportSummary(out, len(rows), n_images, balance, label_snapshot_id)
+    return rows, balance
 
 
 def _check_sites(store: Store, splits: Mapping[str, Split]) -> None:

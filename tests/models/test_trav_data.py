@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
+import sqlite3
 from pathlib import Path
 
 import numpy as np
@@ -137,6 +139,34 @@ def test_no_leakage_a_map_in_two_splits_is_refused(store: Store, tmp_path: Path)
     pq.write_table(pa.table(table), out / "index.parquet")
     with pytest.raises(DatasetError, match=r"maps in several splits"):
         load_trav_index(out)
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+def test_a_failed_export_leaves_no_folder_and_a_good_one_untouched(
+    store: Store, tmp_path: Path
+) -> None:
+    exports = tmp_path / "exports"
+    good = export_trav_dataset(store, {"n1": Split.TRAIN}, exports / "good").root
+    before = _tree(good)
+    # s1's images now live in files, and those files are gone: the export fails part-way,
+    # after n1's images were copied into its folder.
+    with contextlib.closing(sqlite3.connect(tmp_path / "store.sqlite")) as db, db:
+        db.execute(
+            "UPDATE images SET blob_sha256 = NULL, path = ? WHERE map_id = ?",
+            (str(tmp_path / "gone.jpg"), store.get_map("s1").id),
+        )
+    with pytest.raises(FileNotFoundError, match=r"gone\.jpg"):
+        export_trav_dataset(store, {"n1": Split.TRAIN, "s1": Split.VAL}, exports / "new")
+    with pytest.raises(ConfigError, match=r"good: export folder is not empty"):
+        export_trav_dataset(store, {"n1": Split.TRAIN}, good)
+    assert sorted(p.name for p in exports.iterdir()) == ["good"]
+    assert _tree(good) == before
+    assert load_trav_index(good).size > 0
 
 
 def test_snapshot_reproduces_the_labels_of_an_earlier_export(store: Store, tmp_path: Path) -> None:

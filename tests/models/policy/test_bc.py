@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -258,3 +260,62 @@ def test_detour_weight_draws_goals_reached_around_a_bend_more_often(exported: Ex
     assert expected_counts[1] > expected_counts[0] + 8  # the weighting matters here
     for hits, mean_hits in zip(counts, expected_counts, strict=True):
         assert abs(hits - mean_hits) < 3 * max(mean_hits, 1.0) ** 0.5 + 1
+
+
+def _tree(root: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*")) if p.is_file()
+    }
+
+
+def test_a_failed_export_leaves_no_folder_and_a_good_one_untouched(tmp_path: Path) -> None:
+    from bc_factories import START_NS, ingest_drives, write_drive
+
+    from topomap.errors import RecordingError
+
+    robot = sim_robot()
+    exports = tmp_path / "exports"
+    second_drive = Drive(ticks=12, start_ns=START_NS + 10**12)
+    with Store.open(tmp_path / "s.sqlite") as store:
+        _, second = ingest_drives(store, tmp_path, robot, [Drive(ticks=12), second_drive])
+        good = export_bc_dataset(store, ["m"], exports / "good", image_size_px=56).out_dir
+        before = _tree(good)
+        # The second recording loses frames after ingest: the export fails part-way, with the
+        # first recording's frames already decoded into its folder.
+        shutil.rmtree(second)
+        write_drive(second, robot, replace(second_drive, gap_after_tick=3))
+        done: list[int] = []
+        with pytest.raises(RecordingError, match=r"camera 'left' .*found 4 of the 12 indexed"):
+            export_bc_dataset(
+                store, ["m"], exports / "new", image_size_px=56, on_progress=done.append
+            )
+        assert done == [12]
+        (exports / "empty").mkdir()
+        with pytest.raises(RecordingError):
+            export_bc_dataset(store, ["m"], exports / "empty", image_size_px=56)
+        with pytest.raises(BCDatasetError, match=r"good: exists and is not empty"):
+            export_bc_dataset(store, ["m"], good, image_size_px=56)
+    assert sorted(p.name for p in exports.iterdir()) == ["empty", "good"]
+    assert list((exports / "empty").iterdir()) == []
+    assert _tree(good) == before
+    assert load_bc_dataset(good).frames.spans.tolist() == [[0, 12], [12, 24]]
+
+
+def test_an_export_keeps_the_dataset_another_export_put_in_place_first(
+    tmp_path: Path, exported: Exported
+) -> None:
+    root, _, paths = exported
+    late = tmp_path / "late"
+    before = _tree(root)
+
+    def other_export_finishes(_: int) -> None:
+        if not late.exists():
+            shutil.copytree(root, late)
+
+    with (
+        Store.open(paths[0].parent / "store.sqlite") as store,
+        pytest.raises(BCDatasetError, match=r"late: cannot put the new folder in place"),
+    ):
+        export_bc_dataset(store, ["m"], late, image_size_px=56, on_progress=other_export_finishes)
+    assert _tree(late) == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["late"]
