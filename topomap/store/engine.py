@@ -7,7 +7,6 @@ import logging
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
 from typing import Self
 
 from alembic import command
@@ -51,8 +50,12 @@ def install_sqlite_pragmas(engine: Engine) -> None:
         connection.exec_driver_sql("BEGIN IMMEDIATE" if is_write else "BEGIN")
 
 
-class StoreBase:
-    """Owns the engine and hands out read and write transactions."""
+class Database:
+    """One store's engine: opens it, checks its schema version, hands out transactions.
+
+    The :class:`~topomap.store.store.Store` and each of its repositories share one
+    ``Database``; every repository method runs in one :meth:`read` or :meth:`write` transaction.
+    """
 
     def __init__(self, engine: Engine, target: StoreTarget) -> None:
         self._engine = engine
@@ -93,12 +96,12 @@ class StoreBase:
         try:
             if target.is_sqlite:
                 install_sqlite_pragmas(engine)
-            store = cls(engine, target)
-            store._prepare_schema(create=create, upgrade=upgrade)
+            database = cls(engine, target)
+            database._prepare_schema(create=create, upgrade=upgrade)
         except OperationalError as err:
             engine.dispose()
             raise StoreError(f"cannot open store {target}: {err.orig}") from err
-        return store
+        return database
 
     def _prepare_schema(self, *, create: bool, upgrade: bool) -> None:
         with self._engine.connect() as conn:
@@ -133,24 +136,19 @@ class StoreBase:
         """Release the database connections."""
         self._engine.dispose()
 
-    def __enter__(self) -> Self:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
     @contextlib.contextmanager
-    def _read(self) -> Iterator[Session]:
+    def read(self) -> Iterator[Session]:
+        """A read transaction (plain ``BEGIN``)."""
         with Session(self._engine) as session, session.begin():
             yield session
 
     @contextlib.contextmanager
-    def _write(self) -> Iterator[Session]:
+    def write(self) -> Iterator[Session]:
+        """A write transaction (``BEGIN IMMEDIATE`` on SQLite).
+
+        Raises:
+            StoreError: the database rejected the write (a constraint failed).
+        """
         try:
             with Session(self._write_engine) as session, session.begin():
                 yield session

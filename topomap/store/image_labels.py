@@ -8,13 +8,13 @@ from sqlalchemy import and_, select, tuple_
 
 from topomap.errors import StoreError
 from topomap.model import Traversability
-from topomap.store.engine import now_ns
-from topomap.store.labels import LabelStore
+from topomap.store.edges import edge_ids_of
+from topomap.store.engine import Database, now_ns
 from topomap.store.records import ImageLabelRecord, StoredImageLabel
 from topomap.store.schema import EdgeRow, ImageLabelRow, ImageRow, LabelSnapshotRow
 
 
-class ImageLabelStore(LabelStore):
+class ImageLabelRepository:
     """Image-level labels, kept apart from the edge labels that decide an edge's state.
 
     An edge label says whether the robot can drive from one end to the other; an image label
@@ -23,6 +23,9 @@ class ImageLabelStore(LabelStore):
     the edge's otherwise. A label snapshot covers the image labels created up to its time.
     """
 
+    def __init__(self, db: Database) -> None:
+        self._db = db
+
     def add_image_labels(self, map_id: int, labels: Sequence[ImageLabelRecord]) -> list[int]:
         """Store image-level labels of a map's edges; returns their ids.
 
@@ -30,8 +33,8 @@ class ImageLabelStore(LabelStore):
             StoreError: an edge index or a (node, camera) image is not in the map, or the
                 image's node is not an end of the edge.
         """
-        with self._write() as s:
-            by_idx = self._edge_ids_of(s, map_id, [label.edge_index for label in labels])
+        with self._db.write() as s:
+            by_idx = edge_ids_of(s, map_id, [label.edge_index for label in labels])
             ends = {
                 int(i): (int(a), int(b))
                 for i, a, b in s.execute(
@@ -87,7 +90,7 @@ class ImageLabelStore(LabelStore):
         self, map_id: int, *, snapshot_id: int | None = None
     ) -> list[StoredImageLabel]:
         """The map's image-level labels, oldest first (those made by a snapshot's time)."""
-        with self._read() as s:
+        with self._db.read() as s:
             query = (
                 select(ImageLabelRow, EdgeRow.idx, ImageRow.node_idx, ImageRow.camera)
                 .join(EdgeRow, EdgeRow.id == ImageLabelRow.edge_id)

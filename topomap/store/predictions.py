@@ -1,39 +1,32 @@
-"""Models, their predictions, and runtime marks set by the robot."""
+"""Trained models and their edge- and image-level predictions."""
 
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from topomap.errors import StoreError
-from topomap.model import Traversability
-from topomap.store.engine import now_ns
-from topomap.store.maps import MapStore
+from topomap.store.edges import edge_ids_of, edge_indices
+from topomap.store.engine import Database, now_ns
 from topomap.store.schema import (
     EdgeRow,
     ImageRow,
     ModelRow,
     PredictionRow,
-    RuntimeMarkRow,
 )
 from topomap.store.writes import bulk_insert
 
 MODEL_KINDS = ("trav", "bc")
 
 
-class PredictionStore(MapStore):
+class PredictionRepository:
     """Trained models and their edge- and image-level predictions."""
 
-    @staticmethod
-    def _model_id(s: Session, model: str) -> int:
-        model_id = s.scalar(select(ModelRow.id).where(ModelRow.name == model))
-        if model_id is None:
-            names = sorted(s.scalars(select(ModelRow.name)))
-            raise StoreError(f"no model {model!r} in the store; models: {names}")
-        return int(model_id)
+    def __init__(self, db: Database) -> None:
+        self._db = db
 
     def register_model(
         self,
@@ -46,7 +39,7 @@ class PredictionStore(MapStore):
         """Record a trained model (idempotent by name); returns its id."""
         if kind not in MODEL_KINDS:
             raise StoreError(f"model kind {kind!r} is not one of {list(MODEL_KINDS)}")
-        with self._write() as s:
+        with self._db.write() as s:
             row = s.scalars(select(ModelRow).where(ModelRow.name == name)).one_or_none()
             if row is None:
                 row = ModelRow(
@@ -81,12 +74,12 @@ class PredictionStore(MapStore):
             is_update: Keep the model's other predictions on the map and replace only those of
                 the given edges and (image, target) pairs (the explorer adds a node at a time).
         """
-        with self._write() as s:
-            model_id = self._model_id(s, model)
+        with self._db.write() as s:
+            model_id = model_id_of(s, model)
             by_idx = (
-                self._edge_ids_of(s, map_id, list(edge_probabilities))
+                edge_ids_of(s, map_id, list(edge_probabilities))
                 if is_update
-                else {idx: i for i, idx in self._edge_ids(s, map_id).items()}
+                else {idx: i for i, idx in edge_indices(s, map_id).items()}
             )
             images = {
                 (node, camera): image_id
@@ -152,8 +145,8 @@ class PredictionStore(MapStore):
 
     def edge_predictions(self, map_id: int, model: str) -> dict[int, float]:
         """Edge index -> ``model``'s probability that the edge is traversable."""
-        with self._read() as s:
-            model_id = self._model_id(s, model)
+        with self._db.read() as s:
+            model_id = model_id_of(s, model)
             return {
                 int(idx): float(p)
                 for idx, p in s.execute(
@@ -165,8 +158,8 @@ class PredictionStore(MapStore):
 
     def image_predictions(self, map_id: int, model: str) -> list[tuple[int, str, int, float]]:
         """(viewer node, camera, target node, probability) rows of ``model`` on a map."""
-        with self._read() as s:
-            model_id = self._model_id(s, model)
+        with self._db.read() as s:
+            model_id = model_id_of(s, model)
             return [
                 (int(node), str(camera), int(target or 0), float(p))
                 for node, camera, target, p in s.execute(
@@ -182,16 +175,26 @@ class PredictionStore(MapStore):
                 )
             ]
 
-    def add_runtime_mark(
-        self, map_id: int, edge_index: int, state: Traversability, cause: str
-    ) -> None:
-        """Record that the robot found an edge ``state`` at run time (kept apart from labels)."""
-        with self._write() as s:
-            edge_id = s.scalar(
-                select(EdgeRow.id).where(EdgeRow.map_id == map_id, EdgeRow.idx == edge_index)
-            )
-            if edge_id is None:
-                raise StoreError(f"map id {map_id} has no edge {edge_index}")
-            s.add(
-                RuntimeMarkRow(edge_id=edge_id, state=state.value, cause=cause, created_ns=now_ns())
-            )
+
+def model_id_of(s: Session, model: str) -> int:
+    """The database id of a registered model.
+
+    Raises:
+        StoreError: no model of that name; the message lists the models present.
+    """
+    model_id = s.scalar(select(ModelRow.id).where(ModelRow.name == model))
+    if model_id is None:
+        names = sorted(s.scalars(select(ModelRow.name)))
+        raise StoreError(f"no model {model!r} in the store; models: {names}")
+    return int(model_id)
+
+
+def edge_prediction_rows(s: Session, map_id: int, model_id: int) -> Iterator[tuple[int, float]]:
+    """(edge index, probability) of a model's edge-level predictions on a map, oldest first."""
+    for idx, probability in s.execute(
+        select(EdgeRow.idx, PredictionRow.probability)
+        .join(EdgeRow, EdgeRow.id == PredictionRow.edge_id)
+        .where(PredictionRow.model_id == model_id, EdgeRow.map_id == map_id)
+        .order_by(PredictionRow.id)
+    ):
+        yield int(idx), float(probability)

@@ -1,56 +1,62 @@
-"""The Store: SQLAlchemy over SQLite (default) or PostgreSQL, one transaction per method."""
+"""The Store: one database of maps, images, labels and predictions, one transaction per method.
+
+``Store`` is a facade. Each method hands over to the repository its name belongs to, in the
+module of that name; all of them share one :class:`~topomap.store.engine.Database` (one engine,
+a session per transaction):
+
+=========================  ========================================================
+``maps.py``                get_or_create_map, get_map, list_maps, load_map, load_built
+``recordings.py``          find_recording, recordings, add_recording, extend_recording, samples
+``images.py``              node_images, image
+``labels.py``              add_labels, retract_label, labels, label_counts, labelled_edges,
+                           labelled_among, snapshot_labels
+``image_labels.py``        add_image_labels, image_labels
+``leases.py``              acquire_lease, release_lease
+``predictions.py``         register_model, add_predictions, edge_predictions, image_predictions
+``marks.py``               add_runtime_mark
+``stats.py``               stats
+=========================  ========================================================
+"""
 
 from __future__ import annotations
 
-from collections import defaultdict
-from dataclasses import dataclass
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Self
 
-from sqlalchemy import func, select
-
-from topomap.errors import StoreError
-from topomap.store.image_labels import ImageLabelStore
-from topomap.store.labels import ORACLE_ANNOTATOR
-from topomap.store.schema import (
-    EdgeRow,
-    LabelRow,
-    MapRow,
-    ModelRow,
-    PredictionRow,
-    RecordingRow,
+from topomap.geometry.geodesy import GeoOrigin
+from topomap.model import TopoMap, Traversability
+from topomap.robot_config import RobotConfig
+from topomap.store.engine import Database
+from topomap.store.image_labels import ImageLabelRepository
+from topomap.store.images import ImageRepository
+from topomap.store.labels import ORACLE_ANNOTATOR, LabelRepository
+from topomap.store.leases import LeaseRepository
+from topomap.store.maps import MapRepository
+from topomap.store.marks import RuntimeMarkRepository
+from topomap.store.predictions import PredictionRepository
+from topomap.store.recordings import RecordingRepository
+from topomap.store.records import (
+    ImageLabelRecord,
+    ImageRecord,
+    LabelRecord,
+    MapInfo,
+    NewMap,
+    RecordingInfo,
+    RecordingWrite,
+    SampleRecord,
+    StoredImageLabel,
+    StoredLabel,
 )
+from topomap.store.stats import MapStats, StatsRepository
+from topomap.store.target import StoreTarget
+
+if TYPE_CHECKING:
+    from topomap.graph import BuiltMap
 
 
-@dataclass(frozen=True, slots=True)
-class MapStats:
-    """Counts that describe one map (``topomap stats``)."""
-
-    map: str
-    site: str
-    recordings: int
-    nodes: int
-    frontier_nodes: int
-    edges: dict[str, dict[str, int]]
-    """Edge kind -> resolved state -> count."""
-    labels: dict[str, dict[str, int]]
-    """Annotator -> label state -> count (latest per annotator and edge)."""
-    predictions: dict[str, int]
-    """Model name -> number of edge-level predictions."""
-
-    def to_dict(self) -> dict[str, object]:
-        """A JSON-ready dictionary."""
-        return {
-            "map": self.map,
-            "site": self.site,
-            "recordings": self.recordings,
-            "nodes": self.nodes,
-            "frontier_nodes": self.frontier_nodes,
-            "edges": self.edges,
-            "labels": self.labels,
-            "predictions": self.predictions,
-        }
-
-
-class Store(ImageLabelStore):
+class Store:
     """Sites, maps, recordings, images, labels and predictions in one database.
 
     Open with :meth:`Store.open`; each public method runs in its own transaction and takes and
@@ -58,48 +64,229 @@ class Store(ImageLabelStore):
     lock up front (``BEGIN IMMEDIATE``) so concurrent labelers queue instead of failing.
     """
 
+    def __init__(self, db: Database) -> None:
+        self._db = db
+        self.target: StoreTarget = db.target
+        """Where the store lives; prints with any password redacted."""
+        self.url: str = db.url
+        """The SQLAlchemy URL, password included: to open the store again, not to print."""
+        self._maps = MapRepository(db)
+        self._recordings = RecordingRepository(db)
+        self._images = ImageRepository(db)
+        self._labels = LabelRepository(db)
+        self._image_labels = ImageLabelRepository(db)
+        self._leases = LeaseRepository(db)
+        self._predictions = PredictionRepository(db)
+        self._marks = RuntimeMarkRepository(db)
+        self._stats = StatsRepository(db, self._maps)
+
+    @classmethod
+    def open(
+        cls, db: str | Path | StoreTarget, *, create: bool = True, upgrade: bool = False
+    ) -> Self:
+        """Open (and by default create) the store at a SQLite path or a database URL.
+
+        See :meth:`Database.open <topomap.store.engine.Database.open>` for the arguments and
+        the errors.
+        """
+        return cls(Database.open(db, create=create, upgrade=upgrade))
+
+    def close(self) -> None:
+        """Release the database connections."""
+        self._db.close()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    # -- maps.py ------------------------------------------------------------------------------
+
+    def get_or_create_map(
+        self, site: str, name: str, origin: GeoOrigin, robot: RobotConfig
+    ) -> MapInfo:
+        """The map ``name`` of ``site``, created with ``origin`` and ``robot`` if absent."""
+        return self._maps.get_or_create_map(site, name, origin, robot)
+
+    def get_map(self, name: str) -> MapInfo:
+        """The map called ``name``."""
+        return self._maps.get_map(name)
+
+    def list_maps(self) -> list[MapInfo]:
+        """All maps, by name."""
+        return self._maps.list_maps()
+
+    def load_map(
+        self,
+        map_id: int,
+        *,
+        annotators: Sequence[str] | None = None,
+        model: str | None = None,
+        threshold: float = 0.5,
+    ) -> TopoMap:
+        """The map with each edge's resolved state."""
+        return self._maps.load_map(map_id, annotators=annotators, model=model, threshold=threshold)
+
+    def load_built(self, map_id: int) -> BuiltMap | None:
+        """The map as built (edge states as built or imported) with its visibility table."""
+        return self._maps.load_built(map_id)
+
+    # -- recordings.py ------------------------------------------------------------------------
+
+    def find_recording(self, sha256: str) -> RecordingInfo | None:
+        """The recording with content hash ``sha256``, if it was ingested."""
+        return self._recordings.find_recording(sha256)
+
+    def recordings(self, map_id: int) -> list[RecordingInfo]:
+        """Recordings of a map, in ingest order."""
+        return self._recordings.recordings(map_id)
+
+    def add_recording(self, target: int | NewMap, write: RecordingWrite) -> RecordingInfo:
+        """Add a recording's nodes, images, edges, visibility and samples in one transaction."""
+        return self._recordings.add_recording(target, write)
+
+    def extend_recording(self, recording_id: int, write: RecordingWrite) -> RecordingInfo:
+        """Append more of a recording that is still being made (the explorer's live run)."""
+        return self._recordings.extend_recording(recording_id, write)
+
+    def samples(self, recording_id: int) -> list[SampleRecord]:
+        """The 5 Hz ticks of a recording, in time order."""
+        return self._recordings.samples(recording_id)
+
+    # -- images.py ----------------------------------------------------------------------------
+
+    def node_images(self, map_id: int, node_index: int) -> list[ImageRecord]:
+        """The images of a visited node, in the map's camera order."""
+        return self._images.node_images(map_id, node_index)
+
+    def image(self, map_id: int, node_index: int, camera: str) -> ImageRecord:
+        """One image of a visited node."""
+        return self._images.image(map_id, node_index, camera)
+
+    # -- labels.py ----------------------------------------------------------------------------
+
+    def add_labels(self, map_id: int, labels: Sequence[LabelRecord]) -> list[int]:
+        """Store labels for edges of a map (by edge index); returns their ids."""
+        return self._labels.add_labels(map_id, labels)
+
+    def retract_label(self, label_id: int) -> None:
+        """Undo a label: it stays on record, marked retracted, and no longer counts."""
+        self._labels.retract_label(label_id)
+
+    def labels(
+        self, map_id: int, *, include_retracted: bool = False, snapshot_id: int | None = None
+    ) -> list[StoredLabel]:
+        """Every standing label on the map's edges, oldest first."""
+        return self._labels.labels(
+            map_id, include_retracted=include_retracted, snapshot_id=snapshot_id
+        )
+
+    def label_counts(
+        self, map_id: int | None = None, *, annotators: Sequence[str] | None = None
+    ) -> dict[Traversability, int]:
+        """Standing labels (latest per annotator and edge) per state, over one map or all."""
+        return self._labels.label_counts(map_id, annotators=annotators)
+
+    def labelled_edges(self, map_id: int, annotators: Sequence[str] | None = None) -> set[int]:
+        """Indices of edges with a standing label (default: by any human annotator)."""
+        return self._labels.labelled_edges(map_id, annotators)
+
+    def labelled_among(
+        self, map_id: int, edge_indices: Sequence[int], annotators: Sequence[str] | None = None
+    ) -> set[int]:
+        """Those of ``edge_indices`` with a standing label (default: by any human)."""
+        return self._labels.labelled_among(map_id, edge_indices, annotators)
+
+    def snapshot_labels(self, description: str = "") -> int:
+        """Freeze the current set of labels; returns a snapshot id for :meth:`labels`."""
+        return self._labels.snapshot_labels(description)
+
+    # -- image_labels.py ----------------------------------------------------------------------
+
+    def add_image_labels(self, map_id: int, labels: Sequence[ImageLabelRecord]) -> list[int]:
+        """Store image-level labels of a map's edges; returns their ids."""
+        return self._image_labels.add_image_labels(map_id, labels)
+
+    def image_labels(
+        self, map_id: int, *, snapshot_id: int | None = None
+    ) -> list[StoredImageLabel]:
+        """The map's image-level labels, oldest first (those made by a snapshot's time)."""
+        return self._image_labels.image_labels(map_id, snapshot_id=snapshot_id)
+
+    # -- leases.py ----------------------------------------------------------------------------
+
+    def acquire_lease(
+        self,
+        map_id: int,
+        candidates: Sequence[int],
+        annotator: str,
+        duration_s: float,
+        *,
+        skip_labelled: bool = False,
+    ) -> int | None:
+        """Lease the first candidate edge not leased to another annotator, atomically."""
+        return self._leases.acquire_lease(
+            map_id, candidates, annotator, duration_s, skip_labelled=skip_labelled
+        )
+
+    def release_lease(self, map_id: int, edge_index: int, annotator: str) -> None:
+        """Give back ``annotator``'s lease on an edge (no-op when not held)."""
+        self._leases.release_lease(map_id, edge_index, annotator)
+
+    # -- predictions.py -----------------------------------------------------------------------
+
+    def register_model(
+        self,
+        name: str,
+        kind: str,
+        path: str,
+        config: Mapping[str, object],
+        label_snapshot_id: int | None = None,
+    ) -> int:
+        """Record a trained model (idempotent by name); returns its id."""
+        return self._predictions.register_model(name, kind, path, config, label_snapshot_id)
+
+    def add_predictions(
+        self,
+        map_id: int,
+        model: str,
+        edge_probabilities: Mapping[int, float],
+        image_probabilities: Sequence[tuple[int, str, int, float]] = (),
+        *,
+        is_update: bool = False,
+    ) -> None:
+        """Replace ``model``'s predictions on a map, or with ``is_update`` only those given."""
+        self._predictions.add_predictions(
+            map_id, model, edge_probabilities, image_probabilities, is_update=is_update
+        )
+
+    def edge_predictions(self, map_id: int, model: str) -> dict[int, float]:
+        """Edge index -> ``model``'s probability that the edge is traversable."""
+        return self._predictions.edge_predictions(map_id, model)
+
+    def image_predictions(self, map_id: int, model: str) -> list[tuple[int, str, int, float]]:
+        """(viewer node, camera, target node, probability) rows of ``model`` on a map."""
+        return self._predictions.image_predictions(map_id, model)
+
+    # -- marks.py -----------------------------------------------------------------------------
+
+    def add_runtime_mark(
+        self, map_id: int, edge_index: int, state: Traversability, cause: str
+    ) -> None:
+        """Record that the robot found an edge ``state`` at run time (kept apart from labels)."""
+        self._marks.add_runtime_mark(map_id, edge_index, state, cause)
+
+    # -- stats.py -----------------------------------------------------------------------------
+
     def stats(self, map_id: int) -> MapStats:
         """Counts of nodes, edges by kind and state, labels and predictions for one map."""
-        topo = self.load_map(map_id)
-        with self._read() as s:
-            row = s.get(MapRow, map_id)
-            if row is None:
-                raise StoreError(f"no map with id {map_id}")
-            info = self._map_info(s, row)
-            n_recordings = s.scalar(select(func.count()).where(RecordingRow.map_id == map_id)) or 0
-            labels: dict[str, dict[str, int]] = defaultdict(dict)
-            for (_, annotator), label in sorted(
-                self._latest_labels(
-                    s, map_id, [a for a in s.scalars(select(LabelRow.annotator).distinct())]
-                ).items()
-            ):
-                per = labels[annotator]
-                per[label.state] = per.get(label.state, 0) + 1
-            predictions = {
-                name: int(count)
-                for name, count in s.execute(
-                    select(ModelRow.name, func.count(PredictionRow.id))
-                    .join(PredictionRow, PredictionRow.model_id == ModelRow.id)
-                    .join(EdgeRow, EdgeRow.id == PredictionRow.edge_id)
-                    .where(EdgeRow.map_id == map_id)
-                    .group_by(ModelRow.name)
-                )
-            }
-        edges: dict[str, dict[str, int]] = defaultdict(dict)
-        for (kind, state), count in sorted(
-            topo.count_edges().items(), key=lambda kv: kv[0][0].code
-        ):
-            edges[kind.value][state.value] = count
-        return MapStats(
-            map=info.name,
-            site=info.site,
-            recordings=int(n_recordings),
-            nodes=int(topo.visited_mask.sum()),
-            frontier_nodes=int(topo.frontier_mask.sum()),
-            edges=dict(edges),
-            labels=dict(labels),
-            predictions=predictions,
-        )
+        return self._stats.stats(map_id)
 
 
 __all__ = ["ORACLE_ANNOTATOR", "MapStats", "Store"]
