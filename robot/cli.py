@@ -1,8 +1,8 @@
-"""``topomap sim record``, ``sim label`` and ``sim backbone-data``: the simulator's commands.
+"""The simulator's commands: ``sim record``, ``sim label``, ``sim backbone-data``, ``eval bc``.
 
-Registered in the ``topomap.commands`` entry-point group as ``sim.record``, ``sim.label`` and
-``sim.backbone-data``. MuJoCo and the simulator are imported inside the functions, so
-``topomap --help`` stays fast.
+Registered in the ``topomap.commands`` entry-point group as ``sim.record``, ``sim.label``,
+``sim.backbone-data`` and ``eval.bc`` (π_θ driven closed loop in the simulator). MuJoCo, the
+simulator and torch are imported inside the functions, so ``topomap --help`` stays fast.
 """
 
 from __future__ import annotations
@@ -287,4 +287,69 @@ def sim_backbone_data(
         )
     print(
         f"wrote {summary.images} images of {summary.sites} sites -> {out} (digest {summary.digest})"
+    )
+
+
+def eval_bc(
+    model: Path,
+    sim: int = 1000,
+    goals: int = 20,
+    robot: Path = SIM_ROBOT,
+    weights: Path | None = None,
+    goal_radius_m: float = 0.5,
+    timeout_s: float = 30.0,
+    json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+    trials_out: Path | None = None,
+    chunk_blend_decay: float | None = None,
+    straight_edges: bool = False,
+) -> None:
+    """Closed-loop evaluation of π_θ in the simulator on one procedural site.
+
+    Each goal is 3-6 m from a random safe start along a ground-truth-safe route; the robot
+    drives from its rendered cameras at 5 Hz until it is within the goal radius, collides,
+    leaves safe ground, or times out.
+
+    For example:
+
+        topomap eval bc --model runs/bc-small --sim 1000 --goals 20 --json
+
+    Args:
+        model: A BC checkpoint folder.
+        sim: Seed of the simulated site (use one no training data came from).
+        goals: Number of trials.
+        robot: The simulated robot's config.
+        weights: DINOv2 weights, for a DINOv2 policy.
+        goal_radius_m: A goal is reached this close.
+        timeout_s: Control time allowed per goal.
+        json_output: Print success_rate, collisions, mean_time_s (and more) as one JSON object.
+        trials_out: Also write the result with every trial (start, goal, route, outcome) as
+            JSON to this file, for failure analysis.
+        chunk_blend_decay: Blend the actions the last chunks predicted for each tick, weighted
+            exp(-decay * age) (ACT's temporal ensembling; default: the newest chunk's first).
+        straight_edges: Only goals whose straight line from the start is ground-truth
+            traversable (default: any goal the safe route reaches, detours included).
+    """
+    os.environ.setdefault("MUJOCO_GL", "egl")  # MuJoCo reads it on first import, below
+    from models.policy.policy import load_policy
+    from robot.sim.closed_loop import EvalConfig, evaluate_in_sim
+    from topomap.robot_config import load_robot_config
+
+    policy = load_policy(model, weights)
+    config = EvalConfig(
+        sim_seed=sim, goals=goals, goal_radius_m=goal_radius_m, timeout_s=timeout_s,
+        chunk_blend_decay=chunk_blend_decay, has_straight_edge=straight_edges,
+    )  # fmt: skip
+    result = evaluate_in_sim(policy, load_robot_config(robot), config)
+    if trials_out is not None:
+        trials_out.parent.mkdir(parents=True, exist_ok=True)
+        trials_out.write_text(json.dumps(result.to_dict(), indent=1))
+    if json_output:
+        out = result.to_dict()
+        out.pop("trials")
+        print(json.dumps(out))
+        return
+    print(
+        f"success {result.success_rate:.0%} of {goals} goals, {result.collisions} collisions, "
+        f"mean time to goal {result.mean_time_s:.1f} s, step latency p50 "
+        f"{result.latency_p50_ms:.1f} ms / p95 {result.latency_p95_ms:.1f} ms"
     )

@@ -63,3 +63,23 @@ def test_sim_label_needs_a_simulated_site(tmp_path: Path) -> None:
     db = tmp_path / "map.sqlite"
     with pytest.raises(StoreError):
         sim_label(db=db, map="none")
+
+
+def test_eval_bc_drives_a_policy_checkpoint_in_the_simulator(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from models.policy.config import BCConfig
+    from models.policy.network import build_backbone
+    from models.policy.policy import BCPolicy, save_policy
+
+    config = BCConfig(
+        image_size_px=56, embed_dim=16, reduce_dims=(8, 4), code_dim=8, hidden_dim=64,
+        hidden_layers=1, freeze_backbone=False,
+    )  # fmt: skip
+    save_policy(BCPolicy(config, build_backbone(config, is_random_init=True)), tmp_path / "bc")
+    trials = tmp_path / "trials.json"
+    args = ["eval", "bc", "--model", str(tmp_path / "bc"), "--sim", "3", "--goals", "1"]
+    assert main([*args, "--timeout-s", "0.4", "--json", "--trials-out", str(trials)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["success_rate"] == 0.0 and "trials" not in summary
+    assert len(json.loads(trials.read_text())["trials"]) == 1

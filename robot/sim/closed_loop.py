@@ -5,8 +5,8 @@ connects to it (the expert driver's planner picks it on the cost-aware safe grap
 generators seeded by the site alone, so every policy meets the same trials on a site; the robot
 faces along the route's first metre, the controller drives at 5 Hz from the rendered cameras
 and true pose, and the trial ends when the goal radius is reached, on a collision, on unsafe
-ground, or at the timeout. The simulator (``robot.sim``) is imported inside the function, so
-importing this module needs no MuJoCo.
+ground, or at the timeout. The simulator's modules are imported inside the function, so that
+importing this one needs no MuJoCo (the caller sets ``MUJOCO_GL`` first).
 """
 
 from __future__ import annotations
