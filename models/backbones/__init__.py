@@ -2,7 +2,7 @@
 
 from models.backbones.base import IMAGE_SIZE_PX, NUM_PATCHES, PATCH_GRID, PatchEncoder
 from models.backbones.dinov2 import DinoV2Encoder, load_dinov2, official_from_hf
-from models.backbones.tiny import SmallEncoder
+from models.backbones.small import SmallEncoder
 
 __all__ = [
     "IMAGE_SIZE_PX",

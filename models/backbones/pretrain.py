@@ -30,7 +30,7 @@ import torch
 from torch import nn
 from torch.nn import functional
 
-from models.backbones.tiny import SmallEncoder, SmallLayout, save_small_encoder
+from models.backbones.small import SmallEncoder, SmallLayout, save_small_encoder
 from models.datasets.patches import PatchDataError, read_patch_info
 from topomap.errors import ConfigError
 

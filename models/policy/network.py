@@ -66,7 +66,7 @@ def build_backbone(
         from models.backbones.dinov2 import load_dinov2
 
         return load_dinov2(weights)
-    from models.backbones.tiny import (
+    from models.backbones.small import (
         SMALL_SIM_WEIGHTS,
         SmallEncoder,
         load_small_encoder,

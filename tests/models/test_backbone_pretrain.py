@@ -13,7 +13,7 @@ from models.backbones.pretrain import (
     load_patch_data,
     pretrain_backbone,
 )
-from models.backbones.tiny import (
+from models.backbones.small import (
     SMALL_SIM_DEEP_WEIGHTS,
     SMALL_SIM_WEIGHTS,
     SmallEncoder,

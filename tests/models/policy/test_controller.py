@@ -9,7 +9,7 @@ import pytest
 import torch
 from bc_factories import tiny_config
 
-from models.backbones.tiny import SmallEncoder
+from models.backbones.small import SmallEncoder
 from models.datasets.bc import delta_pose_from_velocity
 from models.policy.controller import BCController, ControllerConfig, ControlStatus, Frame
 from models.policy.network import build_backbone

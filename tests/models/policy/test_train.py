@@ -131,7 +131,7 @@ def test_bad_backbone_lr_scale_is_refused_by_name() -> None:
 
 
 def test_default_policy_trains_on_the_frozen_pretrained_backbone() -> None:
-    from models.backbones.tiny import SMALL_SIM_WEIGHTS, load_small_encoder
+    from models.backbones.small import SMALL_SIM_WEIGHTS, load_small_encoder
 
     cfg = BCConfig()
     policy = BCPolicy(cfg, build_backbone(cfg))
