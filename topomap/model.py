@@ -110,6 +110,27 @@ def combine_image_level(results: Iterable[Traversability]) -> Traversability:
     return Traversability.UNTRAVERSABLE if seen_untraversable else Traversability.UNKNOWN
 
 
+def combine_image_probabilities(
+    edge_of_image: npt.NDArray[np.int64], probabilities: npt.NDArray[np.floating]
+) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.float64]]:
+    """Edge-level probabilities from image-level ones (Definition 2 on probabilities).
+
+    An edge is traversable if any image of either end that sees the other end says so
+    (:func:`combine_image_level`), so its probability is the maximum over those images.
+
+    Args:
+        edge_of_image: (S,) the edge of each image-level result.
+        probabilities: (S,) each result's probability of traversable (or a 0/1 label).
+
+    Returns:
+        The edges (E,) ascending and the maximum probability of each (E,).
+    """
+    edges, inverse = np.unique(np.asarray(edge_of_image), return_inverse=True)
+    best = np.full(len(edges), -np.inf)
+    np.maximum.at(best, inverse.reshape(-1), np.asarray(probabilities, dtype=np.float64))
+    return edges.astype(np.int64), best
+
+
 def _frozen(array: npt.NDArray[np.generic]) -> npt.NDArray[np.generic]:
     out = np.ascontiguousarray(array)
     out.flags.writeable = False

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import numpy.typing as npt
 
+from topomap.model import combine_image_probabilities
+
 logger = logging.getLogger(__name__)
 
 
@@ -96,9 +98,10 @@ def edge_level(
 ) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64], npt.NDArray[np.float64]]:
     """Image-level samples combined per edge by Definition 2.
 
-    Labels combine the same way: an edge is traversable when any of its images is, so samples
-    with image-level labels (Definition 1; they can differ between the images of one edge)
-    give the edge the label :func:`topomap.model.combine_image_level` gives it.
+    Probabilities combine by :func:`topomap.model.combine_image_probabilities`. Labels combine
+    the same way: an edge is traversable when any of its images is, so samples with image-level
+    labels (Definition 1; they can differ between the images of one edge) give the edge the
+    label :func:`topomap.model.combine_image_level` gives it.
 
     Args:
         edge_index: (S,) edge of each sample.
@@ -109,12 +112,9 @@ def edge_level(
         edges (E,) ascending, their labels (E,): the maximum over images, and probabilities
         (E,): the maximum over images.
     """
-    edges, inverse = np.unique(edge_index, return_inverse=True)
-    best = np.full(len(edges), -np.inf)
-    np.maximum.at(best, inverse, probabilities)
-    edge_labels = np.zeros(len(edges), dtype=np.int64)
-    np.maximum.at(edge_labels, inverse, np.asarray(labels, dtype=np.int64))
-    return edges.astype(np.int64), edge_labels, best
+    edges, best = combine_image_probabilities(edge_index, probabilities)
+    _, best_label = combine_image_probabilities(edge_index, np.asarray(labels, dtype=np.float64))
+    return edges, best_label.astype(np.int64), best
 
 
 @dataclass(frozen=True, slots=True)

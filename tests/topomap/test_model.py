@@ -12,6 +12,7 @@ from topomap.model import (
     Traversability,
     Visibility,
     combine_image_level,
+    combine_image_probabilities,
 )
 
 T, U, K = Traversability.TRAVERSABLE, Traversability.UNTRAVERSABLE, Traversability.UNKNOWN
@@ -41,6 +42,21 @@ def test_definition_2_is_order_independent() -> None:
         expected = T if T in combo else U
         for perm in itertools.permutations(combo):
             assert combine_image_level(perm) is expected
+
+
+def test_definition_2_on_probabilities_is_the_maximum_per_edge_and_agrees_with_states() -> None:
+    rng = np.random.default_rng(0)
+    edge_of_image = rng.integers(0, 40, 500) * 3  # gaps: not every index is an edge
+    probabilities = rng.uniform(0.0, 1.0, 500)
+    edges, best = combine_image_probabilities(edge_of_image, probabilities)
+    assert edges.tolist() == sorted(set(edge_of_image.tolist()))
+    for edge, p in zip(edges.tolist(), best.tolist(), strict=True):
+        assert p == probabilities[edge_of_image == edge].max()
+        # thresholded, the maximum is Definition 2 on the images' states
+        states = [T if q >= 0.5 else U for q in probabilities[edge_of_image == edge]]
+        assert (p >= 0.5) == (combine_image_level(states) is T)
+    empty_edges, empty_best = combine_image_probabilities(np.zeros(0, np.int64), np.zeros(0))
+    assert empty_edges.shape == empty_best.shape == (0,)
 
 
 def test_visibility_from_flags() -> None:
