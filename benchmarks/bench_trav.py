@@ -34,7 +34,7 @@ import torch
 
 from models.backbones.dinov2 import DinoV2Encoder
 from models.features import FeatureCache, encode_images
-from models.trav.config import Precision, TravConfig
+from models.trav.config import PAPER_HEAD, Precision, TravConfig
 from models.trav.network import TravModel
 from models.trav.predict import TravPredictor
 
@@ -59,7 +59,7 @@ def main() -> None:
     with torch.no_grad():
         for p in encoder.parameters():
             p.normal_(0.0, 0.02)
-    model = TravModel(TravConfig(), encoder).eval()
+    model = TravModel(TravConfig(**PAPER_HEAD), encoder).eval()
     rng = np.random.default_rng(0)
     goals = torch.from_numpy(rng.uniform(0, 3, (args.pairs, 256)).astype(np.float32))
     image_of = torch.from_numpy(rng.integers(0, args.images, args.pairs))
@@ -90,9 +90,7 @@ def main() -> None:
     print(f"cache:  {cached_rate:12,.0f} edges/s  ({args.pairs:,} pairs, {args.images} images)")
 
     # the head `topomap train trav` trains by default: goal pooling and the target kind
-    pooled_model = TravModel(
-        TravConfig(has_goal_pooling=True, has_flat_features=False, has_target_kind=True), encoder
-    ).eval()
+    pooled_model = TravModel(TravConfig(), encoder).eval()
     pooled_predictor = TravPredictor(pooled_model)
     with torch.no_grad():
         pooled_reduced = pooled_model.head.reduce_tokens(tokens.float())

@@ -18,7 +18,8 @@ recorded with ``--obstacle-scale`` times the trees, logs and rocks (more untrave
 ``--dense-val`` and ``--dense-test`` add such dense sites to the validation sites (so the
 threshold is set on hundreds of untraversable edges) and to the report (pooled apart as "dense
 test" and with ``--test`` as "all test"). ``--goal-pooling`` (default) and ``--flat-features``
-choose the head (``topomap train trav``'s options of the same names).
+choose the head (``topomap train trav``'s ``--trav.has-goal-pooling`` and
+``--trav.has-flat-features``).
 
 Measured 2026-12-15 on the 2-core CPU (load 6-8 from other jobs), reusing /tmp/simeval2
 (sites 31-47 at 30x30 m, 3 min each; train 31-38, val 39,40,45,46, test 41-44; 10 epochs;
@@ -174,7 +175,7 @@ WORK/RUN/dataset; otherwise each run exports and caches its own)::
         --test 41-44 --dense-test 64-67 --epochs 10
     (``kind-r2``: the same with ``--pool-radius 2``; ``kindmore``: ``--dense-train
     48-59,120-135``; the seeds: ``topomap train trav-dataset`` on ``kind``'s dataset with
-    ``--seed 1``/``2 --freeze-backbone True``)
+    ``--train.seed 1``/``2 --trav.freeze-backbone True``)
     .venv/bin/python benchmarks/eval_trav_sim.py --work /tmp/simeval2 --run kindall \\
         --train 31-38,136-143 --dense-train 48-59,120-135,144-151 --val 39,40,45,46 \\
         --dense-val 60-63 --test 41-44 --dense-test 64-67 --epochs 10
@@ -223,7 +224,7 @@ three seeds' mean score passes 21 (5.0 %) at 91.4 % accuracy. Commands::
         --backbone-weights DEEP2.safetensors
     (``deep1``: ``--data`` the 60 sites 5000-5059 and ``--epochs 12``; the seeds: ``topomap
     train trav-dataset --dataset /tmp/simeval2/deep2/dataset --backbone small --weights
-    DEEP2.safetensors --freeze-backbone True --epochs 10 --seed 1``)
+    DEEP2.safetensors --trav.freeze-backbone True --train.epochs 10 --train.seed 1``)
 """
 
 from __future__ import annotations
@@ -243,7 +244,8 @@ HEAD_SWITCHES = (
     ("flat-features", False, "the paper's flattened per-patch features as well"),
     ("target-kind", True, "tell the network whether the target is a frontier node"),
 )
-"""The head's on/off options of ``topomap train trav``: (flag, default, meaning)."""
+"""The head's on/off options: (flag, default, meaning); ``topomap train trav`` spells flag F
+``--trav.has-F`` / ``--trav.no-has-F``."""
 
 
 def prepare_site(
@@ -357,7 +359,7 @@ def main() -> None:
             f"--{flag}",
             action=argparse.BooleanOptionalAction,
             default=default,
-            help=f"{meaning} (train trav --{flag})",
+            help=f"{meaning} (train trav --trav.has-{flag})",
         )
     parser.add_argument(
         "--pool-radius", type=int, default=1, help="goal pooling's neighbourhood radius (1: 3 x 3)"
@@ -402,14 +404,14 @@ def main() -> None:
         *TOPOMAP, "train", "trav", "--db", str(db), "--out", str(run),
         "--maps", ",".join(f"s{s}" for s in train),
         "--val-maps", ",".join(f"s{s}" for s in val),
-        "--annotators", "oracle", "--backbone", "small", "--epochs", str(args.epochs),
-        "--freeze-backbone", str(bool(args.freeze_backbone)),
+        "--annotators", "oracle", "--backbone", "small", "--train.epochs", str(args.epochs),
+        "--trav.freeze-backbone", str(bool(args.freeze_backbone)),
         *(
-            f"--{flag}" if getattr(args, flag.replace("-", "_")) else f"--no-{flag}"
+            f"--trav.{'' if getattr(args, flag.replace('-', '_')) else 'no-'}has-{flag}"
             for flag, _, _ in HEAD_SWITCHES
         ),
-        "--pool-radius", str(args.pool_radius),
-        "--seed", str(args.seed),
+        "--trav.pool-radius", str(args.pool_radius),
+        "--train.seed", str(args.seed),
     ]  # fmt: skip
     if args.backbone_weights is not None:
         train_args += ["--weights", str(args.backbone_weights)]

@@ -76,8 +76,8 @@ def test_the_readme_pipeline_runs_on_a_postgres_store(
 
     run = tmp_path / "trav"
     _run(capsys, "train", "trav", "--db", db, "--out", str(run), "--maps", SITE,
-         "--annotators", "oracle", "--backbone", "small", "--epochs", "1", "--batch-size",
-         "16")  # fmt: skip
+         "--annotators", "oracle", "--backbone", "small", "--train.epochs", "1",
+         "--train.batch-size", "16")  # fmt: skip
     assert (run / "weights.safetensors").is_file()
     _run(capsys, "predict", "trav", "--db", db, "--model", str(run), "--map", SITE,
          "--name", "trav-pg")  # fmt: skip

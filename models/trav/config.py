@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
 from enum import Enum
+from types import MappingProxyType
 from typing import TYPE_CHECKING
 
 from topomap.errors import ConfigError
 
 if TYPE_CHECKING:
-    from models.backbones.tiny import SmallLayout
+    from models.backbones.small import SmallLayout
 
 
 class GoalEncoding(Enum):
@@ -33,7 +35,7 @@ class BackboneKind(Enum):
     DINOV2_S14 = "dinov2-s14"
     """DINOv2 ViT-S/14 from local weights (frozen, 384-d tokens)."""
     SMALL = "small"
-    """The small CNN of ``models/backbones/tiny.py``, from the weights pre-trained on simulator
+    """The small CNN of ``models/backbones/small.py``, from the weights pre-trained on simulator
     renderings (by default ``data/backbones/small-sim-deep.safetensors``); trained further with
     the head unless frozen."""
 
@@ -44,6 +46,12 @@ class Precision(Enum):
     FP32 = "fp32"
     BF16 = "bf16"
     """bfloat16 autocast: about 3x faster on this CPU; tokens agree to ~1e-2 relative."""
+
+
+PAPER_HEAD: Mapping[str, bool] = MappingProxyType(
+    {"has_goal_pooling": False, "has_flat_features": True, "has_target_kind": False}
+)
+"""The head fields of the paper's network, which checkpoints older than those fields have."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,44 +70,50 @@ class TravConfig:
     """Width of the MLP's hidden layers."""
     hidden_layers: int = 2
     """Hidden-to-hidden layers of the MLP (besides its input and output layers)."""
-    freeze_backbone: bool = True
-    """Keep the backbone fixed (its tokens can then be cached); False trains it too."""
+    freeze_backbone: bool | None = None
+    """Keep the backbone fixed (its tokens can then be cached); False trains it too. None: the
+    backbone's own default, frozen for DINOv2 and trained with the head for ``small`` (read
+    :attr:`is_backbone_frozen`, never this field)."""
     small_embed_dim: int = 64
     """Token width of the small backbone (used when ``backbone`` is ``small``)."""
     small_stem_width: int = 32
-    """The small backbone's stem channels (its :class:`~models.backbones.tiny.SmallLayout`)."""
+    """The small backbone's stem channels (its :class:`~models.backbones.small.SmallLayout`)."""
     small_fine_blocks: int = 0
     """The small backbone's residual blocks on its 7 px grid."""
     small_blocks: int = 2
     """The small backbone's residual blocks on the 14 px patch grid."""
-    has_goal_pooling: bool = False
+    has_goal_pooling: bool = True
     """Also give the MLP what the image shows at and before the goal: the reduced features of
     the 3 x 3 patches around the goal's patch and their maximum and minimum over the goal's
     route (its patch column from the goal's row down to the image's bottom edge, where the
-    ground under the robot is). Needs ``patch-depth`` (the goal's patch is read from it). False
-    is the paper's network (and that of checkpoints older than this field)."""
-    has_flat_features: bool = True
-    """Give the MLP the flattened per-patch features (the paper's 2560); False keeps only the
-    goal encoding and, with ``has_goal_pooling``, the pooled features."""
+    ground under the robot is). Needs ``patch-depth`` (the goal's patch is read from it). On:
+    the best head on the simulated validation sites; False is the paper's network (and that of
+    checkpoints older than this field, see :data:`PAPER_HEAD`)."""
+    has_flat_features: bool = False
+    """Give the MLP the flattened per-patch features (the paper's 2560, True); False keeps only
+    the goal encoding and, with ``has_goal_pooling``, the pooled features."""
     pool_radius: int = 1
     """Goal pooling reads the (2 r + 1) x (2 r + 1) patches around the goal's: 1 is 3 x 3."""
-    has_target_kind: bool = False
+    has_target_kind: bool = True
     """Also tell the MLP whether the target is a frontier node (one more goal input after the
     encoding: 1 frontier, 0 visited). A visited target is ground the robot stood on, so only
-    the way there is in question; a frontier target may itself stand in a hazard. False is the
-    paper's network (and that of checkpoints older than this field)."""
+    the way there is in question; a frontier target may itself stand in a hazard. On: the best
+    on the simulated validation sites; False is the paper's network (and that of checkpoints
+    older than this field)."""
 
     def __post_init__(self) -> None:
         if self.has_goal_pooling and self.goal_encoding is not GoalEncoding.PATCH_DEPTH:
             raise ConfigError(
                 f"has_goal_pooling needs goal_encoding='patch-depth', not "
-                f"{self.goal_encoding.value!r}"
+                f"{self.goal_encoding.value!r} (the paper's head: has_goal_pooling=False, "
+                f"has_flat_features=True; --trav.no-has-goal-pooling --trav.has-flat-features)"
             )
         if self.pool_radius < 1:
             raise ConfigError(f"pool_radius={self.pool_radius} must be >= 1")
         if not (self.has_flat_features or self.has_goal_pooling):
             raise ConfigError(
-                "has_flat_features=False needs has_goal_pooling=True: the MLP would see no image"
+                "has_flat_features=False needs has_goal_pooling=True: the MLP would see no image "
+                "(--trav.has-flat-features)"
             )
         if len(self.reduce_dims) != 3 or min(self.reduce_dims) < 1:
             raise ConfigError(f"reduce_dims={self.reduce_dims} must be three positive widths")
@@ -112,9 +126,16 @@ class TravConfig:
             raise ConfigError(f"embed_dim={self.embed_dim} must be >= 1")
 
     @property
+    def is_backbone_frozen(self) -> bool:
+        """Whether the backbone stays fixed: ``freeze_backbone``, or the backbone's default."""
+        if self.freeze_backbone is None:
+            return self.backbone is not BackboneKind.SMALL
+        return self.freeze_backbone
+
+    @property
     def small_layout(self) -> SmallLayout:
         """The small backbone's layout that the ``small_*`` fields give."""
-        from models.backbones.tiny import SmallLayout
+        from models.backbones.small import SmallLayout
 
         return SmallLayout(
             self.small_embed_dim, self.small_stem_width, self.small_fine_blocks, self.small_blocks
@@ -164,6 +185,7 @@ class TravConfig:
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form."""
         out = asdict(self)
+        out["freeze_backbone"] = self.is_backbone_frozen
         out["backbone"] = self.backbone.value
         out["goal_encoding"] = self.goal_encoding.value
         out["reduce_dims"] = list(self.reduce_dims)
@@ -173,6 +195,9 @@ class TravConfig:
     def from_dict(cls, data: dict[str, object]) -> TravConfig:
         """Inverse of :meth:`to_dict`.
 
+        A head field the data lacks is the paper's (:data:`PAPER_HEAD`): the checkpoints written
+        before the field had that head.
+
         Raises:
             ConfigError: unknown fields or values.
         """
@@ -180,7 +205,7 @@ class TravConfig:
         unknown = sorted(set(data) - known)
         if unknown:
             raise ConfigError(f"unknown TravConfig fields {unknown}; known: {sorted(known)}")
-        values = dict(data)
+        values = dict(PAPER_HEAD) | dict(data)
         try:
             if "backbone" in values:
                 values["backbone"] = BackboneKind(values["backbone"])

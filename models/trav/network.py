@@ -299,7 +299,7 @@ class TravModel(nn.Module):
     def encode(self, images: torch.Tensor) -> torch.Tensor:
         """Patch tokens (B, 256, C); without gradient when the backbone is frozen."""
         encoder = cast(PatchEncoder, self.backbone)
-        if self.config.freeze_backbone:
+        if self.config.is_backbone_frozen:
             with torch.no_grad():
                 return encoder.encode(images)
         return encoder.encode(images)
@@ -343,7 +343,7 @@ def build_backbone(
         from models.backbones.dinov2 import load_dinov2
 
         return load_dinov2(weights)
-    from models.backbones.tiny import (
+    from models.backbones.small import (
         SmallEncoder,
         load_small_encoder,
         shipped_small_weights,

@@ -21,12 +21,13 @@ import torch
 from torch import nn
 
 from models.backbones.base import NUM_PATCHES, PatchEncoder, weights_digest
-from models.checkpoint import load_trav_checkpoint
 from models.datasets.trav import TravIndex
 from models.features import FeatureCache, cached_tokens, encode_images, tokens_namespace
+from models.trav.checkpoint import load_trav_checkpoint
 from models.trav.config import Precision
 from models.trav.evaluate import MapEvaluation, evaluate_samples
 from models.trav.network import TRAVERSABLE_CLASS, TravModel, encode_goal
+from topomap.model import combine_image_probabilities
 
 logger = logging.getLogger(__name__)
 
@@ -70,7 +71,7 @@ class TravPredictor:
         cache_root: Path | None = None,
         precision: Precision = Precision.BF16,
     ) -> TravPredictor:
-        """Load a checkpoint folder (see :func:`models.checkpoint.load_trav_checkpoint`)."""
+        """Load a checkpoint folder (see :func:`models.trav.checkpoint.load_trav_checkpoint`)."""
         loaded = load_trav_checkpoint(path, backbone_weights=backbone_weights)
         return cls(loaded.model, cache_root=cache_root, precision=precision)
 
@@ -195,12 +196,12 @@ class TravPredictor:
 def combine_edges(
     edge_of_pair: npt.NDArray[np.int64], probabilities: npt.NDArray[np.float64]
 ) -> dict[int, float]:
-    """Definition 2: each edge's probability is the maximum over its image-level pairs."""
-    out: dict[int, float] = {}
-    for edge, p in zip(edge_of_pair.tolist(), probabilities.tolist(), strict=True):
-        if p > out.get(edge, -1.0):
-            out[edge] = p
-    return out
+    """Definition 2: edge index -> the maximum probability over its image-level pairs.
+
+    The rule is :func:`topomap.model.combine_image_probabilities`'s.
+    """
+    edges, best = combine_image_probabilities(edge_of_pair, probabilities)
+    return dict(zip(edges.tolist(), best.tolist(), strict=True))
 
 
 def encode_goals_array(

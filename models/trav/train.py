@@ -5,7 +5,7 @@ once, bf16 autocast by default) and only the head trains; colour jitter then has
 goal-position noise is the augmentation. With the small backbone the whole network trains on the
 images, with colour jitter. Launched by ``torchrun`` the same call runs DistributedDataParallel
 (gloo on CPU, NCCL on GPUs): each process takes its share of each epoch and rank 0 writes.
-The output folder is a checkpoint (see :mod:`models.checkpoint`) plus ``train_state.pt``, from
+The output folder is a checkpoint (see :mod:`models.trav.checkpoint`) plus ``train_state.pt``, from
 which an interrupted run resumes.
 """
 
@@ -27,10 +27,10 @@ from torch.nn import functional
 from torch.nn.parallel import DistributedDataParallel
 
 from models.backbones.base import PatchEncoder
-from models.checkpoint import model_state, save_trav_checkpoint
 from models.datasets.samples import TravSamples
 from models.datasets.trav import DatasetError, Split, TravIndex, load_trav_index
 from models.features import FeatureCache, cached_tokens, tokens_namespace
+from models.trav.checkpoint import model_state, save_trav_checkpoint
 from models.trav.config import TrainConfig, TravConfig
 from models.trav.evaluate import (
     BinaryMetrics,
@@ -220,7 +220,7 @@ def train_trav(
         torch.manual_seed(config.seed)
         model = TravModel(trav, build_backbone(trav, backbone_weights))
     model.to(device)
-    frozen = trav.freeze_backbone
+    frozen = trav.is_backbone_frozen
     train_samples, val_samples = (
         TravSamples(
             split_index,

@@ -5,9 +5,10 @@ from pathlib import Path
 import pytest
 from trav_factories import add_map, label_map, sim_robot
 
-from models.cli import eval_trav, export_trav_dataset
-from models.cli import train_trav as train_trav_cmd
 from models.datasets.label_choice import require_labels
+from models.trav.cli import export_trav_dataset
+from models.trav.cli import train_trav as train_trav_cmd
+from models.trav.inference_cli import eval_trav
 from topomap.errors import ConfigError
 from topomap.store import ORACLE_ANNOTATOR, Store
 

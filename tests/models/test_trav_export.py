@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from models.backbones.tiny import SmallEncoder
-from models.checkpoint import save_trav_checkpoint
-from models.cli import export_trav
-from models.export import ExportFormat, TravProbability, run_exported
+from models.backbones.small import SmallEncoder
+from models.trav.checkpoint import save_trav_checkpoint
 from models.trav.config import BackboneKind, GoalEncoding, TravConfig
+from models.trav.export import ExportFormat, TravProbability, run_exported
+from models.trav.inference_cli import export_trav
 from models.trav.network import TravModel
 
 
@@ -31,6 +31,7 @@ def checkpoint(
         goal_encoding=encoding,
         freeze_backbone=False,
         has_goal_pooling=has_goal_pooling,
+        has_flat_features=True,
         has_target_kind=has_target_kind,
     )
     model = TravModel(config, SmallEncoder(64, seed=2)).eval()

@@ -14,10 +14,10 @@ from torch.nn import functional
 
 from models.backbones.base import PatchEncoder
 from models.backbones.dinov2 import DinoV2Encoder
-from models.backbones.tiny import SmallEncoder, SmallLayout
-from models.checkpoint import load_trav_checkpoint, save_trav_checkpoint
+from models.backbones.small import SmallEncoder, SmallLayout
 from models.features import FeatureCache, cached_tokens, encode_images, tokens_namespace
-from models.trav.config import BackboneKind, GoalEncoding, Precision, TravConfig
+from models.trav.checkpoint import load_trav_checkpoint, save_trav_checkpoint
+from models.trav.config import PAPER_HEAD, BackboneKind, GoalEncoding, Precision, TravConfig
 from models.trav.network import TravHead, TravModel, encode_goal
 from models.trav.predict import TravPredictor
 from topomap.errors import CheckpointError, ConfigError
@@ -31,6 +31,7 @@ def small_config(encoding: GoalEncoding = GoalEncoding.PATCH_DEPTH) -> TravConfi
         hidden_dim=32,
         hidden_layers=1,
         freeze_backbone=False,
+        **PAPER_HEAD,
     )
 
 
@@ -48,7 +49,7 @@ def test_shapes_follow_the_paper(encoding: GoalEncoding) -> None:
     assert tokens.shape == (2, 256, 64)
     assert model.head.reduce_tokens(tokens).shape == (2, 2560)
     assert model(images, goal).shape == (2, 2)
-    dino = TravHead(TravConfig())
+    dino = TravHead(TravConfig(**PAPER_HEAD))
     assert dino.reduce_tokens(torch.zeros(3, 256, 384)).shape == (3, 2560)
     assert dino.mlp[0].in_features == 2560 + 256
 
@@ -69,7 +70,9 @@ def test_patch_depth_goal_marks_the_patch_of_the_pixel() -> None:
 @pytest.mark.parametrize(("flat", "pooling"), [(True, False), (True, True), (False, True)])
 def test_split_first_layer_equals_the_plain_head(flat: bool, pooling: bool) -> None:
     head = TravHead(
-        TravConfig(hidden_dim=64, has_flat_features=flat, has_goal_pooling=pooling)
+        TravConfig(
+            hidden_dim=64, has_flat_features=flat, has_goal_pooling=pooling, has_target_kind=False
+        )
     ).eval()
     g = torch.Generator().manual_seed(1)
     reduced = torch.randn((5, 2560), generator=g)
@@ -99,7 +102,7 @@ def slow_pooling(reduced: torch.Tensor, patch: int, radius: int = 1) -> torch.Te
 @pytest.mark.parametrize("radius", [1, 2])
 @pytest.mark.parametrize("patch", [0, 15, 7 * 16 + 3, 255, 14 * 16 + 9])
 def test_goal_pooling_reads_the_goal_neighbourhood_and_its_route(patch: int, radius: int) -> None:
-    head = TravHead(TravConfig(has_goal_pooling=True, pool_radius=radius))
+    head = TravHead(TravConfig(**PAPER_HEAD | {"has_goal_pooling": True}, pool_radius=radius))
     g = torch.Generator().manual_seed(patch)
     reduced = torch.randn((3, 2560), generator=g)
     goal = torch.zeros((3, 256))
@@ -116,7 +119,7 @@ def test_goal_pooling_reads_the_goal_neighbourhood_and_its_route(patch: int, rad
 
 
 def test_goal_pooling_sees_an_obstacle_on_the_route_only() -> None:
-    head = TravHead(TravConfig(has_goal_pooling=True))
+    head = TravHead(TravConfig(**PAPER_HEAD | {"has_goal_pooling": True}))
     reduced = torch.zeros((1, 10, 16, 16))
     reduced[0, 4, 12, 5] = 9.0  # an "obstacle" channel, row 12, column 5
     reduced = reduced.flatten(1)
@@ -133,7 +136,7 @@ def test_goal_pooling_needs_the_patch_depth_encoding() -> None:
     with pytest.raises(ConfigError, match="has_goal_pooling needs goal_encoding='patch-depth'"):
         TravConfig(goal_encoding=GoalEncoding.CAMERA_XYZ, has_goal_pooling=True)
     with pytest.raises(ConfigError, match="has_flat_features=False needs has_goal_pooling"):
-        TravConfig(has_flat_features=False)
+        TravConfig(has_flat_features=False, has_goal_pooling=False)
     old = TravConfig.from_dict({"backbone": "small", "embed_dim": 64})
     assert not old.has_goal_pooling  # checkpoints written before the field: the paper's head
 
@@ -189,7 +192,7 @@ def test_frozen_dinov2_checkpoint_keeps_only_the_head_and_checks_the_digest(
             p.copy_(torch.randn(p.shape, generator=torch.Generator().manual_seed(i)) * 0.02)
     weights = tmp_path / "dinov2_vits14_pretrain.pth"
     torch.save(encoder.state_dict(), weights)
-    model = TravModel(TravConfig(hidden_dim=32), encoder).eval()
+    model = TravModel(TravConfig(hidden_dim=32, **PAPER_HEAD), encoder).eval()
     save_trav_checkpoint(tmp_path / "ck", model, backbone_weights=weights, meta={}, stats={})
     loaded = load_trav_checkpoint(tmp_path / "ck")
     images, goal = batch(1, 256)
@@ -244,7 +247,7 @@ def test_bf16_autocast_keeps_tokens_and_decisions() -> None:
     relative = float((bf16 - fp32).norm() / fp32.norm())
     cosine = functional.cosine_similarity(bf16.flatten(0, 1), fp32.flatten(0, 1), dim=1)
     assert relative < 0.05 and float(cosine.min()) > 0.99
-    head = TravHead(TravConfig(hidden_dim=32)).eval()
+    head = TravHead(TravConfig(hidden_dim=32, **PAPER_HEAD)).eval()
     goals = torch.rand((2, 256), generator=torch.Generator().manual_seed(2)) * 3
     with torch.no_grad():
         p32 = torch.softmax(head(fp32, goals), 1)[:, 1]
@@ -326,7 +329,9 @@ def _pair_model(pooling: bool, *, has_target_kind: bool = False) -> TravModel:
         backbone=BackboneKind.SMALL,
         embed_dim=64,
         hidden_dim=64,
+        freeze_backbone=True,
         has_goal_pooling=pooling,
+        has_flat_features=True,
         has_target_kind=has_target_kind,
     )
     return TravModel(config, SmallEncoder(64)).eval()

@@ -14,12 +14,12 @@ import pytest
 import torch
 from trav_factories import add_map, label_map, sim_robot
 
-from models.cli import eval_trav, export_trav_dataset, predict_trav
-from models.cli import train_trav as train_trav_cmd
 from models.datasets.samples import TravSamples
 from models.datasets.trav import Split, assign_splits, load_trav_index
 from models.datasets.trav import export_trav_dataset as export
-from models.trav.config import BackboneKind, GoalEncoding, TrainConfig, TravConfig
+from models.trav.cli import export_trav_dataset
+from models.trav.cli import train_trav as train_trav_cmd
+from models.trav.config import PAPER_HEAD, BackboneKind, GoalEncoding, TrainConfig, TravConfig
 from models.trav.evaluate import (
     binary_metrics,
     edge_keys,
@@ -28,17 +28,21 @@ from models.trav.evaluate import (
     roc_auc,
     threshold_for_fp_rate,
 )
+from models.trav.inference_cli import eval_trav, predict_trav
+from models.trav.predict import combine_edges
 from models.trav.train import train_trav
 from topomap.errors import ConfigError
-from topomap.model import EdgeKind, Traversability
+from topomap.model import EdgeKind, Traversability, combine_image_probabilities
 from topomap.store import Store
 
 SMALL = TravConfig(
-    backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1, freeze_backbone=False
-)
+    backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1,
+    freeze_backbone=False, **PAPER_HEAD,
+)  # fmt: skip
 FROZEN_SMALL = TravConfig(
-    backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1, freeze_backbone=True
-)
+    backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1,
+    freeze_backbone=True, **PAPER_HEAD,
+)  # fmt: skip
 
 
 @pytest.fixture(scope="module")
@@ -101,7 +105,10 @@ def test_frozen_backbone_trains_from_the_token_cache(dataset: Path, tmp_path: Pa
 
 def test_predictions_go_into_the_store_by_definition_2(db: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
-    train_trav_cmd(db, run, maps="n1", val_maps="s1", backbone="small", epochs=1, batch_size=16)
+    train_trav_cmd(
+        db, run, maps="n1", val_maps="s1", backbone="small",
+        train=TrainConfig(epochs=1, batch_size=16),
+    )  # fmt: skip
     assert (run / "dataset" / "info.json").is_file()
     predict_trav(db, run, map="n2,s1", name="trav-test")
     with Store.open(db) as store:
@@ -133,7 +140,7 @@ def test_eval_writes_confusion_png_and_json(
     db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     run = tmp_path / "run"
-    train_trav_cmd(db, run, maps="n1", backbone="small", epochs=1, batch_size=16)
+    train_trav_cmd(db, run, maps="n1", backbone="small", train=TrainConfig(epochs=1, batch_size=16))
     capsys.readouterr()
     trav = json.loads((run / "config.json").read_text())["trav"]
     # the command's defaults: the best head on the simulated validation sites
@@ -187,6 +194,27 @@ def test_edge_label_is_traversable_when_any_image_label_is() -> None:
         edges, edge_labels, edge_probs = edge_level(edge_index, labels, probs)
         assert edges.tolist() == [4, 9] and edge_labels.tolist() == [1, 0]
         assert edge_probs.tolist() == [0.9, 0.6]
+
+
+def test_scoring_and_metrics_combine_edges_as_the_core_does() -> None:
+    # Definition 2 on probabilities lives in topomap.model; the map scoring (combine_edges)
+    # and the metrics (edge_level) give its numbers.
+    rng = np.random.default_rng(3)
+    edge_index = rng.integers(0, 30, 200)
+    probs = rng.uniform(0.0, 1.0, 200)
+    labels = rng.integers(0, 2, 200)
+    core_edges, core_best = combine_image_probabilities(edge_index, probs)
+    by_loop: dict[int, float] = {}
+    for edge, p in zip(edge_index.tolist(), probs.tolist(), strict=True):
+        by_loop[edge] = max(p, by_loop.get(edge, -1.0))
+    assert (
+        combine_edges(edge_index, probs)
+        == by_loop
+        == dict(zip(core_edges.tolist(), core_best.tolist(), strict=True))
+    )
+    edges, edge_labels, edge_probs = edge_level(edge_index, labels, probs)
+    assert edges.tolist() == core_edges.tolist() and edge_probs.tolist() == core_best.tolist()
+    assert edge_labels.tolist() == [int(labels[edge_index == e].max()) for e in edges.tolist()]
 
 
 def test_evaluation_gives_frontier_and_visited_edges_apart() -> None:
@@ -250,7 +278,7 @@ def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
             "--nproc-per-node=2",
             "--standalone",
             "-m",
-            "models.cli",
+            "models.trav.cli",
             "train-trav-dataset",
             "--dataset",
             str(dataset),
@@ -258,9 +286,9 @@ def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
             str(out),
             "--backbone",
             "small",
-            "--epochs",
+            "--train.epochs",
             "1",
-            "--batch-size",
+            "--train.batch-size",
             "8",
         ],
         check=False,

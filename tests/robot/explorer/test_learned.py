@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from models.backbones.tiny import SmallEncoder
+from models.backbones.small import SmallEncoder
 from models.trav.config import BackboneKind, GoalEncoding, Precision, TravConfig
 from models.trav.network import TravModel
 from models.trav.predict import TravPredictor, encode_goals_array
@@ -28,7 +28,8 @@ def test_edge_scores_match_single_pair_predictions(
     torch.manual_seed(0)
     config = TravConfig(
         backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, goal_encoding=encoding,
-        freeze_backbone=False, has_target_kind=has_target_kind,
+        freeze_backbone=False, has_goal_pooling=False, has_flat_features=True,
+        has_target_kind=has_target_kind,
     )  # fmt: skip
     predictor = TravPredictor(
         TravModel(config, SmallEncoder(64, seed=3)).eval(), precision=Precision.FP32

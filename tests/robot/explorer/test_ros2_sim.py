@@ -176,18 +176,18 @@ def _tiny_checkpoints(folder: Path) -> tuple[Path, Path]:
     models, but only the plumbing of the run is under test."""
     import torch
 
-    from models.backbones.tiny import SmallEncoder
-    from models.checkpoint import save_trav_checkpoint
+    from models.backbones.small import SmallEncoder
     from models.policy.config import BCConfig
     from models.policy.network import build_backbone
     from models.policy.policy import BCPolicy, save_policy
-    from models.trav.config import BackboneKind, TravConfig
+    from models.trav.checkpoint import save_trav_checkpoint
+    from models.trav.config import PAPER_HEAD, BackboneKind, TravConfig
     from models.trav.network import TravModel
 
     torch.manual_seed(0)
     trav_config = TravConfig(
         backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, hidden_layers=1,
-        freeze_backbone=False,
+        freeze_backbone=False, **PAPER_HEAD,
     )  # fmt: skip
     trav = folder / "trav"
     model = TravModel(trav_config, SmallEncoder(64, seed=3)).eval()

@@ -45,7 +45,7 @@ class LoadedTrav:
 
 
 def _stores_backbone(config: TravConfig) -> bool:
-    return config.backbone is BackboneKind.SMALL or not config.freeze_backbone
+    return config.backbone is BackboneKind.SMALL or not config.is_backbone_frozen
 
 
 def model_state(model: TravModel) -> dict[str, torch.Tensor]:

@@ -20,7 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from models.checkpoint import load_trav_checkpoint
+from models.trav.checkpoint import load_trav_checkpoint
 from models.trav.network import TRAVERSABLE_CLASS, TravModel
 from topomap.errors import CheckpointError
 
