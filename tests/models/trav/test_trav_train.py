@@ -296,7 +296,7 @@ def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
         text=True,
         timeout=300,
         env=env,
-        cwd=Path(__file__).parents[2],
+        cwd=Path(__file__).parents[3],
     )
     assert done.returncode == 0, done.stderr[-3000:]
     stats = json.loads((out / "stats.json").read_text())
