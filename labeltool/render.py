@@ -11,6 +11,7 @@ import cv2
 import numpy as np
 import numpy.typing as npt
 
+from topomap import palette
 from topomap.errors import TopomapError
 from topomap.geometry.camera import CameraModel, project
 from topomap.geometry.frames import invert_transform, transform_from_pose, transform_points
@@ -20,9 +21,9 @@ logger = logging.getLogger(__name__)
 FloatArray = npt.NDArray[np.float64]
 ImageArray = npt.NDArray[np.uint8]
 
-NODE_A_RGB = (40, 110, 255)
+NODE_A_RGB = palette.NODE_A_RGB
 """Blue: the edge's first node, in panoramas and the map view (the paper's Fig. 4)."""
-NODE_B_RGB = (255, 205, 0)
+NODE_B_RGB = palette.NODE_B_RGB
 """Yellow: the edge's second node."""
 DIM_FACTOR = 0.35
 """Brightness of an image in which the other node is not visible."""

@@ -4,8 +4,8 @@
 about once a second (:attr:`LiveViewConfig.refresh_s`) through its own read-only use of
 :class:`~topomap.store.Store` (the run writes every node as it happens), so the 5 Hz loop never
 waits on the view. It draws visited nodes coloured by height, edges coloured by resolved state
-(the colours of the run report's map picture, :func:`edge_colours`), frontier nodes, the
-robot's pose and its latest command from what a
+(:mod:`topomap.palette`'s colours, shared with the labeling app and the run report's map
+picture; :func:`edge_colours`), frontier nodes, the robot's pose and its latest command from what a
 :class:`~robot.backends.recording.RecordingBackend` saw, and the explorer's own latest plan
 (:meth:`robot.explorer.Explorer.current_plan`: the A* path to the frontier it drives to and the
 waypoint it gave the goal controller).
@@ -29,11 +29,11 @@ import viser
 from robot.backends.base import Observation
 from robot.backends.recording import RobotState
 from robot.explorer import PlanSnapshot, pose_from_observation
-from robot.report import STATE_COLOURS
+from topomap import palette
 from topomap.errors import ConfigError, StoreError
 from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternion
 from topomap.geometry.geodesy import LocalFrame
-from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability
+from topomap.model import NodeKind, TopoMap, Traversability
 from topomap.store import Store
 from topomap.store.records import MapInfo
 from topomap.store.target import parse_db
@@ -44,21 +44,18 @@ FloatArray = npt.NDArray[np.float64]
 ColourArray = npt.NDArray[np.uint8]
 
 
-def _rgb(hex_colour: str) -> tuple[int, int, int]:
-    value = int(hex_colour.removeprefix("#"), 16)
-    return (value >> 16) & 0xFF, (value >> 8) & 0xFF, value & 0xFF
-
-
-STATE_RGB: dict[int, tuple[int, int, int]] = {
-    code: _rgb(colour) for code, colour in STATE_COLOURS.items()
-}
-"""Edge state code -> RGB: the run report's map picture colours (``robot.report``)."""
-DRIVEN_RGB = _rgb("#1f77b4")
-"""Driven edges, blue as in the report's picture."""
-FRONTIER_RGB = _rgb("#ff7f0e")
-"""Frontier nodes, orange as in the report's picture."""
-PATH_RGB = (255, 215, 0)
-ROBOT_RGB = (255, 255, 255)
+STATE_RGB: dict[int, palette.RGB] = {state.code: rgb for state, rgb in palette.STATE_RGB.items()}
+"""Edge state code -> RGB (:mod:`topomap.palette`, as in the labeling app and the map PNGs)."""
+DRIVEN_RGB = palette.DRIVEN_RGB
+"""Driven edges."""
+FRONTIER_RGB = palette.FRONTIER_RGB
+"""Frontier nodes."""
+PATH_RGB = palette.PLAN_RGB
+"""The planned path and its waypoint."""
+ROBOT_RGB = palette.ROBOT_RGB
+"""The robot's commanded motion."""
+LEGEND_MARKDOWN = palette.legend_markdown((*palette.MAP_LEGEND, *palette.RUN_LEGEND))
+"""The view's legend: the shared map legend plus the robot and its plan."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,23 +81,13 @@ class LiveViewConfig:
 
 
 def height_colours(z_m: FloatArray) -> ColourArray:
-    """(N, 3) RGB of heights ``z_m`` (N,) on the viridis colour map, scaled to their range."""
-    import matplotlib as mpl
-
-    span = float(z_m.max() - z_m.min()) if len(z_m) else 0.0
-    t = (z_m - z_m.min()) / span if span > 1e-9 else np.full(len(z_m), 0.5)
-    colours: ColourArray = (mpl.colormaps["viridis"](t)[:, :3] * 255).astype(np.uint8)
-    return colours
+    """(N, 3) RGB of heights ``z_m`` (N,): :func:`topomap.palette.height_rgb`."""
+    return palette.height_rgb(z_m)
 
 
 def edge_colours(topo: TopoMap) -> ColourArray:
-    """(E, 3) RGB per edge: driven blue, else by resolved state (:data:`STATE_RGB`)."""
-    table = np.zeros((max(STATE_RGB) + 1, 3), np.uint8)
-    for code, rgb in STATE_RGB.items():
-        table[code] = rgb
-    colours: ColourArray = table[topo.edge_states.astype(np.int64)]
-    colours[topo.edge_kinds == EdgeKind.DRIVEN.code] = DRIVEN_RGB
-    return colours
+    """(E, 3) RGB per edge: driven blue, else by state (:func:`topomap.palette.edge_rgb`)."""
+    return palette.edge_rgb(topo.edge_kinds, topo.edge_states)
 
 
 def describe_map(topo: TopoMap) -> str:
@@ -193,6 +180,8 @@ class LiveView:
         self._map_text = server.gui.add_markdown("Waiting for the run to store its map…")
         self._robot_text = server.gui.add_markdown("Robot: no reading yet")
         self._plan_text = server.gui.add_markdown("Plan: none")
+        with server.gui.add_folder("Legend", expand_by_default=False):
+            server.gui.add_markdown(LEGEND_MARKDOWN)
         self._thread = threading.Thread(target=self._poll_forever, name="live-view", daemon=True)
         self._thread.start()
         logger.info("live view of map %r at %s", self.map_name, self.url)
@@ -354,7 +343,7 @@ class LiveView:
             if len(trail) > 1:
                 points = np.array(trail, np.float32)
                 server.scene.add_line_segments(
-                    "/robot_trail", np.stack([points[:-1], points[1:]], axis=1), (90, 90, 90),
+                    "/robot_trail", np.stack([points[:-1], points[1:]], axis=1), palette.TRACK_RGB,
                     thickness=1.0, thickness_units="screen",
                 )  # fmt: skip
             plan_text = self._draw_plan(server, topo, plan)
@@ -397,6 +386,9 @@ class LiveView:
 __all__ = [
     "DRIVEN_RGB",
     "FRONTIER_RGB",
+    "LEGEND_MARKDOWN",
+    "PATH_RGB",
+    "ROBOT_RGB",
     "STATE_RGB",
     "LiveView",
     "LiveViewConfig",

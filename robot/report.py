@@ -26,9 +26,11 @@ from robot.explorer import RunResult
 from robot.sim.oracle import map_to_site
 from robot.sim.site import Site
 from robot.sim.truth import TruthGrid
+from topomap import palette
 from topomap.config import FrontierConfig
 from topomap.frontiers import FrontierGrid, GridExtent
-from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.model import EdgeKind, TopoMap
+from topomap.palette import hex_colour
 
 logger = logging.getLogger(__name__)
 
@@ -295,12 +297,21 @@ def save_report_json(report: RunReport, path: Path) -> None:
     path.write_text(json.dumps(report.to_dict(), indent=2) + "\n")
 
 
-STATE_COLOURS = {
-    Traversability.TRAVERSABLE.code: "#2ca02c",
-    Traversability.UNTRAVERSABLE.code: "#d62728",
-    Traversability.UNKNOWN.code: "#c7c7c7",
-}
-"""Edge state code -> colour of the map picture (the live view draws the same)."""
+def _legend_handles() -> list[object]:
+    """Matplotlib legend handles of :data:`topomap.palette.MAP_LEGEND`, drawn as the map is."""
+    from matplotlib.lines import Line2D
+
+    handles: list[object] = []
+    for entry in palette.MAP_LEGEND:
+        colour = hex_colour(entry.rgb)
+        if entry.shape == "edge":
+            handles.append(Line2D([], [], color=colour, lw=1.6, label=entry.label))
+        else:
+            handles.append(
+                Line2D([], [], ls="", marker="D", markerfacecolor="none",
+                       markeredgecolor=colour, label=entry.label)
+            )  # fmt: skip
+    return handles
 
 
 def save_map_picture(
@@ -310,7 +321,10 @@ def save_map_picture(
     frontiers: FrontierConfig | None = None,
     title: str = "",
 ) -> None:
-    """PNG of the map: nodes coloured by height, edges by state, driven edges in blue.
+    """PNG of the map in :mod:`topomap.palette`'s colours, with its legend.
+
+    Nodes are coloured by height, edges by state, driven edges blue, frontier nodes magenta, as
+    in the labeling app and the live view.
 
     Args:
         topo: the map (with resolved edge states).
@@ -331,23 +345,30 @@ def save_map_picture(
         p = topo.positions
         if topo.num_edges:
             segments = p[topo.edges][:, :, :2]
-            colours = [STATE_COLOURS[int(s)] for s in topo.edge_states]
+            colours = palette.edge_rgb(topo.edge_kinds, topo.edge_states) / 255.0
             driven = topo.edge_kinds == EdgeKind.DRIVEN.code
-            colours = ["#1f77b4" if d else c for c, d in zip(colours, driven, strict=True)]
             widths = np.where(driven, 1.6, 0.6)
             ax.add_collection(LineCollection(list(segments), colors=colours, linewidths=widths))
         if trajectory_xy is not None and len(trajectory_xy):
-            ax.plot(trajectory_xy[:, 0], trajectory_xy[:, 1], color="k", lw=0.4, alpha=0.5)
+            ax.plot(
+                trajectory_xy[:, 0], trajectory_xy[:, 1], color=hex_colour(palette.TRACK_RGB),
+                lw=0.4, alpha=0.5,
+            )  # fmt: skip
         visited = topo.visited_mask
         if visited.any():
             dots = ax.scatter(
-                p[visited, 0], p[visited, 1], c=p[visited, 2], cmap="viridis", s=14, zorder=3
+                p[visited, 0],
+                p[visited, 1],
+                c=p[visited, 2],
+                cmap=palette.HEIGHT_COLOURMAP,
+                s=14,
+                zorder=3,
             )
             fig.colorbar(dots, ax=ax, shrink=0.7, label="height (m)")
         frontier = topo.frontier_mask
         ax.scatter(
-            p[frontier, 0], p[frontier, 1], facecolors="none", edgecolors="#ff7f0e", s=18,
-            zorder=3, label="frontier nodes",
+            p[frontier, 0], p[frontier, 1], marker="D", facecolors="none",
+            edgecolors=hex_colour(palette.FRONTIER_RGB), s=16, zorder=3,
         )  # fmt: skip
         if frontiers is not None and visited.any():
             first = p[np.flatnonzero(visited)[0], :2]
@@ -359,14 +380,18 @@ def save_map_picture(
                     2 * half,
                     fill=False,
                     ls="--",
-                    color="0.4",
+                    color=hex_colour(palette.ZONE_RGB),
                 )
             )
         ax.set_aspect("equal")
         ax.autoscale_view()
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
-        ax.set_title(title or "explored map: edges green traversable, red not, grey unknown")
+        ax.legend(
+            handles=_legend_handles(), loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=3,
+            fontsize="small", title=palette.HEIGHT_NOTE, title_fontsize="small",
+        )  # fmt: skip
+        ax.set_title(title or "explored map")
         fig.savefig(path, bbox_inches="tight")
     finally:
         plt.close(fig)

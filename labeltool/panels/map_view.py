@@ -6,29 +6,30 @@ import logging
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
-import matplotlib as mpl
 import numpy as np
 import numpy.typing as npt
 import viser
 
-from labeltool.render import NODE_A_RGB, NODE_B_RGB
+from topomap import palette
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability
 
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
 
-FRONTIER_RGB = (230, 60, 230)
-"""Frontier nodes: magenta, distinct from the height colour map."""
-EDGE_RGB: dict[str, tuple[int, int, int]] = {
-    "driven": (230, 230, 230),
-    "human traversable": (40, 200, 60),
-    "human untraversable": (230, 40, 40),
-    "model traversable": (150, 230, 160),
-    "model untraversable": (240, 150, 150),
-    "unknown": (110, 110, 110),
+FRONTIER_RGB = palette.FRONTIER_RGB
+"""Frontier nodes (:mod:`topomap.palette`, as in the live view and the map PNGs)."""
+EDGE_RGB: dict[str, palette.RGB] = {
+    "driven": palette.DRIVEN_RGB,
+    "human traversable": palette.STATE_RGB[Traversability.TRAVERSABLE],
+    "human untraversable": palette.STATE_RGB[Traversability.UNTRAVERSABLE],
+    "model traversable": palette.PREDICTED_RGB[Traversability.TRAVERSABLE],
+    "model untraversable": palette.PREDICTED_RGB[Traversability.UNTRAVERSABLE],
+    "unknown": palette.STATE_RGB[Traversability.UNKNOWN],
 }
-"""Edge colour by where its state comes from."""
+"""Edge colour by where its state comes from (:mod:`topomap.palette`)."""
+LEGEND_MARKDOWN = palette.legend_markdown((*palette.MAP_LEGEND, *palette.LABELING_LEGEND))
+"""The map's legend in the control panel: the shared map legend plus the labeling marks."""
 PICK_RADIUS_M = 0.6
 """A click selects the node or edge nearest the ray within this distance."""
 
@@ -61,13 +62,13 @@ def edge_sources(
 
 
 def height_colours(positions: FloatArray) -> npt.NDArray[np.uint8]:
-    """(N, 3) RGB of each node's height on the viridis colour map."""
-    z = positions[:, 2]
-    span = float(z.max() - z.min()) if len(z) else 0.0
-    t = (z - z.min()) / span if span > 1e-9 else np.full(len(z), 0.5)
-    rgba = mpl.colormaps["viridis"](t)
-    colours: npt.NDArray[np.uint8] = (rgba[:, :3] * 255).astype(np.uint8)
-    return colours
+    """(N, 3) RGB of each node's height (positions (N, 3)): :func:`topomap.palette.height_rgb`."""
+    return palette.height_rgb(positions[:, 2])
+
+
+def source_colours(sources: list[str]) -> npt.NDArray[np.uint8]:
+    """(E, 3) RGB per edge of its state source (a key of :data:`EDGE_RGB`)."""
+    return np.array([EDGE_RGB[s] for s in sources], np.uint8).reshape(-1, 3)
 
 
 def _ray_point_distance(
@@ -155,7 +156,7 @@ class MapView:
             )
         if topo.num_edges:
             points = topo.positions[topo.edges].astype(np.float32)  # (E, 2, 3)
-            colours = np.array([EDGE_RGB[s] for s in sources], np.uint8)
+            colours = source_colours(sources)
             scene.add_line_segments(
                 "/map/edges",
                 points,
@@ -168,7 +169,7 @@ class MapView:
         """Mark the current edge (its ends in the panoramas' colours) and look at it."""
         scene = self.client.scene
         if edge is None:
-            scene.add_line_segments("/current/edge", np.zeros((0, 2, 3)), (255, 255, 0))
+            scene.add_line_segments("/current/edge", np.zeros((0, 2, 3)), palette.SELECTED_EDGE_RGB)
             return
         a, b = self.topo.edges[edge]
         pa, pb = self.topo.positions[a], self.topo.positions[b]
@@ -176,12 +177,12 @@ class MapView:
         scene.add_line_segments(
             "/current/edge",
             np.array([[pa + lift, pb + lift]], np.float32),
-            (255, 255, 255),
+            palette.SELECTED_EDGE_RGB,
             thickness=6.0,
             thickness_units="screen",
         )
-        scene.add_icosphere("/current/a", radius=0.3, color=NODE_A_RGB, position=pa + lift)
-        scene.add_icosphere("/current/b", radius=0.3, color=NODE_B_RGB, position=pb + lift)
+        scene.add_icosphere("/current/a", radius=0.3, color=palette.NODE_A_RGB, position=pa + lift)
+        scene.add_icosphere("/current/b", radius=0.3, color=palette.NODE_B_RGB, position=pb + lift)
         if move_camera:
             middle = (pa + pb) / 2.0
             self.client.camera.look_at = middle
@@ -193,6 +194,8 @@ def build_map_view(
 ) -> MapView:
     """Set up the scene of one (authorised) client and route its clicks to ``on_pick``."""
     client.scene.set_up_direction("+z")
+    with client.gui.add_folder("Map legend", expand_by_default=False):
+        client.gui.add_markdown(LEGEND_MARKDOWN)
 
     @client.scene.on_click()
     def _(event: viser.SceneClickEvent) -> None:
@@ -206,10 +209,12 @@ def build_map_view(
 __all__ = [
     "EDGE_RGB",
     "FRONTIER_RGB",
+    "LEGEND_MARKDOWN",
     "MapView",
     "Pick",
     "build_map_view",
     "edge_sources",
     "height_colours",
     "pick",
+    "source_colours",
 ]

@@ -17,6 +17,7 @@ from playwright.sync_api import Browser, Locator, Page, expect
 from served_app import LabelTool, free_port
 
 from labeltool.render import NODE_B_RGB
+from topomap import palette
 from topomap.model import Traversability
 from topomap.store.store import Store
 
@@ -191,3 +192,16 @@ def test_wrong_token_sees_no_images(labeltool_with_token: LabelTool, page: Page)
     page.get_by_role("dialog").get_by_role("textbox").fill("s3cret-token")
     page.get_by_role("button", name="Enter token").click()
     expect(page.locator(PANORAMAS).first).to_be_visible(timeout=TIMEOUT_MS)
+
+
+def test_map_legend_shows_the_palette(labeltool: LabelTool, page: Page) -> None:
+    page.goto(labeltool.url)
+    current_edge(page)
+    page.get_by_text("Map legend").click()
+    legend = page.get_by_text("driven edge (blue)")
+    expect(legend).to_be_visible(timeout=TIMEOUT_MS)
+    entries = palette.MAP_LEGEND + palette.LABELING_LEGEND
+    for entry in entries:
+        expect(legend).to_contain_text(f"{entry.label} ({entry.colour})")
+    swatches = legend.locator("span").evaluate_all("s => s.map(e => getComputedStyle(e).color)")
+    assert swatches == [f"rgb({r}, {g}, {b})" for r, g, b in (e.rgb for e in entries)]
