@@ -1,7 +1,8 @@
 """The explorer's decisions as pure step functions: pick a frontier, plan, first waypoint, events.
 
-The loop in ``robot.explorer`` calls these at 5 Hz and does all I/O; nothing here keeps time or
-state. One decision (paper Sec. III-D):
+The explorer's state machine (:mod:`topomap.planning.explorer_state`) calls these at 5 Hz and
+``robot.explorer`` does all I/O; nothing here keeps time or state. One decision (paper
+Sec. III-D):
 
 1. the active frontier nodes (:func:`topomap.frontiers.active_frontier_nodes`, zone only) that
    the robot can reach over traversable edges (:func:`topomap.planning.astar.traversable_edges`)

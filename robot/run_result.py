@@ -1,0 +1,66 @@
+"""What one exploration run did: why it ended, its stops, interventions and trajectory."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+import numpy.typing as npt
+
+from topomap.geometry.geodesy import GeoOrigin
+from topomap.planning.explorer_state import InterventionRecord
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class EndReason(Enum):
+    """Why a run ended."""
+
+    EXPLORED = "no reachable frontier left"
+    TIME_LIMIT = "time limit"
+    SENSORS = "sensors stale"
+
+
+@dataclass(frozen=True, slots=True)
+class StopRecord:
+    """A safety stop."""
+
+    stamp_ns: int
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class RunResult:
+    """What happened in one exploration run."""
+
+    map_id: int
+    map_name: str
+    end: EndReason
+    duration_s: float
+    nodes: int
+    replans: int
+    interventions: tuple[InterventionRecord, ...]
+    timeouts: tuple[int, ...]
+    """Edges marked untraversable after a goal timeout."""
+    stops: tuple[StopRecord, ...]
+    trajectory: FloatArray
+    """(K, 4) estimated x, y (map frame), yaw and time (s) at every tick."""
+    origin: GeoOrigin
+    frontier_retries: int = 0
+    """Candidate frontier nodes added for cells whose frontier node could not be reached."""
+
+    @property
+    def distance_m(self) -> float:
+        """Estimated distance driven (horizontal)."""
+        xy = self.trajectory[:, :2]
+        return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) if len(xy) > 1 else 0.0
+
+    @property
+    def turned_rad(self) -> float:
+        """Estimated total absolute heading change."""
+        yaw = self.trajectory[:, 2]
+        if len(yaw) < 2:
+            return 0.0
+        return float(np.abs((np.diff(yaw) + math.pi) % (2 * math.pi) - math.pi).sum())

@@ -1,0 +1,221 @@
+"""The explorer's state machine on hand-made states and event sequences (no simulator)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from topomap.config import FrontierConfig, MapConfig
+from topomap.graph import MapBuilder
+from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.planning.explore import ExploreConfig
+from topomap.planning.explorer_state import (
+    AddNode,
+    Drive,
+    ExplorerRules,
+    ExplorerState,
+    Finish,
+    FrontiersRetried,
+    Goal,
+    Halt,
+    Intervened,
+    MapLoaded,
+    MarkEdge,
+    NodeAdded,
+    PublishPlan,
+    Replan,
+    ResetController,
+    RetryFrontiers,
+    Sensed,
+    Turn,
+    step,
+)
+
+FRONTIERS = FrontierConfig(cell_size_m=2.0, zone_cells=10)
+RULES = ExplorerRules(
+    explore=ExploreConfig(goal_timeout_s=30.0),
+    frontiers=FRONTIERS,
+    node_spacing_m=1.0,
+    max_turn_radps=2.0,
+)
+UNTRAVERSABLE = Traversability.UNTRAVERSABLE
+
+
+def _map(xy: list[tuple[float, float]], frontier_state: Traversability) -> TopoMap:
+    """Visited nodes driven in order, with frontiers whose edges are all ``frontier_state``."""
+    builder = MapBuilder(MapConfig(), cameras=(), frontiers=FRONTIERS)
+    for k, (x, y) in enumerate(xy):
+        builder.add_node(np.array([x, y, 0.0]), np.array([0.0, 0, 0, 1]), k)
+    builder.update_frontiers()
+    topo = builder.snapshot().topo
+    states = topo.edge_states.copy()
+    states[topo.edge_kinds == EdgeKind.FRONTIER.code] = frontier_state.code
+    return topo.with_edge_states(states)
+
+
+def _edge(topo: TopoMap, kind: EdgeKind) -> int:
+    return int(np.flatnonzero(topo.edge_kinds == kind.code)[0])
+
+
+def _driving(topo: TopoMap, edge: int, *, to_frontier: bool = False) -> ExplorerState:
+    """The robot at node 0 driving over ``edge`` toward its other end, given at t = 0."""
+    waypoint = int(topo.edges[edge, 1] if topo.edges[edge, 0] == 0 else topo.edges[edge, 0])
+    goal = Goal(topo.positions[waypoint].copy(), 0, waypoint, edge)
+    return ExplorerState(
+        RULES,
+        goal=goal,
+        frontier=waypoint if to_frontier else None,
+        last_node_xy=topo.positions[0, :2].copy(),
+    )
+
+
+def _sensed(topo: TopoMap | None, xy: tuple[float, float], t_s: float, yaw: float = 0.0) -> Sensed:
+    return Sensed(int(t_s * 1e9), np.array(xy), yaw, topo, None)
+
+
+def test_an_intervention_marks_a_predicted_edge_at_once_and_puts_the_robot_back() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    edge = _edge(topo, EdgeKind.FRONTIER)
+    state, actions = step(_driving(topo, edge), Intervened(((5, "collision"),), topo))
+    assert actions == [
+        MarkEdge(edge, UNTRAVERSABLE, "intervention: collision"),
+        ResetController(),
+        Halt(),
+    ]
+    assert state.goal is None and state.is_put_back and not state.connect_previous
+    assert state.marked == {edge} and state.edge_failures == {edge: 1}
+    (record,) = state.interventions
+    assert (record.stamp_ns, record.cause, record.edge, record.is_driven_edge) == (
+        5,
+        "collision",
+        edge,
+        False,
+    )
+
+
+def test_a_driven_edge_is_marked_only_at_its_third_strike() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    edge = _edge(topo, EdgeKind.DRIVEN)
+    state = _driving(topo, edge)
+    for strike in (1, 2, 3):
+        state, actions = step(state, Intervened(((strike, "stuck"),), topo))
+        marks = [a for a in actions if isinstance(a, MarkEdge)]
+        assert len(marks) == (1 if strike == 3 else 0)
+        assert state.interventions[-1].is_driven_edge
+        state = dataclasses.replace(state, goal=_driving(topo, edge).goal)
+    assert state.edge_failures == {edge: 3} and state.marked == {edge}
+
+
+def test_a_frontier_is_abandoned_after_its_strikes() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    edge = _edge(topo, EdgeKind.FRONTIER)
+    state = _driving(topo, edge, to_frontier=True)
+    frontier = state.frontier
+    assert frontier is not None
+    state, _ = step(state, Intervened(((1, "collision"),), topo))
+    assert state.frontier == frontier and state.abandoned == ()
+    state = dataclasses.replace(state, goal=_driving(topo, edge).goal)
+    state, _ = step(state, Intervened(((2, "collision"),), topo))
+    assert state.frontier is None and state.abandoned == (frontier,)
+    assert state.frontier_failures == {frontier: 2}
+
+
+def test_after_a_put_back_spacing_counts_from_the_nearest_node_and_no_edge_to_the_last() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0), (2.0, 0.0)], Traversability.TRAVERSABLE)
+    state = ExplorerState(RULES, is_put_back=True, connect_previous=False)
+    state = dataclasses.replace(state, last_node_xy=np.array([2.0, 0.0]))
+    # Put back 0.3 m from node 0, 1.7 m from the last node: no node on top of node 0.
+    state, actions = step(state, _sensed(topo, (0.3, 0.0), 1.0))
+    assert not state.is_put_back and state.last_node_xy is not None
+    np.testing.assert_array_equal(state.last_node_xy, [0.0, 0.0])
+    assert actions == [Replan()]
+    # Further on a node is due, and it does not connect to the one before the put-back.
+    state, actions = step(state, _sensed(topo, (0.0, 1.2), 2.0))
+    assert actions == [AddNode(connect_previous=False), Replan()]
+    state, actions = step(state, NodeAdded(np.array([0.0, 1.2])))
+    assert actions == [] and state.connect_previous
+
+
+def test_a_goal_timeout_marks_the_edge_and_asks_for_a_replan() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    edge = _edge(topo, EdgeKind.FRONTIER)
+    state = _driving(topo, edge)
+    assert state.goal is not None
+    state, actions = step(state, _sensed(topo, (0.0, 0.0), 10.0))
+    (drive,) = actions
+    assert isinstance(drive, Drive) and state.goal is not None
+    np.testing.assert_array_equal(drive.goal_world, state.goal.target_world)
+    state, actions = step(state, _sensed(topo, (0.0, 0.0), 31.0))
+    assert actions == [MarkEdge(edge, UNTRAVERSABLE, "goal timeout"), Replan()]
+    assert state.goal is None and state.timeouts == (edge,)
+
+
+def test_reaching_the_frontier_takes_a_node_there_whatever_the_spacing() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    edge = _edge(topo, EdgeKind.FRONTIER)
+    state = _driving(topo, edge, to_frontier=True)
+    assert state.goal is not None
+    target = state.goal.target_world[:2]
+    state = dataclasses.replace(state, last_node_xy=target.copy())
+    state, actions = step(state, _sensed(topo, (float(target[0]), float(target[1])), 3.0))
+    assert actions == [AddNode(connect_previous=True), Replan()]
+    assert state.goal is None and state.frontier is None and state.reached is not None
+
+
+def test_a_replan_sends_the_first_waypoint_turning_first_when_it_is_far_off_the_heading() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    here = np.array([1.0, 0.0])
+    state, actions = step(ExplorerState(RULES), MapLoaded(7, here, 0.0, topo, True))
+    assert state.replans == 1 and state.goal is not None and state.frontier is not None
+    publish, reset, move = actions
+    assert isinstance(publish, PublishPlan) and publish.plan.frontier == state.frontier
+    assert publish.plan.waypoint == state.goal.waypoint and publish.plan.stamp_ns == 7
+    assert reset == ResetController()
+    error = math.atan2(*(state.goal.target_world[:2] - here)[::-1])
+    if abs(error) > RULES.explore.align_above_rad:
+        assert move == Turn(math.copysign(0.8 * RULES.max_turn_radps, error))
+        assert state.goal.is_aligning
+    else:
+        assert isinstance(move, Drive) and not state.goal.is_aligning
+    # Facing the waypoint (the same frontier kept), the goal controller drives at once.
+    kept = ExplorerState(RULES, frontier=state.frontier)
+    facing, actions = step(kept, MapLoaded(8, here, float(error), topo, True))
+    assert facing.goal is not None and facing.goal.waypoint == state.goal.waypoint
+    assert isinstance(actions[-1], Drive) and not facing.goal.is_aligning
+
+
+def test_no_reachable_frontier_at_the_start_turns_a_quarter_and_takes_a_node() -> None:
+    topo = _map([(0.0, 0.0)], Traversability.UNKNOWN)
+    state, actions = step(ExplorerState(RULES), MapLoaded(1, np.zeros(2), 0.0, topo, True))
+    assert [type(a) for a in actions] == [PublishPlan]
+    assert state.scan_turns == 1 and state.scan_target_yaw == math.pi / 2
+    state, actions = step(state, _sensed(topo, (0.0, 0.0), 1.0, yaw=0.5))
+    assert actions == [Turn(0.6 * RULES.max_turn_radps)]
+    state, actions = step(state, _sensed(topo, (0.0, 0.0), 2.0, yaw=math.pi / 2 - 0.05))
+    assert actions == [AddNode(connect_previous=True), Replan()]
+    assert state.scan_target_yaw is None and not state.force_node
+
+
+def test_unreachable_cells_get_new_nodes_then_second_tries_then_the_end() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.UNTRAVERSABLE)
+    start = ExplorerState(RULES, scan_turns=RULES.startup_turns)
+    state, actions = step(start, MapLoaded(1, np.zeros(2), 0.0, topo, True))
+    publish, retry = actions
+    assert isinstance(publish, PublishPlan) and publish.plan.frontier is None
+    assert isinstance(retry, RetryFrontiers) and len(retry.cells) > 0
+    added, actions = step(state, FrontiersRetried(2))
+    assert actions == [] and added.frontier_retries == 2 and added.pending is None
+    # Nothing new and nothing of the run's own in the way: done.
+    done, actions = step(state, FrontiersRetried(0))
+    assert actions == [Finish()] and done.second_tries == frozenset()
+    # The run's own mark on the way to a frontier gets one more try.
+    edge = _edge(topo, EdgeKind.FRONTIER)
+    marked = dataclasses.replace(state, marked=frozenset({edge}))
+    tried, actions = step(marked, FrontiersRetried(0))
+    assert actions == [MarkEdge(edge, Traversability.TRAVERSABLE, "second try after a failure")]
+    assert tried.marked == frozenset() and tried.second_tries == {edge}
+    # Once tried, it is not tried again.
+    again, actions = step(dataclasses.replace(tried, pending=state.pending), FrontiersRetried(0))
+    assert actions == [Finish()] and again.second_tries == {edge}

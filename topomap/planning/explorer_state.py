@@ -1,0 +1,568 @@
+"""The explorer as a state machine: a frozen :class:`ExplorerState` and a pure :func:`step`.
+
+``robot.explorer`` keeps the clock and does the I/O. At each tick it senses and feeds
+:func:`step` what happened (an :data:`Event`); ``step`` returns the next state and the
+:data:`Action` list that the loop carries out in order, some of which report back with a new
+event (a node taken, the map read back for a replan, frontier cells retried). What ``step``
+decides, on top of the planning steps of :mod:`topomap.planning.explore`:
+
+- interventions: the edge being driven counts a failure and is marked untraversable when due
+  (:func:`~topomap.planning.explore.is_marked_after_failure`); a failed last hop into the
+  frontier counts a strike against it, which is abandoned at ``frontier_strikes``; the next
+  node after a put-back does not connect to the previous one, and node spacing counts from the
+  nearest visited node there (or every put-back adds a node on the same spot);
+- goals: arrival, or a goal timeout that counts a failure on its edge as an intervention does;
+  reaching the frontier forces a node there (the cell is visited);
+- replans: the path to the frontier and its first waypoint, turned to on the spot when far off
+  the heading; when no frontier is reachable, a start-up scan turn (a quarter turn and a node,
+  while the first nodes see no reachable frontier), else new candidate nodes for unreachable
+  cells, else a second try at what the run's own failures ruled out, else the end.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+import numpy.typing as npt
+
+from topomap.config import FrontierConfig
+from topomap.frontiers import FrontierGrid, inset_bounds
+from topomap.geometry.frames import wrap_angle
+from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.planning.explore import (
+    Event,
+    ExploreConfig,
+    PlanRequest,
+    bearing_error,
+    check_waypoint,
+    frontiers_to_retry,
+    is_marked_after_failure,
+    is_node_due,
+    nearest_visited_node,
+    needs_alignment,
+    plan_next,
+    second_try,
+    start_node,
+)
+
+logger = logging.getLogger(__name__)
+
+FloatArray = npt.NDArray[np.float64]
+IndexArray = npt.NDArray[np.int64]
+
+SCAN_TOLERANCE_RAD = 0.1
+"""A start-up scan turn is complete within this of its heading."""
+SCAN_TURN_FRACTION = 0.6
+"""A start-up scan turns at this fraction of the robot's top turn rate."""
+ALIGN_TURN_FRACTION = 0.8
+"""The on-the-spot turn toward a waypoint goes at this fraction of the top turn rate."""
+
+
+@dataclass(frozen=True, slots=True)
+class ExplorerRules:
+    """What :func:`step` decides with: the explore settings and the robot's numbers."""
+
+    explore: ExploreConfig
+    frontiers: FrontierConfig
+    node_spacing_m: float
+    """d: a node every this many metres."""
+    max_turn_radps: float
+    """The robot's top turn rate (its velocity limit), for on-the-spot turns."""
+    startup_turns: int = 3
+    """Start-up scan: while no frontier is reachable from the first node (its frontiers all
+    outside the cameras' views), turn on the spot by a quarter turn and take another node
+    there, up to this many times."""
+
+
+@dataclass(frozen=True, slots=True)
+class InterventionRecord:
+    """An intervention, with the edge being driven when it happened."""
+
+    stamp_ns: int
+    cause: str
+    edge: int | None
+    is_driven_edge: bool
+    """The edge was DRIVEN (known traversable) rather than predicted."""
+
+
+@dataclass(frozen=True, slots=True)
+class PlanSnapshot:
+    """The explorer's latest plan, published for viewers."""
+
+    stamp_ns: int
+    """Backend time of the replan that made it."""
+    frontier: int | None
+    """The frontier node driven to; None when no reachable frontier was left."""
+    path_nodes: tuple[int, ...]
+    """Map node indices of the A* path, start to frontier; () without one."""
+    waypoint: int | None
+    """The node sent to the goal controller."""
+    path_length_m: float = 0.0
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Goal:
+    """The waypoint being driven to."""
+
+    target_world: FloatArray
+    """(3,) where the controller drives, map frame."""
+    started_ns: int
+    waypoint: int | None = None
+    """The waypoint node; None for a move that is not a hop of a path."""
+    edge: int | None = None
+    """The edge toward the waypoint; None for a move that is not a hop of a path."""
+    is_aligning: bool = False
+    """Turning on the spot toward the waypoint before the goal controller drives."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class PendingReplan:
+    """A replan that found nothing reachable and waits for its frontier cells' new nodes."""
+
+    request: PlanRequest
+    active: int
+    """Active frontier nodes in the zone."""
+    cells: int
+    """Unreachable frontier cells given to :class:`RetryFrontiers`."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class ExplorerState:
+    """Everything the explorer decided and remembers; replaced whole at each :func:`step`."""
+
+    rules: ExplorerRules
+    goal: Goal | None = None
+    frontier: int | None = None
+    """The frontier being driven to; kept across replans while it stays reachable."""
+    reached: int | None = None
+    """The waypoint just arrived at: the next replan starts from it (:func:`start_node`)."""
+    last_node_xy: FloatArray | None = None
+    """(2,) where the last node was taken (node spacing counts from there)."""
+    connect_previous: bool = True
+    """The next node connects to the previous one (False after a put-back)."""
+    is_put_back: bool = False
+    """An intervention moved the robot since the last tick."""
+    force_node: bool = False
+    """Take a node at the next tick whatever the distance (end of a scan turn, a frontier)."""
+    scan_turns: int = 0
+    """Quarter turns of the start-up scan made so far."""
+    scan_target_yaw: float | None = None
+    """Heading the start-up scan is turning to; None when not scanning."""
+    replans: int = 0
+    frontier_retries: int = 0
+    """Candidate frontier nodes added for unreachable cells."""
+    interventions: tuple[InterventionRecord, ...] = ()
+    timeouts: tuple[int, ...] = ()
+    """Edges that had a goal timeout, one entry per timeout."""
+    edge_failures: Mapping[int, int] = field(default_factory=dict)
+    """Edge -> timeouts and interventions on it so far."""
+    marked: frozenset[int] = frozenset()
+    """Edges this run marked untraversable (and has not given another try since)."""
+    second_tries: frozenset[int] = frozenset()
+    """Edges given another try after their mark (each gets one)."""
+    final_abandoned: frozenset[int] = frozenset()
+    """Frontier nodes reopened once: abandoned for good when they fail again."""
+    frontier_failures: Mapping[int, int] = field(default_factory=dict)
+    """Frontier node -> failed last hops into it so far."""
+    abandoned: tuple[int, ...] = ()
+    """Frontier nodes the robot failed to drive into (intervention or timeout on the last hop)."""
+    pending: PendingReplan | None = None
+    """A replan waiting for :class:`FrontiersRetried`."""
+
+
+# --- events: what the loop tells step ------------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Sensed:
+    """A tick with fresh sensors and a pose, and no intervention."""
+
+    stamp_ns: int
+    xy_m: FloatArray
+    """(2,) the robot's position, map frame."""
+    yaw_rad: float
+    topo: TopoMap | None
+    """The run's map as built so far; None before its first node."""
+    grid: FrontierGrid | None
+    """The frontier occupancy grid; None before the first node."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Intervened:
+    """A human (or the simulator's supervisor) stopped the robot and moved it."""
+
+    interventions: tuple[tuple[int, str], ...]
+    """(stamp_ns, cause) of each intervention since the last tick; at least one."""
+    topo: TopoMap | None
+    """The run's map as built so far; None before its first node."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class NodeAdded:
+    """The loop took the node :class:`AddNode` asked for."""
+
+    xy_m: FloatArray
+    """(2,) where."""
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class MapLoaded:
+    """The store's map with resolved edge states, read back for the :class:`Replan` asked for."""
+
+    stamp_ns: int
+    xy_m: FloatArray
+    yaw_rad: float
+    topo: TopoMap
+    has_nodes: bool
+    """The run has stored a node."""
+
+
+@dataclass(frozen=True, slots=True)
+class FrontiersRetried:
+    """The loop gave :class:`RetryFrontiers`' cells new candidate nodes (and stored them)."""
+
+    new_nodes: int
+
+
+ExplorerEvent = Sensed | Intervened | NodeAdded | MapLoaded | FrontiersRetried
+
+
+# --- actions: what step asks of the loop ---------------------------------------------------
+
+
+@dataclass(frozen=True, slots=True)
+class Halt:
+    """Command zero velocity."""
+
+
+@dataclass(frozen=True, slots=True)
+class Turn:
+    """Turn on the spot at ``omega_radps`` (no forward speed) for this tick."""
+
+    omega_radps: float
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Drive:
+    """Let the goal controller drive toward ``goal_world`` (3,) for this tick."""
+
+    goal_world: FloatArray
+
+
+@dataclass(frozen=True, slots=True)
+class ResetController:
+    """Start the goal controller afresh (a new waypoint, or after a put-back)."""
+
+
+@dataclass(frozen=True, slots=True)
+class AddNode:
+    """Take a node here with its images, store it and predict its edges; answer NodeAdded."""
+
+    connect_previous: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Replan:
+    """Read the map back from the store and answer :class:`MapLoaded`."""
+
+
+@dataclass(frozen=True, slots=True)
+class MarkEdge:
+    """Write a runtime mark on ``edge``."""
+
+    edge: int
+    state: Traversability
+    reason: str
+
+
+@dataclass(frozen=True, slots=True)
+class PublishPlan:
+    """The latest plan, for viewers."""
+
+    plan: PlanSnapshot
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class RetryFrontiers:
+    """Give ``cells`` (c, 2) new candidate frontier nodes; answer :class:`FrontiersRetried`."""
+
+    cells: IndexArray
+
+
+@dataclass(frozen=True, slots=True)
+class Finish:
+    """No reachable frontier is left: the run is done."""
+
+
+ExplorerAction = (
+    Halt | Turn | Drive | ResetController | AddNode | Replan | MarkEdge | PublishPlan
+    | RetryFrontiers | Finish
+)  # fmt: skip
+
+Step = tuple[ExplorerState, list[ExplorerAction]]
+
+
+def step(state: ExplorerState, event: ExplorerEvent) -> Step:
+    """The next state and what the loop must do, in order, after ``event``."""
+    match event:
+        case Intervened():
+            return _intervened(state, event)
+        case Sensed():
+            return _sensed(state, event)
+        case NodeAdded():
+            return replace(state, connect_previous=True, last_node_xy=event.xy_m[:2].copy()), []
+        case MapLoaded():
+            return _replan(state, event)
+        case FrontiersRetried():
+            return _retried(state, event)
+
+
+def _intervened(state: ExplorerState, event: Intervened) -> Step:
+    actions: list[ExplorerAction] = []
+    goal = state.goal
+    edge = goal.edge if goal is not None else None
+    records = list(state.interventions)
+    for stamp_ns, cause in event.interventions:
+        is_driven = False
+        if edge is not None:
+            state, is_driven = _edge_failed(
+                state, event.topo, edge, f"intervention: {cause}", actions
+            )
+        records.append(InterventionRecord(stamp_ns, cause, edge, is_driven))
+        logger.info("intervention (%s) on edge %s: replanning", cause, edge)
+    if goal is not None and goal.waypoint is not None and goal.waypoint == state.frontier:
+        state = _abandon_frontier(state, goal.waypoint)
+    state = replace(
+        state,
+        interventions=tuple(records),
+        goal=None,
+        reached=None,
+        connect_previous=False,
+        is_put_back=True,
+    )
+    # The robot was stopped and moved: sense again before mapping the new place.
+    return state, [*actions, ResetController(), Halt()]
+
+
+def _edge_failed(
+    state: ExplorerState,
+    topo: TopoMap | None,
+    edge: int,
+    reason: str,
+    actions: list[ExplorerAction],
+) -> tuple[ExplorerState, bool]:
+    """Count a failure on ``edge``; mark it untraversable when due. True if it is DRIVEN."""
+    if topo is None:
+        raise RuntimeError("an edge was driven before the map had one")
+    is_driven = bool(topo.edge_kinds[edge] == EdgeKind.DRIVEN.code)
+    failures = state.edge_failures.get(edge, 0) + 1
+    state = replace(state, edge_failures={**state.edge_failures, edge: failures})
+    if is_marked_after_failure(is_driven, failures, state.rules.explore):
+        actions.append(MarkEdge(edge, Traversability.UNTRAVERSABLE, reason))
+        state = replace(state, marked=state.marked | {edge})
+    else:
+        logger.info("driven edge %d failed (%d so far): not marked yet", edge, failures)
+    return state, is_driven
+
+
+def _abandon_frontier(state: ExplorerState, frontier: int) -> ExplorerState:
+    """Count a failed last hop into ``frontier``; abandon it at its strikes."""
+    failures = state.frontier_failures.get(frontier, 0) + 1
+    state = replace(state, frontier_failures={**state.frontier_failures, frontier: failures})
+    if failures < state.rules.explore.frontier_strikes:
+        logger.info("last hop into frontier node %d failed (%d so far)", frontier, failures)
+        return state
+    logger.info("frontier node %d abandoned: its cell may get another point", frontier)
+    return replace(state, abandoned=(*state.abandoned, frontier), frontier=None)
+
+
+def _sensed(state: ExplorerState, event: Sensed) -> Step:
+    rules = state.rules
+    xy, yaw = event.xy_m, event.yaw_rad
+    if state.scan_target_yaw is not None:
+        error = float(wrap_angle(state.scan_target_yaw - yaw))
+        if abs(error) > SCAN_TOLERANCE_RAD:
+            turn = SCAN_TURN_FRACTION * rules.max_turn_radps
+            return state, [Turn(math.copysign(turn, error))]
+        state = replace(state, scan_target_yaw=None, force_node=True)
+    actions: list[ExplorerAction] = []
+    if state.goal is not None:
+        state = _check_goal(state, event, actions)
+    if state.is_put_back and event.topo is not None:
+        # Put back on ground driven before: spacing counts from the nearest node there, or
+        # every put-back adds a node (and r-edges) on the same spot.
+        state = replace(state, is_put_back=False)
+        nearest = nearest_visited_node(event.topo, xy)
+        if nearest is not None:
+            state = replace(state, last_node_xy=event.topo.positions[nearest, :2].copy())
+    if state.force_node or is_node_due(event.topo, xy, state.last_node_xy, rules.node_spacing_m):
+        state = replace(state, force_node=False)
+        actions.append(AddNode(state.connect_previous))
+    if state.goal is None:
+        return state, [*actions, Replan()]
+    state, move = _move(state, state.goal, xy, yaw)
+    return state, [*actions, move]
+
+
+def _check_goal(
+    state: ExplorerState, event: Sensed, actions: list[ExplorerAction]
+) -> ExplorerState:
+    goal = state.goal
+    assert goal is not None
+    explore = state.rules.explore
+    is_frontier_hop = goal.waypoint is not None and goal.waypoint == state.frontier
+    cell_bounds = None
+    if is_frontier_hop and event.grid is not None:
+        grid = event.grid
+        cell_bounds = inset_bounds(grid, grid.cells_of(goal.target_world[:2])[0], 0.0)
+    outcome = check_waypoint(
+        event.xy_m,
+        goal.target_world[:2],
+        (event.stamp_ns - goal.started_ns) * 1e-9,
+        explore,
+        cell_bounds,
+    )
+    if outcome is Event.GOAL_TIMEOUT and goal.edge is None:
+        logger.info("start-up move timed out")
+    elif outcome is Event.GOAL_TIMEOUT and goal.edge is not None:
+        state, _ = _edge_failed(state, event.topo, goal.edge, "goal timeout", actions)
+        state = replace(state, timeouts=(*state.timeouts, goal.edge))
+        logger.info("goal timeout on edge %d: replanning", goal.edge)
+        if goal.waypoint is not None and goal.waypoint == state.frontier:
+            state = _abandon_frontier(state, goal.waypoint)
+    if outcome is Event.ARRIVED:
+        state = replace(state, reached=goal.waypoint)
+    if outcome is Event.ARRIVED and goal.waypoint is not None and goal.waypoint == state.frontier:
+        # Reaching a frontier visits its cell: take a node there even when the last one is
+        # closer than d, or the frontier stays active and is chosen again and again.
+        state = replace(state, force_node=True, frontier=None)
+    if outcome is not None:
+        state = replace(state, goal=None)
+    return state
+
+
+def _move(
+    state: ExplorerState, goal: Goal, xy: FloatArray, yaw: float
+) -> tuple[ExplorerState, Turn | Drive]:
+    """Turn on the spot toward a waypoint given far off the heading; Drive once it is ahead.
+
+    Only at the start of a waypoint: from there on the goal controller drives.
+    """
+    if goal.is_aligning:
+        error = bearing_error(xy, yaw, goal.target_world)
+        is_aligning = needs_alignment(error, True, state.rules.explore)
+        state = replace(state, goal=replace(goal, is_aligning=is_aligning))
+        if is_aligning:
+            turn = ALIGN_TURN_FRACTION * state.rules.max_turn_radps
+            return state, Turn(math.copysign(turn, error))
+    return state, Drive(goal.target_world)
+
+
+def _replan(state: ExplorerState, event: MapLoaded) -> Step:
+    """Plan to the next frontier from the store's resolved edge states."""
+    rules = state.rules
+    topo, xy, yaw = event.topo, event.xy_m, event.yaw_rad
+    start = start_node(topo, xy, state.reached, rules.explore.arrival_radius_m)
+    state = replace(state, reached=None)
+    if start is None:
+        raise RuntimeError("replanning before the first node was stored")
+    request = PlanRequest(topo, rules.frontiers, start, xy, yaw, rules.explore)
+    decision = plan_next(request, state.frontier, np.array(state.abandoned, dtype=np.int64))
+    state = replace(state, replans=state.replans + 1)
+    path = decision.path
+    plan = PlanSnapshot(
+        event.stamp_ns,
+        decision.frontier,
+        tuple(int(n) for n in path.nodes) if path is not None else (),
+        decision.waypoint,
+        float(path.length_m) if path is not None else 0.0,
+    )
+    actions: list[ExplorerAction] = [PublishPlan(plan)]
+    if decision.is_done:
+        if (
+            state.scan_turns < rules.startup_turns
+            and event.has_nodes
+            and (int(topo.visited_mask.sum()) == state.scan_turns + 1)
+        ):
+            state = replace(
+                state, scan_turns=state.scan_turns + 1, scan_target_yaw=yaw + math.pi / 2.0
+            )
+            logger.info(
+                "%d active frontiers, none reachable from the start: start-up scan turn %d",
+                len(decision.active), state.scan_turns,
+            )  # fmt: skip
+            return state, actions
+        cells = frontiers_to_retry(topo, decision, rules.frontiers)
+        if len(cells) > 0:
+            pending = PendingReplan(request, len(decision.active), len(cells))
+            return replace(state, pending=pending), [*actions, RetryFrontiers(cells)]
+        state, more = _second_tries(state, request, len(decision.active))
+        return state, [*actions, *more]
+    assert decision.waypoint is not None and decision.edge is not None
+    logger.debug(
+        "replan at (%.2f, %.2f): frontier %d (%d candidates), waypoint %d over edge %d",
+        xy[0], xy[1], decision.frontier, len(decision.candidates), decision.waypoint,
+        decision.edge,
+    )  # fmt: skip
+    target = topo.positions[decision.waypoint].copy()
+    is_aligning = needs_alignment(bearing_error(xy, yaw, target), False, rules.explore)
+    goal = Goal(target, event.stamp_ns, decision.waypoint, decision.edge, is_aligning)
+    state = replace(state, frontier=decision.frontier, goal=goal)
+    state, move = _move(state, goal, xy, yaw)
+    return state, [*actions, ResetController(), move]
+
+
+def _retried(state: ExplorerState, event: FrontiersRetried) -> Step:
+    pending = state.pending
+    if pending is None:
+        raise RuntimeError("FrontiersRetried without a RetryFrontiers to answer")
+    state = replace(state, pending=None)
+    if event.new_nodes == 0:
+        return _second_tries(state, pending.request, pending.active)
+    logger.info(
+        "%d unreachable frontier cells: %d new candidate frontier nodes, replanning",
+        pending.cells, event.new_nodes,
+    )  # fmt: skip
+    return replace(
+        state, frontier=None, frontier_retries=state.frontier_retries + event.new_nodes
+    ), []
+
+
+def _second_tries(state: ExplorerState, request: PlanRequest, active: int) -> Step:
+    """Try once more what the run's own failures ruled out; Finish when nothing is left."""
+    chance = None
+    if state.rules.explore.has_second_tries:
+        chance = second_try(
+            request,
+            np.array(sorted(state.marked - state.second_tries), dtype=np.int64),
+            np.array(state.abandoned, dtype=np.int64),
+            np.array(sorted(state.final_abandoned), dtype=np.int64),
+        )
+    if chance is None:
+        logger.info("no reachable frontier left (%d active in the zone)", active)
+        return state, [Finish()]
+    edges = chance.edges.tolist()
+    actions: list[ExplorerAction] = [
+        MarkEdge(edge, Traversability.TRAVERSABLE, "second try after a failure") for edge in edges
+    ]
+    state = replace(
+        state, marked=state.marked - set(edges), second_tries=state.second_tries | set(edges)
+    )
+    if chance.is_reopened_frontier:
+        abandoned = list(state.abandoned)
+        abandoned.remove(chance.frontier)
+        state = replace(
+            state,
+            abandoned=tuple(abandoned),
+            final_abandoned=state.final_abandoned | {chance.frontier},
+            frontier_failures={**state.frontier_failures, chance.frontier: 0},
+        )
+    logger.info(
+        "no frontier reachable: another try for frontier node %d%s over edges %s",
+        chance.frontier, " (reopened)" if chance.is_reopened_frontier else "", edges,
+    )  # fmt: skip
+    return state, actions
