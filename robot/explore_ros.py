@@ -1,11 +1,12 @@
-"""``topomap explore --ros2``: frontier exploration with a ROS 2 robot, in real time, with a report.
+"""``topomap explore --ros1`` / ``--ros2``: frontier exploration with a ROS robot, in real time.
 
-:func:`run_ros2` loads Trav_θ and π_θ, opens :class:`~robot.backends.ros2.Ros2Backend` on the
-robot config's topics and hands both to :func:`explore_robot`, which runs any open robot
+:func:`run_ros1` and :func:`run_ros2` load Trav_θ and π_θ, open
+:class:`~robot.backends.ros1.Ros1Backend` or :class:`~robot.backends.ros2.Ros2Backend` on the
+robot config's topics and hand both to :func:`explore_robot`, which runs any open robot
 backend (recorded and shown live when asked) into the store and writes the report: without
 ground truth every cell of the zone counts as reachable, so the coverage is a lower bound.
-:mod:`robot.explore_cli` dispatches ``--ros2`` here. rclpy, torch and the store are imported
-inside the functions.
+:mod:`robot.explore_cli` dispatches ``--ros1`` and ``--ros2`` here. rclpy, rospy, torch and the
+store are imported inside the functions.
 """
 
 from __future__ import annotations
@@ -16,15 +17,15 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from robot.explore_cli import (
+from robot.explore_run import (
     PlanThreshold,
     RecordTarget,
-    _jsonable,
-    _record,
-    _recording_path,
-    _start_live,
     explorer_config,
+    jsonable,
     plan_threshold_of,
+    recording_path,
+    start_live_view,
+    wrap_recorder,
 )
 from topomap.planning.heuristic import Selection
 
@@ -125,21 +126,21 @@ def explore_robot(
         robot, selection, goal_timeout_s, max_minutes, is_realtime=True, threshold=threshold
     )
     out.mkdir(parents=True, exist_ok=True)
-    recording = _recording_path(record, db, map_name)
+    recording = recording_path(record, db, map_name)
     resolved = settings | {
         "robot_name": robot.name, "map": map_name, "site": site, "db": str(parse_db(db)),
-        "selection": selection.value, "explorer": _jsonable(asdict(config)),
+        "selection": selection.value, "explorer": jsonable(asdict(config)),
         "record": str(recording) if recording else None,
-        "live": _jsonable(asdict(live)) if live else None,
+        "live": jsonable(asdict(live)) if live else None,
     }  # fmt: skip
     (out / "config.json").write_text(json.dumps(resolved, indent=2) + "\n")
     with Store.open(db, create=True) as store, ExitStack() as stack:
-        driven, state = _record(stack, backend, robot, recording)
+        driven, state = wrap_recorder(stack, backend, robot, recording)
         explorer = Explorer(
             driven, store, robot, scorer, controller, site=site, map_name=map_name,
             origin=origin, config=config, trav_path=models.get("trav", ""),
         )  # fmt: skip
-        _start_live(stack, db, map_name, live, scorer.name, config, state, explorer)
+        start_live_view(stack, db, map_name, live, scorer.name, config, state, explorer)
         result = explorer.run()
         stack.close()  # the recording is complete before the report is written
         topo = store.load_map(result.map_id, model=scorer.name)
@@ -157,6 +158,48 @@ def explore_robot(
     save_report_json(report, out / "report.json")
     save_map_picture(topo, out / "map.png", result.trajectory[:, :2], robot.frontiers)
     return RobotRun(result, report, recording)
+
+
+def run_ros1(
+    master_uri: str,
+    db: str | Path,
+    out: Path,
+    *,
+    robot_path: Path,
+    trav: Path,
+    bc: Path,
+    map_name: str,
+    site: str,
+    selection: Selection = Selection.KINEMATIC,
+    max_minutes: float = 30.0,
+    goal_timeout_s: float = 30.0,
+    backbone_weights: Path | None = None,
+    record: RecordTarget = None,
+    live: LiveViewConfig | None = None,
+    plan_threshold: PlanThreshold = 0.5,
+) -> RunReport:
+    """Explore with a ROS 1 robot (Trav_θ and π_θ required), in real time; write the report.
+
+    Without ground truth every cell of the zone counts as reachable, so the coverage reported
+    is a lower bound. ``record`` and ``live`` are as for :func:`robot.explore_sim.run_sim`.
+    """
+    from robot.backends.ros1 import Ros1Backend
+    from topomap.robot_config import load_robot_config
+
+    robot = load_robot_config(robot_path)
+    threshold = plan_threshold_of(plan_threshold, trav)
+    scorer, controller = load_learned(robot, trav, bc, backbone_weights)
+    settings: dict[str, object] = {
+        "ros1": master_uri, "robot": str(robot_path), "trav": str(trav), "bc": str(bc),
+    }  # fmt: skip
+    with Ros1Backend(robot, master_uri) as backend:
+        run = explore_robot(
+            backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
+            site=site, settings=settings, models={"trav": str(trav), "bc": str(bc)},
+            selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
+            threshold=threshold, record=record, live=live,
+        )  # fmt: skip
+    return run.report
 
 
 def run_ros2(
@@ -181,7 +224,7 @@ def run_ros2(
 
     The robot is reached over rclpy on the robot config's topics (see
     :mod:`robot.backends.ros2`); ``domain_id`` None takes ``ROS_DOMAIN_ID`` (else 0). The other
-    arguments are as for :func:`robot.explore_cli.run_ros1`.
+    arguments are as for :func:`run_ros1`.
 
     Raises:
         ConfigError: a bad robot config or plan threshold.

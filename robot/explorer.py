@@ -38,18 +38,15 @@ from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternio
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import BuiltMap, MapBuilder
 from topomap.planning.explore import ExploreConfig
-from topomap.planning.explorer_state import (
+from topomap.planning.explorer_events import (
     AddNode,
     Drive,
     ExplorerAction,
     ExplorerEvent,
-    ExplorerRules,
-    ExplorerState,
     Finish,
     FrontiersRetried,
     Halt,
     Intervened,
-    InterventionRecord,
     MapLoaded,
     MarkEdge,
     NodeAdded,
@@ -60,6 +57,11 @@ from topomap.planning.explorer_state import (
     RetryFrontiers,
     Sensed,
     Turn,
+)
+from topomap.planning.explorer_state import (
+    ExplorerRules,
+    ExplorerState,
+    InterventionRecord,
     step,
 )
 from topomap.robot_config import RobotConfig

@@ -1,4 +1,7 @@
-"""Planning for the explorer: frontier costs, A* on traversable edges, explore decisions."""
+"""Planning for the explorer: frontier costs, A* on traversable edges, explore decisions.
+
+The explorer's state machine (:class:`ExplorerState`, :func:`step`) strings the decisions together.
+"""
 
 from topomap.planning.astar import (
     Adjacency,
@@ -23,6 +26,7 @@ from topomap.planning.explore import (
     select_frontier,
     zone_nodes,
 )
+from topomap.planning.explorer_state import ExplorerRules, ExplorerState, step
 from topomap.planning.heuristic import (
     Selection,
     bearing_errors_rad,
@@ -37,6 +41,8 @@ __all__ = [
     "Decision",
     "Event",
     "ExploreConfig",
+    "ExplorerRules",
+    "ExplorerState",
     "Path",
     "PlanRequest",
     "Selection",
@@ -55,6 +61,7 @@ __all__ = [
     "reachable_frontiers",
     "select_frontier",
     "selection_costs",
+    "step",
     "traversable_edges",
     "turn_angles_rad",
     "zone_nodes",

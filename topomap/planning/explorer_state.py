@@ -1,10 +1,10 @@
 """The explorer as a state machine: a frozen :class:`ExplorerState` and a pure :func:`step`.
 
 ``robot.explorer`` keeps the clock and does the I/O. At each tick it senses and feeds
-:func:`step` what happened (an :data:`Event`); ``step`` returns the next state and the
-:data:`Action` list that the loop carries out in order, some of which report back with a new
-event (a node taken, the map read back for a replan, frontier cells retried). What ``step``
-decides, on top of the planning steps of :mod:`topomap.planning.explore`:
+:func:`step` what happened (an event of :mod:`topomap.planning.explorer_events`); ``step``
+returns the next state and the actions that the loop carries out in order, some of which report
+back with a new event (a node taken, the map read back for a replan, frontier cells retried).
+What ``step`` decides, on top of the planning steps of :mod:`topomap.planning.explore`:
 
 - interventions: the edge being driven counts a failure and is marked untraversable when due
   (:func:`~topomap.planning.explore.is_marked_after_failure`); a failed last hop into the
@@ -30,7 +30,7 @@ import numpy as np
 import numpy.typing as npt
 
 from topomap.config import FrontierConfig
-from topomap.frontiers import FrontierGrid, inset_bounds
+from topomap.frontiers import inset_bounds
 from topomap.geometry.frames import wrap_angle
 from topomap.model import EdgeKind, TopoMap, Traversability
 from topomap.planning.explore import (
@@ -47,6 +47,26 @@ from topomap.planning.explore import (
     plan_next,
     second_try,
     start_node,
+)
+from topomap.planning.explorer_events import (
+    AddNode,
+    Drive,
+    ExplorerAction,
+    ExplorerEvent,
+    Finish,
+    FrontiersRetried,
+    Halt,
+    Intervened,
+    MapLoaded,
+    MarkEdge,
+    NodeAdded,
+    PlanSnapshot,
+    PublishPlan,
+    Replan,
+    ResetController,
+    RetryFrontiers,
+    Sensed,
+    Turn,
 )
 
 logger = logging.getLogger(__name__)
@@ -87,21 +107,6 @@ class InterventionRecord:
     edge: int | None
     is_driven_edge: bool
     """The edge was DRIVEN (known traversable) rather than predicted."""
-
-
-@dataclass(frozen=True, slots=True)
-class PlanSnapshot:
-    """The explorer's latest plan, published for viewers."""
-
-    stamp_ns: int
-    """Backend time of the replan that made it."""
-    frontier: int | None
-    """The frontier node driven to; None when no reachable frontier was left."""
-    path_nodes: tuple[int, ...]
-    """Map node indices of the A* path, start to frontier; () without one."""
-    waypoint: int | None
-    """The node sent to the goal controller."""
-    path_length_m: float = 0.0
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -173,135 +178,6 @@ class ExplorerState:
     pending: PendingReplan | None = None
     """A replan waiting for :class:`FrontiersRetried`."""
 
-
-# --- events: what the loop tells step ------------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class Sensed:
-    """A tick with fresh sensors and a pose, and no intervention."""
-
-    stamp_ns: int
-    xy_m: FloatArray
-    """(2,) the robot's position, map frame."""
-    yaw_rad: float
-    topo: TopoMap | None
-    """The run's map as built so far; None before its first node."""
-    grid: FrontierGrid | None
-    """The frontier occupancy grid; None before the first node."""
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class Intervened:
-    """A human (or the simulator's supervisor) stopped the robot and moved it."""
-
-    interventions: tuple[tuple[int, str], ...]
-    """(stamp_ns, cause) of each intervention since the last tick; at least one."""
-    topo: TopoMap | None
-    """The run's map as built so far; None before its first node."""
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class NodeAdded:
-    """The loop took the node :class:`AddNode` asked for."""
-
-    xy_m: FloatArray
-    """(2,) where."""
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class MapLoaded:
-    """The store's map with resolved edge states, read back for the :class:`Replan` asked for."""
-
-    stamp_ns: int
-    xy_m: FloatArray
-    yaw_rad: float
-    topo: TopoMap
-    has_nodes: bool
-    """The run has stored a node."""
-
-
-@dataclass(frozen=True, slots=True)
-class FrontiersRetried:
-    """The loop gave :class:`RetryFrontiers`' cells new candidate nodes (and stored them)."""
-
-    new_nodes: int
-
-
-ExplorerEvent = Sensed | Intervened | NodeAdded | MapLoaded | FrontiersRetried
-
-
-# --- actions: what step asks of the loop ---------------------------------------------------
-
-
-@dataclass(frozen=True, slots=True)
-class Halt:
-    """Command zero velocity."""
-
-
-@dataclass(frozen=True, slots=True)
-class Turn:
-    """Turn on the spot at ``omega_radps`` (no forward speed) for this tick."""
-
-    omega_radps: float
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class Drive:
-    """Let the goal controller drive toward ``goal_world`` (3,) for this tick."""
-
-    goal_world: FloatArray
-
-
-@dataclass(frozen=True, slots=True)
-class ResetController:
-    """Start the goal controller afresh (a new waypoint, or after a put-back)."""
-
-
-@dataclass(frozen=True, slots=True)
-class AddNode:
-    """Take a node here with its images, store it and predict its edges; answer NodeAdded."""
-
-    connect_previous: bool
-
-
-@dataclass(frozen=True, slots=True)
-class Replan:
-    """Read the map back from the store and answer :class:`MapLoaded`."""
-
-
-@dataclass(frozen=True, slots=True)
-class MarkEdge:
-    """Write a runtime mark on ``edge``."""
-
-    edge: int
-    state: Traversability
-    reason: str
-
-
-@dataclass(frozen=True, slots=True)
-class PublishPlan:
-    """The latest plan, for viewers."""
-
-    plan: PlanSnapshot
-
-
-@dataclass(frozen=True, slots=True, eq=False)
-class RetryFrontiers:
-    """Give ``cells`` (c, 2) new candidate frontier nodes; answer :class:`FrontiersRetried`."""
-
-    cells: IndexArray
-
-
-@dataclass(frozen=True, slots=True)
-class Finish:
-    """No reachable frontier is left: the run is done."""
-
-
-ExplorerAction = (
-    Halt | Turn | Drive | ResetController | AddNode | Replan | MarkEdge | PublishPlan
-    | RetryFrontiers | Finish
-)  # fmt: skip
 
 Step = tuple[ExplorerState, list[ExplorerAction]]
 

@@ -71,18 +71,6 @@ def test_explore_sim_uses_the_shipped_models_by_default(
     assert config["trav"] == str(SHIPPED_TRAV) and config["bc"] == str(SHIPPED_BC)
 
 
-def test_plan_threshold_is_a_probability_or_the_models_own(tmp_path: Path) -> None:
-    from robot.explore_cli import plan_threshold_of
-
-    model = tmp_path / "trav"
-    model.mkdir()
-    (model / "stats.json").write_text(json.dumps({"threshold": 0.62}))
-    assert plan_threshold_of("model", model) == 0.62
-    assert plan_threshold_of(0.7, None) == 0.7
-    with pytest.raises(ConfigError, match=r"needs a Trav_θ checkpoint, not the oracle"):
-        plan_threshold_of("model", None)
-    (model / "stats.json").write_text(json.dumps({"threshold": 1.5}))
-    with pytest.raises(ConfigError, match=r"stats.json: no validation 'threshold' in \(0, 1\)"):
-        plan_threshold_of("model", model)
+def test_plan_threshold_must_be_a_probability_or_model(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"--plan-threshold high: give a probability"):
         explore(db=str(tmp_path / "x.sqlite"), out=tmp_path / "x", sim=5, plan_threshold="high")

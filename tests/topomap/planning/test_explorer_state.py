@@ -11,14 +11,11 @@ from topomap.config import FrontierConfig, MapConfig
 from topomap.graph import MapBuilder
 from topomap.model import EdgeKind, TopoMap, Traversability
 from topomap.planning.explore import ExploreConfig
-from topomap.planning.explorer_state import (
+from topomap.planning.explorer_events import (
     AddNode,
     Drive,
-    ExplorerRules,
-    ExplorerState,
     Finish,
     FrontiersRetried,
-    Goal,
     Halt,
     Intervened,
     MapLoaded,
@@ -30,8 +27,8 @@ from topomap.planning.explorer_state import (
     RetryFrontiers,
     Sensed,
     Turn,
-    step,
 )
+from topomap.planning.explorer_state import ExplorerRules, ExplorerState, Goal, step
 
 FRONTIERS = FrontierConfig(cell_size_m=2.0, zone_cells=10)
 RULES = ExplorerRules(
