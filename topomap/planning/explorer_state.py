@@ -72,7 +72,6 @@ from topomap.planning.explorer_events import (
 logger = logging.getLogger(__name__)
 
 FloatArray = npt.NDArray[np.float64]
-IndexArray = npt.NDArray[np.int64]
 
 SCAN_TOLERANCE_RAD = 0.1
 """A start-up scan turn is complete within this of its heading."""
