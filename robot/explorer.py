@@ -25,14 +25,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
 
-import cv2
 import numpy as np
 import numpy.typing as npt
 
 from robot.backends.base import ImageArray, Observation, RobotBackend
 from robot.run_result import EndReason, RunResult, StopRecord
 from robot.sensing import SafetyConfig, pose_from_observation, stale_reason
-from topomap.errors import ConfigError
+from topomap.codec import decode_rgb, encode_jpeg
+from topomap.errors import ConfigError, ImageDecodeError
 from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternion
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
@@ -459,22 +459,16 @@ class Explorer:
         )  # fmt: skip
 
     def _encode(self, node: int, camera: str, stamp_ns: int, rgb: ImageArray) -> ImageRecord:
-        ok, data = cv2.imencode(
-            ".jpg",
-            cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR),
-            [cv2.IMWRITE_JPEG_QUALITY, self.config.jpeg_quality],
-        )
-        if not ok:
-            raise RuntimeError(f"JPEG encoding failed for node {node} camera {camera!r}")
         height, width = rgb.shape[:2]
-        return ImageRecord(node, camera, stamp_ns, bytes(data), "jpeg", width, height)
+        data = encode_jpeg(rgb, self.config.jpeg_quality)
+        return ImageRecord(node, camera, stamp_ns, data, "jpeg", width, height)
 
     def _decode(self, node: int) -> dict[str, ImageArray]:
         """Camera name -> (H, W, 3) RGB of a node of this run."""
         out: dict[str, ImageArray] = {}
         for name, record in self._images.get(node, {}).items():
-            bgr = cv2.imdecode(np.frombuffer(record.data, np.uint8), cv2.IMREAD_COLOR)
-            if bgr is None:
-                raise RuntimeError(f"cannot decode the {name!r} image of node {node}")
-            out[name] = np.asarray(cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), dtype=np.uint8)
+            try:
+                out[name] = decode_rgb(record.data)
+            except ImageDecodeError as err:
+                raise RuntimeError(f"cannot decode the {name!r} image of node {node}") from err
         return out
