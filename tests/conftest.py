@@ -4,15 +4,47 @@ session."""
 from __future__ import annotations
 
 import shutil
+import sys
 import uuid
+from collections import Counter
 from collections.abc import Iterator
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 import pytest
-from pg_server import PostgresServer, PostgresUnavailableError, running_postgres
 
 if TYPE_CHECKING:
+    from pg_server import PostgresServer
     from playwright.sync_api import Browser
+
+TESTS = Path(__file__).resolve().parent
+
+
+def _helper_folders() -> list[str]:
+    """The test folders that hold a helper module (a ``.py`` that is neither a test nor a
+    conftest), such as ``tests/topomap/store`` with ``store_factories.py``.
+
+    Raises:
+        pytest.UsageError: two helper modules share a name, so one would hide the other.
+    """
+    helpers = sorted(
+        path
+        for path in TESTS.rglob("*.py")
+        if not (path.name.startswith("test_") or path.name == "conftest.py")
+    )
+    names = Counter(path.name for path in helpers)
+    if clashes := sorted(name for name, count in names.items() if count > 1):
+        found = [str(path.relative_to(TESTS)) for path in helpers if path.name in clashes]
+        raise pytest.UsageError(f"helper modules share a name under tests/: {found}")
+    return sorted({str(path.parent) for path in helpers})
+
+
+# Test modules import their folder's helpers by plain name (``from store_factories import
+# ROBOTS``). The importlib import mode (pyproject.toml), which lets test modules of two folders
+# share a name as the packages they mirror do (tests/topomap/test_cli.py,
+# tests/labeltool/test_cli.py), puts no folder on sys.path; this puts the helpers' folders there.
+# Helper module names must stay unique across tests/.
+sys.path.extend(folder for folder in _helper_folders() if folder not in sys.path)
 
 CHROMIUM_FLAGS = [
     "--headless",
@@ -48,6 +80,8 @@ def postgres_server() -> Iterator[PostgresServer]:
     fsync is off: the tests check behaviour, not durability across power loss.
     """
     pytest.importorskip("psycopg2", reason="psycopg2-binary is not installed")
+    from pg_server import PostgresUnavailableError, running_postgres
+
     try:
         with running_postgres({"fsync": "off", "full_page_writes": "off"}) as server:
             yield server
