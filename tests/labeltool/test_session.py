@@ -3,10 +3,12 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from labeltool.session import ClientSession, Labeler, MapContext, StoreLeases
+from labeltool.session import ClientSession, Labeler, LeaseBook, MapContext, StoreLeases
 from topomap.model import Traversability
 from topomap.queue import QueueKind
 from topomap.store.store import Store
+
+U = Traversability.UNTRAVERSABLE
 
 
 def test_two_servers_on_one_store_never_offer_the_same_edge(site_db: tuple[Path, int]) -> None:
@@ -138,3 +140,31 @@ def test_undo_of_an_edge_someone_else_took_retracts_and_stays_put(
         assert labeler.undo(ann) == first
         assert store.labels(map_id) == []
         assert ann.current_edge == result[1] and bob.current_edge == first
+
+
+def test_lease_goes_to_one_holder_until_expiry() -> None:
+    now = [0.0]
+    book = LeaseBook(clock=lambda: now[0])
+    assert book.acquire(1, [4, 5], "a", 10.0) == 4
+    assert book.acquire(1, [4, 5], "b", 10.0) == 5
+    assert book.acquire(1, [4, 5], "c", 10.0) is None
+    now[0] = 11.0
+    assert book.acquire(1, [4, 5], "c", 10.0) == 4
+
+
+def test_labeler_submit_commits_and_undo_reopens(site_db: tuple[Path, int]) -> None:
+    db, map_id = site_db
+    with Store.open(db) as store:
+        built = store.load_built(map_id)
+        assert built is not None
+        session = ClientSession(1, "ann", MapContext(store.get_map("forest-a"), built.topo))
+        labeler = Labeler(store, LeaseBook(labelled=store.labelled_among))
+        first = labeler.next_edge(session)
+        result = labeler.submit(session, U, "rock")
+        assert result is not None and result[1] != first
+        assert [(s.edge_index, s.state, s.comment) for s in store.labels(map_id)] == [
+            (first, U, "rock")
+        ]
+        assert labeler.undo(session) == first
+        assert store.labels(map_id) == []
+        assert labeler.status(session).by_annotator == 0

@@ -1,3 +1,5 @@
+"""labeltool.render: the panorama, relative positions and image decoding."""
+
 from __future__ import annotations
 
 import math
