@@ -68,6 +68,7 @@ def _v4_names(state: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
     return out
 
 
+@pytest.mark.slow
 def test_official_checkpoint_gives_the_outputs_of_transformers(
     tmp_path: Path, hf: Dinov2Model
 ) -> None:
@@ -83,6 +84,7 @@ def test_official_checkpoint_gives_the_outputs_of_transformers(
     torch.testing.assert_close(ours, _reference_tokens(hf, images), atol=2e-5, rtol=1e-4)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("naming", ["v4", "v5"])
 def test_hugging_face_folder_loads_to_the_same_outputs(
     tmp_path: Path, naming: str, hf: Dinov2Model

@@ -26,6 +26,7 @@ def demo_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return db
 
 
+@pytest.mark.slow
 def test_demo_store_holds_the_shipped_trav_predictions_and_they_match_the_check(
     demo_store: Path,
 ) -> None:
@@ -41,6 +42,7 @@ def test_demo_store_holds_the_shipped_trav_predictions_and_they_match_the_check(
     assert worst <= TOLERANCE, f"edge probabilities moved by up to {worst:.4f}"
 
 
+@pytest.mark.slow
 def test_shipped_bc_reproduces_its_check_actions(demo_store: Path) -> None:
     expected = read_check(SHIPPED_BC)["actions"]
     with Store.open(demo_store, create=False) as store:

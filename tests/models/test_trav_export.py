@@ -38,6 +38,7 @@ def checkpoint(
     return model
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("fmt", "encoding", "head"),
     [

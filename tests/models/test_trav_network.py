@@ -138,6 +138,7 @@ def test_goal_pooling_needs_the_patch_depth_encoding() -> None:
     assert not old.has_goal_pooling  # checkpoints written before the field: the paper's head
 
 
+@pytest.mark.slow
 def test_tiny_model_overfits_one_batch() -> None:
     torch.manual_seed(0)
     model = TravModel(small_config(), SmallEncoder(64))
@@ -180,6 +181,7 @@ def test_checkpoint_of_a_deeper_small_backbone_round_trips(tmp_path: Path) -> No
         torch.testing.assert_close(loaded.model(images, goal), model(images, goal), atol=0, rtol=0)
 
 
+@pytest.mark.slow
 def test_frozen_dinov2_checkpoint_keeps_only_the_head_and_checks_the_digest(
     tmp_path: Path,
 ) -> None:
@@ -232,6 +234,7 @@ def test_dinov2_without_weights_is_a_config_error() -> None:
         build_backbone(TravConfig(), None)
 
 
+@pytest.mark.slow
 def test_bf16_autocast_keeps_tokens_and_decisions() -> None:
     """bf16 tokens differ from fp32 by ~1 % and the trained head decides the same."""
     encoder = DinoV2Encoder().eval()
@@ -340,6 +343,7 @@ def _plain_scores(
         return torch.softmax(model.head.classify(reduced[pairs], goal), 1)[:, 1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("pooling", "has_target_kind"), [(False, False), (True, False), (True, True)]
 )
@@ -369,6 +373,7 @@ def test_one_hot_goals_score_like_the_plain_head(pooling: bool, has_target_kind:
         assert float((_plain_scores(model, reduced, pairs, flipped) - plain).abs().max()) > 1e-5
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pooling", [False, True])
 def test_bf16_pair_scoring_matches_fp32(pooling: bool) -> None:
     model = _pair_model(pooling)

@@ -60,6 +60,7 @@ def dataset(db: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_training_writes_a_checkpoint_and_resumes(dataset: Path, tmp_path: Path) -> None:
     out = tmp_path / "run"
     config = TrainConfig(epochs=1, batch_size=16)
@@ -83,6 +84,7 @@ def test_training_writes_a_checkpoint_and_resumes(dataset: Path, tmp_path: Path)
         train_trav(dataset, out, SMALL, TrainConfig(epochs=2, batch_size=8))
 
 
+@pytest.mark.slow
 def test_frozen_backbone_trains_from_the_token_cache(dataset: Path, tmp_path: Path) -> None:
     cache = tmp_path / "cache"
     result = train_trav(
@@ -99,6 +101,7 @@ def test_frozen_backbone_trains_from_the_token_cache(dataset: Path, tmp_path: Pa
     assert losses[-1] < losses[0]
 
 
+@pytest.mark.slow
 def test_predictions_go_into_the_store_by_definition_2(db: Path, tmp_path: Path) -> None:
     run = tmp_path / "run"
     train_trav_cmd(db, run, maps="n1", val_maps="s1", backbone="small", epochs=1, batch_size=16)
@@ -129,6 +132,7 @@ def test_predictions_go_into_the_store_by_definition_2(db: Path, tmp_path: Path)
         assert len(store.image_predictions(info.id, "trav-test")) == len(images)
 
 
+@pytest.mark.slow
 def test_eval_writes_confusion_png_and_json(
     db: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -210,6 +214,7 @@ def test_edge_keys_tell_the_same_edge_index_of_two_maps_apart() -> None:
     assert len({int(keys[0]), int(keys[1]), int(keys[2])}) == 3
 
 
+@pytest.mark.slow
 def test_validation_counts_the_edges_of_each_map(db: Path, tmp_path: Path) -> None:
     out = tmp_path / "two-val"
     with Store.open(db) as store:
@@ -238,6 +243,7 @@ def test_roc_auc_counts_the_pairs_a_traversable_sample_wins() -> None:
     assert roc_auc(np.ones(3, np.int64), np.array([0.1, 0.2, 0.3])) == 0.5
 
 
+@pytest.mark.slow
 def test_torchrun_two_gloo_processes(dataset: Path, tmp_path: Path) -> None:
     out = tmp_path / "ddp"
     env = {k: v for k, v in os.environ.items() if not k.startswith(("RANK", "WORLD_SIZE"))}
@@ -303,6 +309,7 @@ def test_goals_collate_like_images_without_decoding(dataset: Path) -> None:
     ]
 
 
+@pytest.mark.slow
 def test_checkpoint_keeps_the_best_accuracy_at_the_fp_threshold(
     dataset: Path, tmp_path: Path
 ) -> None:

@@ -54,6 +54,7 @@ def test_action_noise_has_the_asked_spread_and_correlation() -> None:
     assert again != (0.0, 0.0)
 
 
+@pytest.mark.slow
 def test_noisy_drive_executes_noise_but_records_the_clean_command(
     tmp_path: Path, sim_robot: RobotConfig
 ) -> None:

@@ -13,6 +13,7 @@ from models.policy.policy import BCPolicy
 from topomap.errors import ConfigError
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["onnx", "torchscript"])
 def test_export_equals_torch(tmp_path: Path, fmt: str) -> None:
     cfg = tiny_config()

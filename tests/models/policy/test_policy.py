@@ -37,6 +37,7 @@ def test_chunk_shape_and_action_bounds(exported: Exported) -> None:
     assert float(chunk[..., 1].min()) >= -0.3 and float(chunk[..., 1].max()) <= 0.6
 
 
+@pytest.mark.slow
 def test_tiny_policy_overfits_one_batch(exported: Exported) -> None:
     torch.manual_seed(0)
     policy, windows = make_policy(exported)

@@ -45,6 +45,7 @@ def test_training_writes_checkpoint_metrics_and_resumes(tmp_path: Path, exported
     assert load_policy(out).config == cfg
 
 
+@pytest.mark.slow
 def test_rerun_resumes_where_it_stopped(tmp_path: Path, exported: Exported) -> None:
     cfg = tiny_config()
     train = TrainConfig(epochs=2, batch_size=16, val_fraction=0.34)
@@ -58,6 +59,7 @@ def test_rerun_resumes_where_it_stopped(tmp_path: Path, exported: Exported) -> N
     ]
 
 
+@pytest.mark.slow
 def test_other_settings_in_the_same_folder_are_refused(tmp_path: Path, exported: Exported) -> None:
     out = tmp_path / "run"
     train_bc_policy(exported[0], out, tiny_config(), TrainConfig(epochs=1, batch_size=16))
@@ -109,6 +111,7 @@ def test_parameter_groups_scale_only_the_trained_backbone(exported: Exported) ->
     assert len(parameter_groups(frozen, train)) == 1
 
 
+@pytest.mark.slow
 def test_small_backbone_lr_scale_keeps_the_backbone_near_its_start(
     tmp_path: Path, exported: Exported
 ) -> None:
