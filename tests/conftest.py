@@ -99,3 +99,53 @@ def postgres_url(postgres_server: PostgresServer) -> str:
 def fresh_postgres_url(postgres_server: PostgresServer) -> str:
     """An empty database of the test's own on the shared server."""
     return postgres_server.create_database(f"t{uuid.uuid4().hex[:16]}")
+
+
+# Fixtures that start a system of their own, each taking seconds: any test that uses one (also
+# through another fixture, as ``page`` uses ``browser``) is marked slow.
+SLOW_FIXTURES = frozenset({
+    "browser",  # headless Chromium
+    "postgres_server",  # a throwaway PostgreSQL server
+    "ros2_domain",  # rclpy nodes over DDS
+    "master",  # a ROS 1 roscore (tests/robot/explorer/test_ros1.py)
+    "small_run",  # an exploration of the small simulated site in MuJoCo
+})  # fmt: skip
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """Mark slow every test that uses one of SLOW_FIXTURES or runs against PostgreSQL.
+
+    ``scripts/test -m "not slow"`` then leaves out the browser, PostgreSQL, ROS and simulator
+    tests; modules and tests that are slow for another reason (a simulated drive, a training)
+    carry ``pytest.mark.slow`` themselves.
+    """
+    slow = pytest.mark.slow
+    for item in items:
+        uses = set(getattr(item, "fixturenames", ()))
+        if uses & SLOW_FIXTURES or item.get_closest_marker("postgres") is not None:
+            item.add_marker(slow)
+
+
+UNMARKED_SLOW_S = 3.0
+"""A test that is not marked slow and runs longer than this is named at the end of the run."""
+
+_unmarked_slow: list[tuple[float, str]] = []
+
+
+def pytest_runtest_logreport(report: pytest.TestReport) -> None:
+    """Note the tests outside the slow mark whose call took over UNMARKED_SLOW_S."""
+    if (
+        report.when == "call"
+        and report.duration > UNMARKED_SLOW_S
+        and "slow" not in report.keywords
+    ):
+        _unmarked_slow.append((report.duration, report.nodeid))
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """Name the tests that took long without the slow mark, so they can be marked."""
+    if not _unmarked_slow:
+        return
+    terminalreporter.section(f"not marked slow, over {UNMARKED_SLOW_S:g} s")
+    for duration, nodeid in sorted(_unmarked_slow, reverse=True):
+        terminalreporter.write_line(f"{duration:6.1f} s  {nodeid}")
