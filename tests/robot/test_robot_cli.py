@@ -12,6 +12,7 @@ from topomap.model import Traversability, combine_image_level
 from topomap.store import ORACLE_ANNOTATOR, Store
 
 
+@pytest.mark.slow
 def test_sim_record_then_ingest_then_oracle_labels(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -11,6 +11,7 @@ from topomap.cli import main
 from topomap.store.store import Store
 
 
+@pytest.mark.slow
 def test_demo_ingests_the_sample_once_and_migrates_an_old_store(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from topomap.model import NodeKind
 from topomap.store import Store
@@ -36,6 +37,7 @@ def _visited_nodes(db: Path) -> int:
     return 0 if built is None else int(built.topo.visited_mask.sum())
 
 
+@pytest.mark.slow
 def test_killed_mid_run_the_store_keeps_a_consistent_map(tmp_path: Path) -> None:
     db = tmp_path / "crash.sqlite"
     env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(HERE), str(REPO)]))

@@ -10,6 +10,7 @@ from topomap.errors import ConfigError
 from topomap.store import Store
 
 
+@pytest.mark.slow
 def test_explore_sim_writes_report_picture_config_and_prints_json(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -55,6 +56,7 @@ def test_explore_rejects_contradicting_model_choices(tmp_path: Path) -> None:
         explore(db=db, out=out, sim=5, trav="no-such-model", bc="oracle")
 
 
+@pytest.mark.slow
 def test_explore_sim_uses_the_shipped_models_by_default(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:

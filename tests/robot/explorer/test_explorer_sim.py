@@ -105,6 +105,7 @@ def test_report_json_and_picture(small_run: SmallRun, tmp_path) -> None:
     assert (tmp_path / "map.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+@pytest.mark.slow
 def test_goal_timeouts_mark_edges_untraversable_and_trigger_replans(
     sim_robot: RobotConfig, tmp_path
 ) -> None:
@@ -129,6 +130,7 @@ def test_goal_timeouts_mark_edges_untraversable_and_trigger_replans(
             assert topo.edge_states[edge] == Traversability.UNTRAVERSABLE.code
 
 
+@pytest.mark.slow
 def test_stale_gps_stops_the_robot_and_ends_the_run(sim_robot: RobotConfig, tmp_path) -> None:
     result, backend = explore_small(
         sim_robot, tmp_path / "s.sqlite", faults=SimFaults(gps_dropout_after_s=6.0)

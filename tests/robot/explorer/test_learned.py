@@ -17,6 +17,7 @@ from topomap.graph import MapBuilder
 from topomap.robot_config import RobotConfig
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("encoding", "has_target_kind"),
     [(GoalEncoding.CAMERA_XYZ, False), (GoalEncoding.PATCH_DEPTH, False),

@@ -249,6 +249,7 @@ def test_live_view_shows_the_run_and_its_node_count_follows_the_store(
     assert result.nodes >= later
 
 
+@pytest.mark.slow
 def test_edge_colours_and_summary_follow_states(tmp_path: Path, sim_robot: RobotConfig) -> None:
     from explore_factories import explore_small
 
@@ -275,6 +276,7 @@ def test_live_view_config_rejects_bad_values() -> None:
         LiveViewConfig(threshold=1.5)
 
 
+@pytest.mark.slow
 def test_explore_live_starts_the_view_for_the_run_and_stops_it_after(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:

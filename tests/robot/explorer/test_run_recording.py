@@ -57,6 +57,7 @@ def _stored_nodes(db: Path, map_name: str) -> tuple[int, set[int]]:
         return len(visited), {int(s) for s in built.topo.stamps_ns[visited]}
 
 
+@pytest.mark.slow
 def test_explore_record_writes_an_mcap_that_topomap_ingest_reads(
     tmp_path: Path, sim_robot: RobotConfig, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -138,6 +139,7 @@ def _streamed_messages(path: Path) -> tuple[int, str]:
     return count, "complete"
 
 
+@pytest.mark.slow
 def test_sigkill_mid_run_leaves_an_mcap_readable_up_to_its_last_chunk(
     tmp_path: Path, sim_robot: RobotConfig, capsys: pytest.CaptureFixture[str]
 ) -> None:

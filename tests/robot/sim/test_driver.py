@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from robot.sim.driver import DriverConfig, ExpertDriver
 from robot.sim.husky import SimHusky
@@ -29,6 +30,7 @@ def _drive(seed: int, robot: RobotConfig, ticks: int) -> tuple[np.ndarray, int, 
     return np.array(poses), collisions, unsafe, driver.goals_reached
 
 
+@pytest.mark.slow
 def test_expert_drives_safely_and_reaches_goals(sim_robot: RobotConfig) -> None:
     for seed in (1, 4):
         poses, collisions, unsafe, reached = _drive(seed, sim_robot, 5 * 90)
