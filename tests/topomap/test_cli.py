@@ -128,3 +128,12 @@ def test_old_spellings_still_work_and_name_the_new_one_on_stderr(
     assert all(new in loaders and old not in loaders for old, new in DEPRECATED_NAMES.items())
     assert main(["import"]) == 2
     assert "choose one of ['folder', 'labels']" in capsys.readouterr().err
+
+
+def test_unknown_command_and_help(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["--help"]) == 0
+    out = capsys.readouterr().out
+    assert "export geojson" in out and "import folder" in out and "db upgrade" in out
+    assert "import-folder" not in out  # a deprecated spelling is not advertised
+    assert main(["frobnicate"]) == 2
+    assert main(["export"]) == 2

@@ -12,8 +12,10 @@ from topomap.config import FrontierConfig, MapConfig
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.geometry.geodesy import GeoOrigin
 from topomap.graph import BuiltMap, build_map
+from topomap.model import EdgeKind, Visibility
 from topomap.robot_config import RobotConfig
 from topomap.store.records import ImageRecord, RecordingWrite, SampleRecord
+from topomap.store.store import Store
 
 ROBOTS = Path(__file__).resolve().parents[3] / "data" / "robots"
 ORIGIN = GeoOrigin(45.535, -73.15, 120.0)
@@ -78,3 +80,28 @@ def recording_write(
         samples=samples,
         cameras=[c.model() for c in robot.cameras],
     )
+
+
+def site_db(tmp_path: Path, robot: RobotConfig) -> Path:
+    """The file ``tmp_path/s.sqlite`` of a store holding the L-shaped map 'site-a' of 'gault'."""
+    db = tmp_path / "s.sqlite"
+    with Store.open(db) as store:
+        info = store.get_or_create_map("gault", "site-a", ORIGIN, robot)
+        store.add_recording(info.id, recording_write(robot, l_shaped_map(robot)))
+    return db
+
+
+def site_store(tmp_path: Path, robot: RobotConfig) -> tuple[Store, int, list[int]]:
+    """An open store holding the L-shaped map 'site-a', the map's id and its labelable edges
+    (not DRIVEN, seen from at least one end); the caller closes the store."""
+    store = Store.open(tmp_path / "s.sqlite")
+    info = store.get_or_create_map("gault", "site-a", ORIGIN, robot)
+    store.add_recording(info.id, recording_write(robot, l_shaped_map(robot)))
+    topo = store.load_map(info.id)
+    visible = [
+        e
+        for e in range(topo.num_edges)
+        if topo.edge_kinds[e] != EdgeKind.DRIVEN.code
+        and topo.edge_visibility[e] != Visibility.NONE.code
+    ]
+    return store, info.id, visible
