@@ -61,6 +61,7 @@ def _write_patch_data(root: Path, seeds: list[int], images_per_site: int = 6) ->
     (root / "info.json").write_text(json.dumps(info))
 
 
+@pytest.mark.slow
 def test_tiny_pretraining_lowers_the_loss_and_saves_metadata(tmp_path: Path) -> None:
     _write_patch_data(tmp_path, [5000, 5001, 5002])
     losses: list[float] = []

@@ -103,6 +103,7 @@ def test_hugging_face_folder_loads_to_the_same_outputs(
     torch.testing.assert_close(ours, _reference_tokens(hf, images), atol=2e-5, rtol=1e-4)
 
 
+@pytest.mark.slow
 def test_strict_load_lists_missing_and_unexpected_keys(tmp_path: Path, hf: Dinov2Model) -> None:
     official = official_from_hf(hf.state_dict())
     del official["blocks.3.ls1.gamma"]

@@ -20,6 +20,7 @@ from topomap.errors import ConfigError
 Exported = tuple[Path, ExportSummary, list[Path]]
 
 
+@pytest.mark.slow
 def test_training_writes_checkpoint_metrics_and_resumes(tmp_path: Path, exported: Exported) -> None:
     cfg = tiny_config()
     out = tmp_path / "run"
@@ -149,6 +150,7 @@ def test_default_policy_trains_on_the_frozen_pretrained_backbone() -> None:
     assert (train.min_goal_m, train.detour_weight, train.goal_noise_m) == (0.0, 0.0, 0.0)
 
 
+@pytest.mark.slow
 def test_every_epoch_keeps_its_checkpoint(tmp_path: Path, exported: Exported) -> None:
     cfg = tiny_config()
     out = tmp_path / "run"

@@ -41,6 +41,7 @@ def test_expert_drives_safely_and_reaches_goals(sim_robot: RobotConfig) -> None:
         assert travelled > 25.0
 
 
+@pytest.mark.slow
 def test_expert_hesitates_and_varies_its_speed(sim_robot: RobotConfig) -> None:
     poses, *_ = _drive(2, sim_robot, 5 * 90)
     speed = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) * 5.0

@@ -78,6 +78,7 @@ def test_entering_water_is_reported(sim_robot: RobotConfig) -> None:
     assert all(not r.is_safe for r in wet)
 
 
+@pytest.mark.slow
 def test_gps_fixes_scatter_around_the_antenna_by_the_configured_noise(
     sim_robot: RobotConfig,
 ) -> None:

@@ -113,6 +113,7 @@ def test_sampled_poses_stand_on_safe_ground() -> None:
     assert (xy >= 1.5).all() and (xy <= site.size_x_m - 1.5).all()
 
 
+@pytest.mark.slow
 def test_saved_shards_hold_every_camera_and_target(tmp_path: Path, sim_robot: RobotConfig) -> None:
     summary = save_patch_data(tmp_path, [5000], sim_robot, PatchDataConfig(poses_per_site=2))
     assert summary.images == 6 and summary.sites == 1
@@ -126,6 +127,7 @@ def test_saved_shards_hold_every_camera_and_target(tmp_path: Path, sim_robot: Ro
         assert list(npz["camera"]) == [0, 1, 2, 0, 1, 2]
 
 
+@pytest.mark.slow
 def test_render_samples_is_deterministic(sim_robot: RobotConfig) -> None:
     site, T_world_robot = _rock_ahead()
     a = render_samples(site, sim_robot, [T_world_robot], 30.0)

@@ -19,6 +19,7 @@ from topomap.store import Store
 SMALL = SiteConfig(size_x_m=14.0, size_y_m=14.0)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("fmt", "name"),
     [
@@ -53,6 +54,7 @@ def test_recording_has_the_robot_config_topics(
     assert counts["/cmd_vel"] == 15
 
 
+@pytest.mark.slow
 def test_record_then_ingest_gives_a_node_per_metre_driven(
     tmp_path: Path, sim_robot: RobotConfig
 ) -> None:
@@ -103,6 +105,7 @@ def test_record_config_rejects_bad_values() -> None:
         RecordConfig(jpeg_quality=0)
 
 
+@pytest.mark.slow
 def test_same_seeds_give_identical_recorded_images(tmp_path: Path, sim_robot: RobotConfig) -> None:
     runs = []
     for k in range(2):

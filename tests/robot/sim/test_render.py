@@ -22,6 +22,7 @@ def _centroid(geom_ids: np.ndarray, geom: int) -> tuple[float, float] | None:
     return float(us.mean()), float(vs.mean())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("camera", ["left", "front", "right"])
 def test_landmark_renders_where_project_says(sim_robot: RobotConfig, camera: str) -> None:
     site = Site.flat(12.0, 12.0)

@@ -168,6 +168,7 @@ def test_cli_reports_bad_folder_with_exit_2(
     assert "has no map.json" in caplog.text
 
 
+@pytest.mark.slow
 def test_import_folder_from_any_working_folder_finds_the_shipped_robot(tmp_path: Path) -> None:
     folder = tmp_path / "release" / "zone_a"
     write_reference_folder(folder)
