@@ -80,6 +80,7 @@ def test_noisy_drive_executes_noise_but_records_the_clean_command(
     assert sidecar["config"]["record"]["action_noise_omega_radps"] == 0.4
 
 
+@pytest.mark.slow
 def test_zero_noise_drive_is_the_default_drive(tmp_path: Path, sim_robot: RobotConfig) -> None:
     default = record_site(
         8, sim_robot, tmp_path / "a", RecordConfig(duration_s=10.0, has_images=False), SMALL
