@@ -14,7 +14,6 @@ from models.policy.policy import BCPolicy
 from topomap.errors import ConfigError
 
 
-@pytest.mark.slow
 def test_closed_loop_trials_end_and_are_summarised() -> None:
     cfg = tiny_config()
     policy = BCPolicy(cfg, build_backbone(cfg))
@@ -45,7 +44,6 @@ def test_eval_config_validates_goal_range() -> None:
         EvalConfig(min_goal_m=6.0, max_goal_m=3.0)
 
 
-@pytest.mark.slow
 def test_a_site_gives_the_same_trials_however_long_each_ran() -> None:
     # The robot's noise has its own generator: trials that run for 1 or 3 control steps
     # (the timeout) leave the next trials' starts and goals as they were.
@@ -63,7 +61,6 @@ def test_a_site_gives_the_same_trials_however_long_each_ran() -> None:
     ]
 
 
-@pytest.mark.slow
 def test_straight_edge_goals_have_a_traversable_straight_line() -> None:
     from robot.sim.site import SiteConfig, generate_site
     from robot.sim.truth import compute_truth
