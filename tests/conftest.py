@@ -1,5 +1,5 @@
-"""Fixtures shared by every test folder: one headless Chromium and one PostgreSQL server per
-session."""
+"""Shared by every test folder: one headless Chromium and one PostgreSQL server per session, the
+helper modules' folders on sys.path, and the slow mark for the tests that start a system."""
 
 from __future__ import annotations
 
