@@ -39,6 +39,7 @@ def checkpoint(
     return model
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("fmt", "encoding", "head"),
     [

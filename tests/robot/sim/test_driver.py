@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from robot.sim.driver import DriverConfig, ExpertDriver
 from robot.sim.husky import SimHusky
@@ -29,6 +30,7 @@ def _drive(seed: int, robot: RobotConfig, ticks: int) -> tuple[np.ndarray, int, 
     return np.array(poses), collisions, unsafe, driver.goals_reached
 
 
+@pytest.mark.slow
 def test_expert_drives_safely_and_reaches_goals(sim_robot: RobotConfig) -> None:
     for seed in (1, 4):
         poses, collisions, unsafe, reached = _drive(seed, sim_robot, 5 * 90)
@@ -39,6 +41,7 @@ def test_expert_drives_safely_and_reaches_goals(sim_robot: RobotConfig) -> None:
         assert travelled > 25.0
 
 
+@pytest.mark.slow
 def test_expert_hesitates_and_varies_its_speed(sim_robot: RobotConfig) -> None:
     poses, *_ = _drive(2, sim_robot, 5 * 90)
     speed = np.linalg.norm(np.diff(poses[:, :2], axis=0), axis=1) * 5.0
