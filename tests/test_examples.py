@@ -47,6 +47,7 @@ def test_every_example_is_numbered_documented_and_tested() -> None:
         assert code_lines <= 60, f"{path.name}: {code_lines} lines is no short example"
 
 
+@pytest.mark.slow
 def test_01_builds_the_sample_map_and_reads_it_back(tmp_path: Path) -> None:
     text, out = run_example("01_build_map.py", tmp_path)
     visited = number(r"(\d+) visited nodes", text)
@@ -57,6 +58,7 @@ def test_01_builds_the_sample_map_and_reads_it_back(tmp_path: Path) -> None:
     assert (out / "sample.sqlite").is_file()
 
 
+@pytest.mark.slow
 def test_02_projects_a_node_where_the_ingest_stored_it(tmp_path: Path) -> None:
     text, out = run_example("02_project_node.py", tmp_path)
     assert number(r"visible in (\d+) of node", text) >= 1
@@ -74,6 +76,7 @@ def test_03_scores_the_sample_map_with_the_shipped_trav(tmp_path: Path) -> None:
     assert re.search(r"edge states at threshold 0\.845: \{'traversable': \d+", text)
 
 
+@pytest.mark.slow
 def test_04_ground_truth_labels_shorten_the_planned_path(tmp_path: Path) -> None:
     text, _ = run_example("04_plan_path.py", tmp_path)
     driven = number(r"as built \(driven edges only\): \d+ edges, ([\d.]+) m", text)

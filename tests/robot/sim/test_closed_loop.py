@@ -25,6 +25,7 @@ def tiny_config() -> BCConfig:
     )  # fmt: skip
 
 
+@pytest.mark.slow
 def test_closed_loop_trials_end_and_are_summarised(sim_robot: RobotConfig) -> None:
     cfg = tiny_config()
     policy = BCPolicy(cfg, build_backbone(cfg))
@@ -55,6 +56,7 @@ def test_eval_config_validates_goal_range() -> None:
         EvalConfig(min_goal_m=6.0, max_goal_m=3.0)
 
 
+@pytest.mark.slow
 def test_a_site_gives_the_same_trials_however_long_each_ran(sim_robot: RobotConfig) -> None:
     # The robot's noise has its own generator: trials that run for 1 or 3 control steps
     # (the timeout) leave the next trials' starts and goals as they were.
@@ -72,6 +74,7 @@ def test_a_site_gives_the_same_trials_however_long_each_ran(sim_robot: RobotConf
     ]
 
 
+@pytest.mark.slow
 def test_straight_edge_goals_have_a_traversable_straight_line(sim_robot: RobotConfig) -> None:
     from robot.sim.site import SiteConfig, generate_site
     from robot.sim.truth import compute_truth
