@@ -17,9 +17,10 @@ from pathlib import Path
 
 import tyro
 
-from topomap.demo import SAMPLE_DIR, SIM_ROBOT, find_sample_recording
+from topomap.demo import SAMPLE_DIR, find_sample_recording
 from topomap.ingest.pipeline import ingest_recording
 from topomap.model import EdgeKind, Traversability
+from topomap.resources import SIM_ROBOT
 from topomap.robot_config import load_robot_config
 from topomap.store import Store
 

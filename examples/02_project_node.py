@@ -19,11 +19,12 @@ from pathlib import Path
 import numpy as np
 import tyro
 
-from topomap.demo import SAMPLE_DIR, SIM_ROBOT, find_sample_recording
+from topomap.demo import SAMPLE_DIR, find_sample_recording
 from topomap.geometry.camera import project
 from topomap.geometry.frames import transform_from_pose
 from topomap.ingest.pipeline import ingest_recording
 from topomap.model import EdgeKind, Visibility
+from topomap.resources import SIM_ROBOT
 from topomap.robot_config import load_robot_config
 from topomap.store import Store
 

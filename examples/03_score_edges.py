@@ -22,9 +22,10 @@ import tyro
 from models.shipped import SHIPPED_TRAV
 from models.trav.predict import TravPredictor
 from models.trav.scoring import predict_map, write_predictions
-from topomap.demo import SAMPLE_DIR, SIM_ROBOT, find_sample_recording
+from topomap.demo import SAMPLE_DIR, find_sample_recording
 from topomap.ingest.pipeline import ingest_recording
 from topomap.model import Traversability
+from topomap.resources import SIM_ROBOT
 from topomap.robot_config import load_robot_config
 from topomap.store import Store
 

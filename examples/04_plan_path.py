@@ -20,10 +20,11 @@ import tyro
 from robot.sim.oracle import label_edges
 from robot.sim.site import generate_site, parse_site_name
 from robot.sim.truth import compute_truth
-from topomap.demo import SAMPLE_DIR, SIM_ROBOT, find_sample_recording
+from topomap.demo import SAMPLE_DIR, find_sample_recording
 from topomap.ingest.pipeline import ingest_recording
 from topomap.model import TopoMap
 from topomap.planning.astar import map_adjacency, plan_path
+from topomap.resources import SIM_ROBOT
 from topomap.robot_config import load_robot_config
 from topomap.store import ORACLE_ANNOTATOR, LabelRecord, Store
 
@@ -43,8 +44,7 @@ def main(out: Path | None = None) -> None:
     Args:
         out: Folder for the store (default: a new temporary folder).
     """
-    folder = out or Path(tempfile.mkdtemp(prefix="topomap-ex04-"))
-    folder.mkdir(parents=True, exist_ok=True)
+    (folder := out or Path(tempfile.mkdtemp(prefix="topomap-ex04-"))).mkdir(exist_ok=True)
     with Store.open(folder / "sample.sqlite") as store:
         recording, robot = find_sample_recording(SAMPLE_DIR), load_robot_config(SIM_ROBOT)
         ingest_recording(store, recording, robot, site="sim-7-20x20", map_name="sample")

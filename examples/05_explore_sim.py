@@ -25,7 +25,7 @@ from robot.explorer import Explorer, ExplorerConfig
 from robot.report import save_map_picture, site_positions, truth_coverage
 from robot.sim.site import generate_site, parse_site_name
 from topomap.config import FrontierConfig
-from topomap.demo import SIM_ROBOT
+from topomap.resources import SIM_ROBOT
 from topomap.robot_config import load_robot_config
 from topomap.store import Store
 

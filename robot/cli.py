@@ -15,11 +15,10 @@ from typing import Annotated, Literal
 
 import tyro
 
-from topomap.resources import data_file
+from topomap.resources import SIM_ROBOT
 
 logger = logging.getLogger(__name__)
 
-SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 """The simulated Husky's robot config, shipped with topomap."""
 
 RecordFormatName = Literal["mcap", "db3", "bag"]

@@ -14,8 +14,8 @@ from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-from robot.explore_sim import SIM_ROBOT
 from topomap.planning.heuristic import Selection
+from topomap.resources import SIM_ROBOT
 
 if TYPE_CHECKING:
     from models.shipped import ModelKind

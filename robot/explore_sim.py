@@ -28,7 +28,7 @@ from robot.explore_run import (
     wrap_recorder,
 )
 from topomap.planning.heuristic import Selection
-from topomap.resources import data_file
+from topomap.resources import SIM_ROBOT
 
 if TYPE_CHECKING:
     from robot.backends.oracle import OracleEdgeScorer
@@ -40,7 +40,6 @@ if TYPE_CHECKING:
     from topomap.robot_config import RobotConfig
     from topomap.store import Store
 
-SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 """The simulated Husky's robot config."""
 
 

@@ -11,11 +11,10 @@ import os
 import time
 from pathlib import Path
 
-from topomap.resources import data_file
+from topomap.resources import SIM_ROBOT
 
 logger = logging.getLogger(__name__)
 
-SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 """The simulated Husky's robot config shipped with topomap."""
 
 

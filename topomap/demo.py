@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from topomap.errors import StoreError, TopomapError
-from topomap.resources import data_file
+from topomap.resources import SIM_ROBOT, data_file
 
 if TYPE_CHECKING:
     from topomap.store.target import StoreTarget
@@ -17,7 +17,6 @@ if TYPE_CHECKING:
 logger = logging.getLogger(__name__)
 
 SAMPLE_DIR = data_file("sample")
-SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 SHIPPED_TRAV = data_file("models", "trav-sim")
 """The shipped Trav_θ, whose predictions the demo writes into its store."""
 DEMO_MODEL = "trav-sim"

@@ -32,4 +32,7 @@ def data_file(*parts: str) -> Path:
     return data_dir().joinpath(*parts)
 
 
-__all__ = ["DATA_PACKAGE", "data_dir", "data_file"]
+SIM_ROBOT = data_file("robots", "sim-husky.yaml")
+"""The simulated Husky's robot config, every simulated command's default ``--robot``."""
+
+__all__ = ["DATA_PACKAGE", "SIM_ROBOT", "data_dir", "data_file"]

@@ -5,10 +5,11 @@ from pathlib import Path
 
 import pytest
 
-from robot.cli import SIM_ROBOT, sim_label, sim_record
+from robot.cli import sim_label, sim_record
 from topomap.cli import main
 from topomap.errors import ConfigError, StoreError
 from topomap.model import Traversability, combine_image_level
+from topomap.resources import SIM_ROBOT
 from topomap.store import ORACLE_ANNOTATOR, Store
 
 
@@ -66,6 +67,7 @@ def test_sim_label_needs_a_simulated_site(tmp_path: Path) -> None:
         sim_label(db=db, map="none")
 
 
+@pytest.mark.slow
 def test_eval_bc_drives_a_policy_checkpoint_in_the_simulator(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
