@@ -36,6 +36,11 @@ class QueueKind(Enum):
     model, most confident model first (review)."""
     ALL = "all"
     """Every unlabelled labelable edge, in edge order."""
+    FRONTIER_PATHS = "frontier-paths"
+    """Expected effect on the explorer: unlabelled predicted edges on the planner's shortest
+    paths from the robot's last node to the frontier nodes first, most paths first (ties:
+    probability nearest 0.5), then the rest of the uncertain queue (see
+    :func:`frontier_path_counts`)."""
 
     @classmethod
     def parse(cls, text: str) -> QueueKind:
@@ -109,6 +114,7 @@ def rank_edges(
     labelled: BoolArray,
     probabilities: FloatArray | None = None,
     votes: npt.NDArray[np.int64] | None = None,
+    start_node: int | None = None,
 ) -> IndexArray:
     """Edge indices of a queue, most useful first.
 
@@ -119,9 +125,13 @@ def rank_edges(
             annotator in question, as the caller decides); left out of every queue but
             DISAGREEMENT.
         probabilities: (E,) model probability traversable, NaN where none (see
-            :func:`probability_array`); needed by UNCERTAIN, used by DISAGREEMENT.
+            :func:`probability_array`); needed by UNCERTAIN and FRONTIER_PATHS, used by
+            DISAGREEMENT.
         votes: (E, 2) traversable / untraversable human votes (see :func:`vote_counts`);
-            needed by DISAGREEMENT.
+            needed by DISAGREEMENT, used by FRONTIER_PATHS (the planner walks the edges
+            people said are traversable).
+        start_node: where the FRONTIER_PATHS paths start (default: the visited node with the
+            latest stamp, where the robot stopped).
 
     Returns:
         (K,) distinct edge indices.
@@ -145,12 +155,140 @@ def rank_edges(
         rest = np.flatnonzero(open_mask & ~is_frontier)
         return np.concatenate([first, rest]).astype(np.int64)
     if queue is QueueKind.UNCERTAIN:
-        if probabilities is None:
-            return np.zeros(0, np.int64)
-        candidates = np.flatnonzero(open_mask & ~np.isnan(probabilities))
-        margin = np.abs(probabilities[candidates] - 0.5)
-        return candidates[np.argsort(margin)].astype(np.int64)
+        return _uncertain(open_mask, probabilities)
+    if queue is QueueKind.FRONTIER_PATHS:
+        return _frontier_paths(topo, open_mask, probabilities, votes, start_node)
     return _disagreements(probabilities, votes)
+
+
+def _uncertain(open_mask: BoolArray, probabilities: FloatArray | None) -> IndexArray:
+    """Open edges with a prediction, probability nearest 0.5 first."""
+    if probabilities is None:
+        return np.zeros(0, np.int64)
+    candidates = np.flatnonzero(open_mask & ~np.isnan(probabilities))
+    margin = np.abs(probabilities[candidates] - 0.5)
+    return candidates[np.argsort(margin)].astype(np.int64)
+
+
+def _frontier_paths(
+    topo: TopoMap,
+    open_mask: BoolArray,
+    probabilities: FloatArray | None,
+    votes: npt.NDArray[np.int64] | None,
+    start_node: int | None,
+) -> IndexArray:
+    """Open predicted edges on frontier paths (most paths first), then the uncertain queue."""
+    if probabilities is None:
+        return np.zeros(0, np.int64)
+    if start_node is None:
+        start_node = last_visited_node(topo)
+    if start_node is None:
+        return _uncertain(open_mask, probabilities)
+    states = planning_states(topo, probabilities, votes)
+    counts = frontier_path_counts(topo.with_edge_states(states), start_node)
+    predicted = open_mask & ~np.isnan(probabilities)
+    on_paths = np.flatnonzero(predicted & (counts > 0))
+    margin = np.abs(probabilities[on_paths] - 0.5)
+    first = on_paths[np.lexsort((margin, -counts[on_paths]))]
+    rest = _uncertain(predicted & (counts == 0), probabilities)
+    return np.concatenate([first, rest]).astype(np.int64)
+
+
+def last_visited_node(topo: TopoMap) -> int | None:
+    """The visited node with the latest stamp (where the robot stopped); None if none."""
+    visited = np.flatnonzero(topo.visited_mask)
+    if len(visited) == 0:
+        return None
+    return int(visited[np.argmax(topo.stamps_ns[visited])])
+
+
+def planning_states(
+    topo: TopoMap,
+    probabilities: FloatArray,
+    votes: npt.NDArray[np.int64] | None = None,
+    threshold: float = 0.5,
+) -> npt.NDArray[np.int8]:
+    """(E,) Traversability codes as the explorer would plan on them.
+
+    The store's resolution rule (``Store.load_map(model=...)``) on arrays, runtime marks aside:
+    the human majority where people voted (a tie is untraversable), else the model's
+    prediction (``probability >= threshold`` is traversable), else the state as built; driven
+    edges keep their built state.
+
+    Args:
+        topo: the map as built.
+        probabilities: (E,) model probability traversable, NaN where none.
+        votes: (E, 2) traversable / untraversable human votes, or None for none.
+        threshold: probability at and above which a prediction counts as traversable.
+    """
+    states = topo.edge_states.copy()
+    predicted = ~np.isnan(probabilities)
+    with np.errstate(invalid="ignore"):
+        says_yes = probabilities >= threshold
+    states[predicted] = np.where(
+        says_yes[predicted], Traversability.TRAVERSABLE.code, Traversability.UNTRAVERSABLE.code
+    )
+    if votes is not None:
+        yes, no = votes[:, _TRAVERSABLE], votes[:, _UNTRAVERSABLE]
+        voted = (yes + no) > 0
+        states[voted] = np.where(
+            yes[voted] > no[voted],
+            Traversability.TRAVERSABLE.code,
+            Traversability.UNTRAVERSABLE.code,
+        )
+    driven = topo.edge_kinds == EdgeKind.DRIVEN.code
+    states[driven] = topo.edge_states[driven]
+    out: npt.NDArray[np.int8] = states.astype(np.int8)
+    return out
+
+
+def frontier_path_counts(topo: TopoMap, start_node: int) -> npt.NDArray[np.int64]:
+    """(E,) how many of the shortest paths from ``start_node`` to the frontier nodes use each edge.
+
+    The paths are the planner's: over :func:`topomap.planning.astar.traversable_edges` of
+    ``topo`` (its edge states as given), each the shortest by length (as A* finds them; among
+    paths of equal length one is taken). Unreachable frontier nodes add nothing.
+
+    Raises:
+        ValueError: ``start_node`` is not a node of the map.
+    """
+    # The planner (numba) loads only when this queue is asked for; topomap.queue stays light.
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    from topomap.planning.astar import map_adjacency
+
+    n = topo.num_nodes
+    if not 0 <= start_node < n:
+        raise ValueError(f"start node {start_node} is not a node of the map (0..{n - 1})")
+    adjacency = map_adjacency(topo)
+    # Coincident nodes: csgraph would drop a zero weight, and a shortest-path tree needs > 0.
+    weights = np.maximum(adjacency.weights_m, 1e-9)
+    graph = csr_matrix((weights, adjacency.indices, adjacency.indptr), shape=(n, n))
+    distances, predecessors = dijkstra(
+        graph, directed=True, indices=start_node, return_predecessors=True
+    )
+    edge_of = {
+        (int(u), int(v)): int(e)
+        for u, v, e in zip(
+            np.repeat(np.arange(n), np.diff(adjacency.indptr)),
+            adjacency.indices,
+            adjacency.edge_ids,
+            strict=True,
+        )
+    }
+    reachable = np.flatnonzero(np.isfinite(distances))
+    below = np.where(topo.frontier_mask, 1, 0).astype(np.int64)
+    below[start_node] = 0
+    counts = np.zeros(topo.num_edges, np.int64)
+    # Farthest first: every node's subtree is complete before it passes it to its parent.
+    for v in reachable[np.argsort(-distances[reachable], kind="stable")].tolist():
+        parent = int(predecessors[v])
+        if parent < 0 or below[v] == 0:
+            continue
+        below[parent] += below[v]
+        counts[edge_of[(parent, v)]] += below[v]
+    return counts
 
 
 def _disagreements(
@@ -175,7 +313,10 @@ def _disagreements(
 
 __all__ = [
     "QueueKind",
+    "frontier_path_counts",
     "labelable_mask",
+    "last_visited_node",
+    "planning_states",
     "probability_array",
     "rank_edges",
     "vote_counts",
