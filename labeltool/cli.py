@@ -10,7 +10,7 @@ from topomap.errors import ConfigError
 
 logger = logging.getLogger(__name__)
 
-QueueName = Literal["frontier", "uncertain", "disagreement", "all"]
+QueueName = Literal["frontier", "uncertain", "disagreement", "all", "frontier-paths"]
 
 
 def label(
@@ -37,7 +37,8 @@ def label(
         host: Address to bind. Anything but loopback requires --token.
         port: Port to serve on.
         annotator: Name stored with each label (each browser can change it).
-        queue: Which edges come first: frontier, uncertain, disagreement or all.
+        queue: Which edges come first: frontier, uncertain, disagreement, all or
+            frontier-paths (the model's edges on the robot's paths to the frontiers).
         token: Access token every browser must enter before it sees any data.
         model: Model whose predictions drive the uncertain/disagreement queues and review.
         lease_s: Seconds an offered edge stays reserved for its annotator.

@@ -13,10 +13,11 @@ import numpy as np
 import numpy.typing as npt
 
 from topomap.errors import StoreError
+from topomap.label_queue import queue_edges
 from topomap.model import TopoMap, Traversability
-from topomap.queue import QueueKind, probability_array, rank_edges, vote_counts
+from topomap.queue import QueueKind
 from topomap.store.records import LabelRecord, MapInfo
-from topomap.store.store import ORACLE_ANNOTATOR, Store
+from topomap.store.store import Store
 
 logger = logging.getLogger(__name__)
 
@@ -250,27 +251,9 @@ class Labeler:
 
     def candidates(self, session: ClientSession) -> npt.NDArray[np.int64]:
         """(K,) edge indices of the session's queue, best first (the queue's own order)."""
-        topo = session.context.topo
-        map_id = session.context.info.id
-        n = topo.num_edges
-        labelled = np.zeros(n, bool)
-        votes = None
-        if session.queue is QueueKind.DISAGREEMENT:
-            triples = [
-                (s.edge_index, s.annotator, s.state)
-                for s in self.store.labels(map_id)
-                if s.annotator != ORACLE_ANNOTATOR
-            ]
-            votes = vote_counts(triples, n)
-        else:
-            labelled[list(self.store.labelled_edges(map_id))] = True
-        probabilities = (
-            probability_array(read_predictions(self.store, map_id, session.model), n)
-            if session.model
-            else None
-        )
-        ranked = rank_edges(
-            topo, session.queue, labelled=labelled, probabilities=probabilities, votes=votes
+        context = session.context
+        ranked = queue_edges(
+            self.store, context.info.id, context.topo, session.queue, session.model
         )
         if session.skipped:
             ranked = ranked[~np.isin(ranked, list(session.skipped))]
