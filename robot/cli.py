@@ -10,12 +10,19 @@ from __future__ import annotations
 import json
 import logging
 import os
+from collections import Counter
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
 from topomap.resources import data_file
+
+if TYPE_CHECKING:
+    from robot.sim.oracle import OracleConfig
+    from topomap.model import Traversability
+    from topomap.queue import QueueKind
 
 logger = logging.getLogger(__name__)
 
@@ -23,6 +30,8 @@ SIM_ROBOT = data_file("robots", "sim-husky.yaml")
 """The simulated Husky's robot config, shipped with topomap."""
 
 RecordFormatName = Literal["mcap", "db3", "bag"]
+QueueName = Literal["frontier", "uncertain", "disagreement", "all", "frontier-paths"]
+"""The values of :class:`topomap.queue.QueueKind` (``sim label --queue``)."""
 
 
 def _headless() -> None:
@@ -146,18 +155,33 @@ def sim_label(
     site: str | None = None,
     view_range_m: float = 8.0,
     occlusion: bool = True,
+    queue: QueueName | None = None,
+    model: str | None = None,
+    limit: int | None = None,
+    annotator: str | None = None,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
-    """Label a map's edges with the simulator's ground truth, as annotator 'oracle'.
+    """Label a map's edges with the simulator's ground truth, as the oracle or as an annotator.
 
-    For every non-driven edge whose ends see each other, the oracle checks each image of
-    either end (Definition 1: a safe path to the other end that stays in the image) and
-    combines them (Definition 2). Edge labels and each image's own verdict (image labels, used
-    as training targets) go into the store under annotator 'oracle', apart from human labels.
+    Without --queue, for every non-driven edge whose ends see each other, the oracle checks
+    each image of either end (Definition 1: a safe path to the other end that stays in the
+    image) and combines them (Definition 2). Edge labels and each image's own verdict (image
+    labels, used as training targets) go into the store under annotator 'oracle', apart from
+    human labels.
+
+    With --queue, a simulated annotator labels only the first --limit edges that the labeling
+    app's queue would offer a person (ranked by the app's own code), with the same ground
+    truth, as annotator --annotator (default sim-annotator): edge labels only, and they count
+    as a person's. --model is a model in the store, or what ``predict trav --model`` takes (a
+    checkpoint folder or a shipped model's name, stored under the folder's name); when the
+    store has no predictions of it on the map, the map is scored first, as ``predict trav``
+    would.
 
     Examples:
         topomap sim label --db runs/sim-7-20x20.sqlite --map sample
         topomap sim label --db runs/demo.sqlite --map sample --site sim-7-20x20
+        topomap sim label --db runs/s3.sqlite --map s3 --queue uncertain --model trav-sim
+            --limit 50    (one line)
 
     Args:
         db: The store (SQLite path or database URL).
@@ -165,40 +189,54 @@ def sim_label(
         site: Simulated site of the map, e.g. sim-7-20x20 (default: the map's own site name).
         view_range_m: Ground farther than this from the camera does not count as in view.
         occlusion: Ground hidden behind trunks, logs, rocks or hills is out of view.
+        queue: Be a simulated annotator on this queue of the labeling app: frontier,
+            uncertain, disagreement, all or frontier-paths.
+        model: With --queue: the model whose predictions rank it (uncertain and
+            frontier-paths need one): a model in the store, a checkpoint folder or a shipped
+            model's name.
+        limit: With --queue: how many edges to label from its top (default: all of it).
+        annotator: With --queue: the name stored with the labels (default sim-annotator).
         json_output: Print the counts as one JSON object.
     """
     _headless()
-    from robot.sim.oracle import OracleConfig, label_edges
-    from robot.sim.render import CameraRig
-    from robot.sim.site import generate_site, parse_site_name
-    from robot.sim.truth import compute_truth
-    from robot.sim.world import build_world
-    from topomap.errors import StoreError
-    from topomap.model import Traversability
+    from robot.sim.oracle import OracleConfig
+    from topomap.errors import ConfigError
+    from topomap.queue import QueueKind
+
+    config = OracleConfig(view_range_m=view_range_m)
+    if queue is not None:
+        _label_as_annotator(
+            db, map, QueueKind.parse(queue), model, limit, annotator, site, config,
+            has_occlusion=occlusion, json_output=json_output,
+        )  # fmt: skip
+        return
+    given = [name for name, v in (("model", model), ("limit", limit), ("annotator", annotator))
+             if v is not None]  # fmt: skip
+    if given:
+        raise ConfigError(
+            f"--{given[0]} goes with --queue (the simulated annotator); without --queue the "
+            f"oracle labels every edge"
+        )
+    _label_as_oracle(db, map, site, config, has_occlusion=occlusion, json_output=json_output)
+
+
+def _label_as_oracle(
+    db: str,
+    map: str,
+    site: str | None,
+    config: OracleConfig,
+    *,
+    has_occlusion: bool,
+    json_output: bool,
+) -> None:
+    """``sim label`` without --queue: every edge, edge and image labels, as 'oracle'."""
+    from robot.sim.annotator import judge_edges
     from topomap.store import ORACLE_ANNOTATOR, ImageLabelRecord, LabelRecord, Store
 
     with Store.open(db, create=False) as store:
         info = store.get_map(map)
-        seed, site_config = parse_site_name(site or info.site)
-        sim_site = generate_site(seed, site_config)
-        built = store.load_built(info.id)
-        if built is None:
-            raise StoreError(f"{store.target}: map {map!r} has no nodes to label")
-        if not info.cameras:
-            raise StoreError(
-                f"{store.target}: map {map!r} has no cameras (a pose-only map has no images)"
-            )
-        config = OracleConfig(view_range_m=view_range_m)
-        truth = compute_truth(sim_site)
-        if occlusion:
-            first = info.cameras[0]
-            rig = CameraRig(build_world(sim_site, info.robot), first.width, first.height)
-            with rig:
-                labels = label_edges(
-                    sim_site, truth, built, info.cameras, info.origin, config, rig.depth_at
-                )
-        else:
-            labels = label_edges(sim_site, truth, built, info.cameras, info.origin, config)
+        run = judge_edges(store, info, site=site, config=config, has_occlusion=has_occlusion)
+        labels = run.labels
         store.add_labels(
             info.id,
             [
@@ -216,17 +254,66 @@ def sim_label(
                 for viewer, camera, state in lab.views
             ],
         )
-    counts = {
-        state.value: sum(lab.state is state for lab in labels)
-        for state in (Traversability.TRAVERSABLE, Traversability.UNTRAVERSABLE)
-    }
+    counts = _state_counts(lab.state for lab in labels)
     if json_output:
-        print(json.dumps({"map": map, "site": sim_site.name, "labels": counts}))
+        print(json.dumps({"map": map, "site": run.site, "labels": counts}))
     else:
         print(
-            f"oracle labelled {len(labels)} edges of map {map!r} on site {sim_site.name}: "
+            f"oracle labelled {len(labels)} edges of map {map!r} on site {run.site}: "
             f"{counts['traversable']} traversable, {counts['untraversable']} untraversable"
         )
+
+
+def _label_as_annotator(
+    db: str,
+    map: str,
+    queue: QueueKind,
+    model: str | None,
+    limit: int | None,
+    annotator: str | None,
+    site: str | None,
+    config: OracleConfig,
+    *,
+    has_occlusion: bool,
+    json_output: bool,
+) -> None:
+    """``sim label --queue``: the queue's first --limit edges, edge labels, as --annotator."""
+    from robot.sim.annotator import SIM_ANNOTATOR, label_queue, queue_model
+    from topomap.store import Store
+
+    who = annotator if annotator is not None else SIM_ANNOTATOR
+    with Store.open(db, create=False) as store:
+        info = store.get_map(map)
+        stored = queue_model(db, store, info, model) if model else None
+        done = label_queue(
+            store, info, queue, model=stored, limit=limit, annotator=who, site=site,
+            config=config, has_occlusion=has_occlusion,
+        )  # fmt: skip
+    counts = _state_counts(r.state for r in done.labels)
+    if json_output:
+        summary = {
+            "map": map, "site": done.site, "annotator": who, "queue": queue.value,
+            "model": stored, "queue_length": done.queue_length,
+            "edges": [r.edge_index for r in done.labels], "labels": counts,
+        }  # fmt: skip
+        print(json.dumps(summary))
+    else:
+        print(
+            f"{who} labelled {len(done.labels)} of the {done.queue_length} edges in the "
+            f"{queue.value} queue of map {map!r} on site {done.site}: "
+            f"{counts['traversable']} traversable, {counts['untraversable']} untraversable"
+        )
+
+
+def _state_counts(states: Iterable[Traversability]) -> dict[str, int]:
+    """Labels per state: traversable, untraversable (and unknown, for "can't tell")."""
+    from topomap.model import Traversability
+
+    found = Counter(states)
+    counts = {s.value: found[s] for s in (Traversability.TRAVERSABLE, Traversability.UNTRAVERSABLE)}
+    if found[Traversability.UNKNOWN]:
+        counts[Traversability.UNKNOWN.value] = found[Traversability.UNKNOWN]
+    return counts
 
 
 def sim_backbone_data(

@@ -10,7 +10,7 @@ the image and, given a depth rendering, nothing solid (trunk, log, rock, hill) h
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -156,6 +156,7 @@ def label_edges(
     map_origin: GeoOrigin,
     config: OracleConfig | None = None,
     depth_at: Callable[[FloatArray], Mapping[str, npt.NDArray[np.float32]]] | None = None,
+    edges: Collection[int] | None = None,
 ) -> list[OracleLabel]:
     """Oracle labels for every non-driven edge whose ends see each other in some image.
 
@@ -169,13 +170,16 @@ def label_edges(
         depth_at: Camera name -> (H, W) depth of the solid scene for a robot at
             ``T_world_robot`` (4, 4, site frame), e.g. :meth:`CameraRig.depth_at
             <robot.sim.render.CameraRig.depth_at>`; None ignores occlusion.
+        edges: Only these edge indices (the others are not looked at); None for every edge.
     """
     topo = built.topo
+    wanted = None if edges is None else {int(e) for e in edges}
     positions = map_to_site(topo.positions, map_origin, site)
     vis = built.visibility
     index_of = {
         (int(a), int(b)): k for k, (a, b) in enumerate(topo.edges) if
         EdgeKind.from_code(int(topo.edge_kinds[k])) is not EdgeKind.DRIVEN
+        and (wanted is None or k in wanted)
     }  # fmt: skip
     results: dict[int, list[tuple[int, str, Traversability]]] = {}
     poses: dict[int, FloatArray] = {}
