@@ -256,38 +256,39 @@ def frontier_path_counts(topo: TopoMap, start_node: int) -> npt.NDArray[np.int64
     from scipy.sparse import csr_matrix
     from scipy.sparse.csgraph import dijkstra
 
-    from topomap.planning.astar import map_adjacency
+    from topomap.planning.astar import traversable_edges
 
     n = topo.num_nodes
     if not 0 <= start_node < n:
         raise ValueError(f"start node {start_node} is not a node of the map (0..{n - 1})")
-    adjacency = map_adjacency(topo)
+    usable = np.flatnonzero(traversable_edges(topo))
+    a, b = topo.edges[usable, 0], topo.edges[usable, 1]
     # Coincident nodes: csgraph would drop a zero weight, and a shortest-path tree needs > 0.
-    weights = np.maximum(adjacency.weights_m, 1e-9)
-    graph = csr_matrix((weights, adjacency.indices, adjacency.indptr), shape=(n, n))
+    length = np.maximum(np.linalg.norm(topo.positions[a] - topo.positions[b], axis=1), 1e-9)
+    graph = csr_matrix(
+        (np.concatenate([length, length]), (np.concatenate([a, b]), np.concatenate([b, a]))),
+        shape=(n, n),
+    )
     distances, predecessors = dijkstra(
         graph, directed=True, indices=start_node, return_predecessors=True
     )
-    edge_of = {
-        (int(u), int(v)): int(e)
-        for u, v, e in zip(
-            np.repeat(np.arange(n), np.diff(adjacency.indptr)),
-            adjacency.indices,
-            adjacency.edge_ids,
-            strict=True,
-        )
-    }
+    # Frontier nodes at or below each node of the shortest-path tree, farthest node first, so
+    # that every subtree is complete before it passes its count to its parent.
+    below = topo.frontier_mask.astype(np.int64).tolist()
+    parents = predecessors.tolist()
     reachable = np.flatnonzero(np.isfinite(distances))
-    below = np.where(topo.frontier_mask, 1, 0).astype(np.int64)
-    below[start_node] = 0
-    counts = np.zeros(topo.num_edges, np.int64)
-    # Farthest first: every node's subtree is complete before it passes it to its parent.
     for v in reachable[np.argsort(-distances[reachable], kind="stable")].tolist():
-        parent = int(predecessors[v])
-        if parent < 0 or below[v] == 0:
-            continue
-        below[parent] += below[v]
-        counts[edge_of[(parent, v)]] += below[v]
+        if parents[v] >= 0:
+            below[parents[v]] += below[v]
+    # The tree edge into each node: the usable edge between it and its predecessor.
+    child = np.flatnonzero(predecessors >= 0)
+    parent = predecessors[child]
+    keys = a * n + b  # a < b; unique, since the map has no duplicate edges
+    order = np.argsort(keys)
+    wanted = np.minimum(child, parent) * n + np.maximum(child, parent)
+    tree_edge = usable[order[np.searchsorted(keys, wanted, sorter=order)]]
+    counts = np.zeros(topo.num_edges, np.int64)
+    counts[tree_edge] = np.asarray(below, np.int64)[child]
     return counts
 
 

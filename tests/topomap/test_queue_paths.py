@@ -123,3 +123,40 @@ def test_without_a_model_the_queue_is_empty_and_a_bad_start_raises() -> None:
     assert rank_edges(topo, QueueKind.FRONTIER_PATHS, labelled=none).tolist() == []
     with pytest.raises(ValueError, match=r"start node 9 is not a node of the map \(0\.\.7\)"):
         frontier_path_counts(topo, 9)
+
+
+def test_counts_match_a_star_to_every_frontier_node() -> None:
+    from topomap.planning.astar import map_adjacency, plan_path_reference
+
+    rng = np.random.default_rng(3)
+    n, visited = 80, 55
+    positions = np.column_stack([rng.uniform(0, 20, (n, 2)), rng.uniform(0, 0.5, n)])
+    pairs = np.array(
+        [(i, j) for i in range(n) for j in range(i + 1, n)
+         if np.linalg.norm(positions[i, :2] - positions[j, :2]) < 4.0]
+    )  # fmt: skip
+    kinds = np.where(np.arange(n) < visited, NodeKind.VISITED.code, NodeKind.FRONTIER.code)
+    has_frontier = (pairs >= visited).any(axis=1)
+    states = np.where(rng.random(len(pairs)) < 0.7, T.code, U.code)
+    topo = TopoMap(
+        positions=positions,
+        orientations=np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)),
+        node_kinds=kinds.astype(np.int8),
+        stamps_ns=np.where(np.arange(n) < visited, np.arange(n), -1).astype(np.int64),
+        edges=pairs,
+        edge_kinds=np.where(has_frontier, F.code, N.code).astype(np.int8),
+        edge_states=states.astype(np.int8),
+        edge_visibility=np.full(len(pairs), Visibility.BIDIRECTIONAL.code, np.int8),
+    )
+    start = last_visited_node(topo)
+    assert start == visited - 1
+    expected = np.zeros(topo.num_edges, np.int64)
+    adjacency = map_adjacency(topo)
+    reached = 0
+    for goal in np.flatnonzero(topo.frontier_mask).tolist():
+        path = plan_path_reference(adjacency, start, goal)
+        if path is not None:
+            reached += 1
+            np.add.at(expected, path.edges, 1)
+    assert reached > 5, "most frontier nodes are reachable"
+    assert frontier_path_counts(topo, start).tolist() == expected.tolist()
