@@ -247,3 +247,13 @@ def test_with_occlusion_the_labels_are_the_rendered_oracle(
             lab.edge_index: lab.state for lab in judge_edges(store, info, edges=offered[:3]).labels
         }
     assert [(lab.edge_index, lab.state) for lab in labels] == [(e, truth[e]) for e in offered[:3]]
+
+
+def test_a_second_annotator_reviews_the_disagreement_queue(
+    db: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    run_sim_label(capsys, db, queue="all", limit=40)
+    offered = app_queue(db, QueueKind.DISAGREEMENT)
+    assert len(offered) > 2, "the random model disagrees with some ground truth"
+    result = run_sim_label(capsys, db, queue="disagreement", model=MODEL, limit=2, annotator="b")
+    assert result["edges"] == offered[:2]
