@@ -158,6 +158,7 @@ def sim_label(
     model: str | None = None,
     limit: int | None = None,
     annotator: str | None = None,
+    shuffle_seed: int | None = None,
     json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
 ) -> None:
     """Label a map's edges with the simulator's ground truth, as the oracle or as an annotator.
@@ -195,6 +196,9 @@ def sim_label(
             model's name.
         limit: With --queue: how many edges to label from its top (default: all of it).
         annotator: With --queue: the name stored with the labels (default sim-annotator).
+        shuffle_seed: With --queue: label --limit edges drawn uniformly at random (with this
+            seed) from the queue instead of its first ones: the random-choice baseline that a
+            queue's order is measured against.
         json_output: Print the counts as one JSON object.
     """
     _headless()
@@ -206,11 +210,11 @@ def sim_label(
     if queue is not None:
         _label_as_annotator(
             db, map, QueueKind.parse(queue), model, limit, annotator, site, config,
-            has_occlusion=occlusion, json_output=json_output,
+            has_occlusion=occlusion, json_output=json_output, shuffle_seed=shuffle_seed,
         )  # fmt: skip
         return
-    given = [name for name, v in (("model", model), ("limit", limit), ("annotator", annotator))
-             if v is not None]  # fmt: skip
+    given = [name for name, v in (("model", model), ("limit", limit), ("annotator", annotator),
+             ("shuffle-seed", shuffle_seed)) if v is not None]  # fmt: skip
     if given:
         raise ConfigError(
             f"--{given[0]} goes with --queue (the simulated annotator); without --queue the "
@@ -275,6 +279,7 @@ def _label_as_annotator(
     *,
     has_occlusion: bool,
     json_output: bool,
+    shuffle_seed: int | None = None,
 ) -> None:
     """``sim label --queue``: the queue's first --limit edges, edge labels, as --annotator."""
     from robot.sim.annotator import SIM_ANNOTATOR, label_queue, queue_model
@@ -286,13 +291,13 @@ def _label_as_annotator(
         stored = queue_model(db, store, info, model) if model else None
         done = label_queue(
             store, info, queue, model=stored, limit=limit, annotator=who, site=site,
-            config=config, has_occlusion=has_occlusion,
+            config=config, has_occlusion=has_occlusion, shuffle_seed=shuffle_seed,
         )  # fmt: skip
     counts = _state_counts(r.state for r in done.labels)
     if json_output:
         summary = {
             "map": map, "site": done.site, "annotator": who, "queue": queue.value,
-            "model": stored, "queue_length": done.queue_length,
+            "model": stored, "queue_length": done.queue_length, "shuffle_seed": shuffle_seed,
             "edges": [r.edge_index for r in done.labels], "labels": counts,
         }  # fmt: skip
         print(json.dumps(summary))

@@ -16,6 +16,8 @@ import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from robot.sim.oracle import OracleConfig, OracleLabel, label_edges
 from robot.sim.render import CameraRig
 from robot.sim.site import generate_site, parse_site_name
@@ -113,6 +115,7 @@ def label_queue(
     site: str | None = None,
     config: OracleConfig | None = None,
     has_occlusion: bool = True,
+    shuffle_seed: int | None = None,
 ) -> QueueLabels:
     """Label the first ``limit`` edges of a map's queue with the ground truth, as ``annotator``.
 
@@ -130,6 +133,9 @@ def label_queue(
         site: Simulated site of the map (default: the map's own site name).
         config: The oracle's view range and tolerances.
         has_occlusion: Ground hidden behind solid things is out of view.
+        shuffle_seed: Draw the ``limit`` edges uniformly at random from the queue (a
+            permutation with this seed) instead of taking its first ones: the random-choice
+            baseline. Their labels are stored in the drawn order.
 
     Raises:
         ConfigError: a negative limit, the oracle's name, or a queue that needs a model
@@ -149,7 +155,11 @@ def label_queue(
     if built is None:
         raise StoreError(f"{store.target}: map {info.name!r} has no nodes to label")
     ranked = [int(e) for e in queue_edges(store, info.id, built.topo, queue, model)]
-    chosen = ranked if limit is None else ranked[:limit]
+    offered = ranked
+    if shuffle_seed is not None:
+        order = np.random.default_rng(shuffle_seed).permutation(len(ranked))
+        offered = [ranked[i] for i in order]
+    chosen = offered if limit is None else offered[:limit]
     run = judge_edges(
         store, info, site=site, config=config, has_occlusion=has_occlusion, edges=chosen
     )
@@ -158,6 +168,8 @@ def label_queue(
     for rank, edge in enumerate(chosen, start=1):
         verdict = verdicts.get(edge)
         how = f"simulated annotator, {queue.value} queue #{rank}"
+        if shuffle_seed is not None:
+            how += f" (random draw, seed {shuffle_seed})"
         if verdict is None:
             records.append(
                 LabelRecord(edge, Traversability.UNKNOWN, annotator, f"{how}: no image sees it")

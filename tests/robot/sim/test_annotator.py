@@ -137,6 +137,23 @@ def test_labels_exactly_the_first_n_edges_of_the_queue(
         assert lab.state is truth.get(lab.edge_index, Traversability.UNKNOWN)
 
 
+def test_shuffle_seed_draws_a_reproducible_random_subset_of_the_queue(
+    db: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    offered = app_queue(db, QueueKind.ALL)
+    drawn = run_sim_label(capsys, db, queue="all", limit=6, shuffle_seed=3)
+    edges = drawn["edges"]
+    assert isinstance(edges, list) and len(edges) == 6 and len(set(edges)) == 6
+    assert set(edges) <= set(offered)
+    assert edges != offered[:6], "a random draw, not the queue's head"
+    assert drawn["shuffle_seed"] == 3
+    # The draw is the queue permuted with the seed: reproducible, and uniform over the queue.
+    rng_order = np.random.default_rng(3).permutation(len(offered))
+    assert edges == [offered[i] for i in rng_order[:6]]
+    with pytest.raises(ConfigError, match="shuffle-seed"):
+        sim_label(db=str(db), map=MAP, shuffle_seed=1)
+
+
 def test_the_uncertain_queue_is_rank_edges_on_the_store(
     db: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
