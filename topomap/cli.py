@@ -71,6 +71,7 @@ _CORE_COMMANDS = {
     "export.geojson": "topomap.store.commands:export_geojson",
     "import.folder": "topomap.store.commands:import_folder",
     "db.upgrade": "topomap.store.commands:db_upgrade",
+    "models": "topomap.store.commands:list_models",
     "repair-mcap": "topomap.ingest.repair:repair_mcap",
     "demo": "topomap.demo:demo",
 }

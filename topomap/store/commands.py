@@ -1,9 +1,11 @@
-"""Store subcommands of ``topomap``: export geojson, import folder, db upgrade."""
+"""Store subcommands of ``topomap``: export geojson, import folder, db upgrade, models."""
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
+from typing import Annotated
 
 import tyro
 
@@ -122,3 +124,35 @@ def db_upgrade(db: str) -> None:
     from topomap.store.store import Store
 
     Store.open(db, create=False, upgrade=True).close()
+
+
+def list_models(db: str, json_output: Annotated[bool, tyro.conf.arg(name="json")] = False) -> None:
+    """List the store's models: kind, parent (lineage), label snapshot, metrics and path.
+
+    A model enters the store when ``topomap train trav`` trains it from the store, when
+    ``topomap predict trav`` writes its predictions, or when the explorer scores with it. Its
+    metrics (validation FP rate, balanced accuracy, accuracy, AUC, threshold; "NOT FIT TO
+    DRIVE" when training judged so) come from its folder's stats.json and metrics.json where
+    the folder is reachable, else from what was registered.
+
+    Examples:
+        topomap models --db runs/forest.sqlite
+        topomap models --db runs/forest.sqlite --json
+
+    Args:
+        db: The store (SQLite path or database URL).
+        json_output: Print one JSON list of models instead of a table.
+    """
+    from topomap.store.lineage import format_table, summarise_model
+    from topomap.store.store import Store
+
+    with Store.open(db, create=False) as store:
+        summaries = [summarise_model(m) for m in store.list_models()]
+    if json_output:
+        print(json.dumps([s.to_dict() for s in summaries], indent=2))  # noqa: T201
+        return
+    if not summaries:
+        print(f"{store.target}: no models")  # noqa: T201
+        return
+    for line in format_table(summaries):
+        print(line)  # noqa: T201

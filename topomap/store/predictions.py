@@ -11,6 +11,7 @@ from sqlalchemy.orm import Session
 from topomap.errors import StoreError
 from topomap.store.edges import edge_ids_of, edge_indices
 from topomap.store.engine import Database, now_ns
+from topomap.store.records import ModelInfo
 from topomap.store.schema import (
     EdgeRow,
     ImageRow,
@@ -35,8 +36,18 @@ class PredictionRepository:
         path: str,
         config: Mapping[str, object],
         label_snapshot_id: int | None = None,
+        parent: str | None = None,
     ) -> int:
-        """Record a trained model (idempotent by name); returns its id."""
+        """Record a trained model (idempotent by name: a known name keeps its row); its id.
+
+        Args:
+            name: Unique model name.
+            kind: One of :data:`MODEL_KINDS`.
+            path: Its checkpoint folder.
+            config: The checkpoint's config (JSON-ready).
+            label_snapshot_id: The label snapshot it was trained on, if from this store.
+            parent: The model it was fine-tuned from: its name in the store, or its path.
+        """
         if kind not in MODEL_KINDS:
             raise StoreError(f"model kind {kind!r} is not one of {list(MODEL_KINDS)}")
         with self._db.write() as s:
@@ -48,11 +59,28 @@ class PredictionRepository:
                     path=path,
                     config_json=json.dumps(dict(config)),
                     label_snapshot_id=label_snapshot_id,
+                    parent=parent,
                     created_ns=now_ns(),
                 )
                 s.add(row)
                 s.flush()
             return row.id
+
+    def list_models(self) -> list[ModelInfo]:
+        """Every registered model, oldest first."""
+        with self._db.read() as s:
+            return [_model_info(row) for row in s.scalars(select(ModelRow).order_by(ModelRow.id))]
+
+    def get_model(self, name: str) -> ModelInfo:
+        """The registered model of that name.
+
+        Raises:
+            StoreError: no model of that name; the message lists the models present.
+        """
+        with self._db.read() as s:
+            row = s.get(ModelRow, model_id_of(s, name))
+            assert row is not None  # model_id_of found it in this transaction
+            return _model_info(row)
 
     def add_predictions(
         self,
@@ -174,6 +202,19 @@ class PredictionRepository:
                     .order_by(PredictionRow.id)
                 )
             ]
+
+
+def _model_info(row: ModelRow) -> ModelInfo:
+    config = json.loads(row.config_json or "{}")
+    return ModelInfo(
+        name=row.name,
+        kind=row.kind,
+        path=row.path,
+        parent=row.parent,
+        label_snapshot_id=row.label_snapshot_id,
+        config=config if isinstance(config, dict) else {},
+        created_ns=row.created_ns,
+    )
 
 
 def model_id_of(s: Session, model: str) -> int:

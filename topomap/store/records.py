@@ -34,6 +34,24 @@ class MapInfo:
 
 
 @dataclass(frozen=True, slots=True)
+class ModelInfo:
+    """A trained model registered in the store."""
+
+    name: str
+    kind: str
+    """``trav`` or ``bc``."""
+    path: str
+    """Where its checkpoint folder was when it was registered."""
+    parent: str | None
+    """The model it was fine-tuned from (a name in the store, or a path); None if trained anew."""
+    label_snapshot_id: int | None
+    """The label snapshot it was trained on, when trained from this store."""
+    config: dict[str, object]
+    """The checkpoint's config as registered."""
+    created_ns: int
+
+
+@dataclass(frozen=True, slots=True)
 class NewMap:
     """A map to create together with the first recording written into it."""
 

@@ -22,7 +22,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_REVISION = "0002"
+SCHEMA_REVISION = "0003"
 """The Alembic revision this code reads and writes."""
 
 
@@ -230,6 +230,8 @@ class ModelRow(Base):
     label_snapshot_id: Mapped[int | None] = mapped_column(
         ForeignKey("label_snapshots.id"), nullable=True
     )
+    parent: Mapped[str | None] = mapped_column(Text, nullable=True)
+    """The model it was fine-tuned from (schema 0003): its name in the store, or its path."""
     created_ns: Mapped[int] = mapped_column(BigInteger)
 
 

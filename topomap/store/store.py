@@ -12,7 +12,8 @@ a session per transaction):
                            labelled_among, snapshot_labels
 ``image_labels.py``        add_image_labels, image_labels
 ``leases.py``              acquire_lease, release_lease
-``predictions.py``         register_model, add_predictions, edge_predictions, image_predictions
+``predictions.py``         register_model, list_models, get_model, add_predictions,
+                           edge_predictions, image_predictions
 ``marks.py``               add_runtime_mark
 ``stats.py``               stats
 =========================  ========================================================
@@ -42,6 +43,7 @@ from topomap.store.records import (
     ImageRecord,
     LabelRecord,
     MapInfo,
+    ModelInfo,
     NewMap,
     RecordingInfo,
     RecordingWrite,
@@ -248,9 +250,18 @@ class Store:
         path: str,
         config: Mapping[str, object],
         label_snapshot_id: int | None = None,
+        parent: str | None = None,
     ) -> int:
         """Record a trained model (idempotent by name); returns its id."""
-        return self._predictions.register_model(name, kind, path, config, label_snapshot_id)
+        return self._predictions.register_model(name, kind, path, config, label_snapshot_id, parent)
+
+    def list_models(self) -> list[ModelInfo]:
+        """Every registered model, oldest first."""
+        return self._predictions.list_models()
+
+    def get_model(self, name: str) -> ModelInfo:
+        """The registered model of that name (StoreError listing the names if none)."""
+        return self._predictions.get_model(name)
 
     def add_predictions(
         self,

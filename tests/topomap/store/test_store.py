@@ -111,7 +111,7 @@ def test_other_schema_version_is_refused(tmp_path: Path) -> None:
     con.execute("UPDATE alembic_version SET version_num = '0000'")
     con.commit()
     con.close()
-    with pytest.raises(StoreError, match=r"has schema version '0000'; this topomap expects '0002'"):
+    with pytest.raises(StoreError, match=r"has schema version '0000'; this topomap expects '0003'"):
         Store.open(db)
 
 
@@ -123,6 +123,7 @@ def test_a_0001_store_upgrades_to_image_labels_and_keeps_its_maps(
         store.get_or_create_map("gault", "site-a", ORIGIN, robot)
     con = sqlite3.connect(db)  # back to the first schema, as a store made before image labels
     con.execute("DROP TABLE image_labels")
+    con.execute("ALTER TABLE models DROP COLUMN parent")  # schema 0003's
     con.execute("UPDATE alembic_version SET version_num = '0001'")
     con.commit()
     con.close()
