@@ -45,10 +45,10 @@ class BinaryMetrics:
         """JSON-ready form."""
         return {
             "n": self.n,
-            "accuracy": self.accuracy,
-            "balanced_accuracy": self.balanced_accuracy,
-            "f1": self.f1,
             "fp_rate": self.fp_rate,
+            "balanced_accuracy": self.balanced_accuracy,
+            "accuracy": self.accuracy,
+            "f1": self.f1,
             "confusion": [list(self.confusion[0]), list(self.confusion[1])],
         }
 
@@ -255,3 +255,35 @@ def threshold_for_fp_rate(
         return floor
     # Every negative above the (allowed+1)-th largest may pass; that one must not.
     return float(max(floor, np.nextafter(negatives[allowed], np.inf)))
+
+
+def fp_rate_at_recall(
+    labels: npt.NDArray[np.int64], probabilities: npt.NDArray[np.float64], min_recall: float = 0.5
+) -> float:
+    """The lowest FP rate of any threshold that keeps at least ``min_recall`` of the positives.
+
+    Raising the threshold only lowers the FP rate, so the best such threshold is the
+    ``ceil(min_recall * P)``-th highest probability of a traversable sample. A model that
+    separates the classes keeps half the traversable edges while calling few untraversable
+    ones traversable; one that cannot calls many of them traversable at every such threshold.
+
+    Args:
+        labels: (S,) 1 traversable, 0 untraversable.
+        probabilities: (S,) predicted probability traversable.
+        min_recall: Share of the traversable samples a threshold must keep, in (0, 1].
+
+    Returns:
+        FP / (FP + TN) at that threshold; 0 when there are no untraversable samples, 1 when
+        there are no traversable ones.
+    """
+    labels = np.asarray(labels)
+    probabilities = np.asarray(probabilities, dtype=np.float64)
+    positives = np.sort(probabilities[labels == 1])[::-1]
+    negatives = probabilities[labels == 0]
+    if len(negatives) == 0:
+        return 0.0
+    if len(positives) == 0:
+        return 1.0
+    keep = max(1, int(np.ceil(min_recall * len(positives))))
+    threshold = positives[keep - 1]
+    return float(np.mean(negatives >= threshold))

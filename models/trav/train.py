@@ -6,7 +6,11 @@ goal-position noise is the augmentation. With the small backbone the whole netwo
 images, with colour jitter. Launched by ``torchrun`` the same call runs DistributedDataParallel
 (gloo on CPU, NCCL on GPUs): each process takes its share of each epoch and rank 0 writes.
 The output folder is a checkpoint (see :mod:`models.trav.checkpoint`) plus ``train_state.pt``, from
-which an interrupted run resumes.
+which an interrupted run resumes. A run may start from another checkpoint's weights (fine-tuning,
+:mod:`models.trav.finetune`); its config.json and stats.json then name that parent
+(``lineage``). At the end the checkpointed epoch is judged on the validation edges
+(:mod:`models.trav.fitness`): stats.json's ``fitness`` says whether the model separates the
+classes well enough to drive, and ``warnings`` why not.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ from models.backbones.base import PatchEncoder
 from models.datasets.samples import TravSamples
 from models.datasets.trav import DatasetError, Split, TravIndex, load_trav_index
 from models.features import FeatureCache, cached_tokens, tokens_namespace
-from models.trav.checkpoint import model_state, save_trav_checkpoint
+from models.trav.checkpoint import load_trav_checkpoint, model_state, save_trav_checkpoint
 from models.trav.config import TrainConfig, TravConfig
 from models.trav.evaluate import (
     BinaryMetrics,
@@ -38,9 +42,12 @@ from models.trav.evaluate import (
     edge_keys,
     edge_level,
     evaluate_samples,
+    fp_rate_at_recall,
     roc_auc,
     threshold_for_fp_rate,
 )
+from models.trav.finetune import InitModel
+from models.trav.fitness import Fitness, judge_fitness
 from models.trav.network import TRAVERSABLE_CLASS, TravModel, build_backbone
 from topomap.errors import ConfigError
 
@@ -73,6 +80,8 @@ class TrainResult:
     history: list[dict[str, object]]
     world_size: int
     best_epoch: int
+    fitness: Fitness | None = None
+    """The checkpointed epoch's verdict on the validation edges (None on ranks other than 0)."""
 
 
 def distributed_context() -> tuple[int, int, torch.device]:
@@ -187,6 +196,7 @@ def train_trav(
     backbone_weights: Path | None = None,
     cache_root: Path | None = None,
     resume: bool = True,
+    init: InitModel | None = None,
     meta: dict[str, object] | None = None,
     on_epoch: Callable[[EpochReport], None] | None = None,
     on_batch: Callable[[int], None] | None = None,
@@ -202,13 +212,17 @@ def train_trav(
         backbone_weights: DINOv2 weights when ``trav.backbone`` is ``dinov2-s14``.
         cache_root: Token cache folder (default ``<dataset>/features``).
         resume: Continue from ``out/train_state.pt`` when present.
-        meta: More provenance for config.json (e.g. the store and maps).
+        init: Fine-tune: start from this checkpoint's weights (its architecture must be
+            ``trav``); config.json and stats.json record it as the parent.
+        meta: More provenance for config.json (e.g. the store and maps; its ``validation``
+            is copied into stats.json too).
         on_epoch: Called on rank 0 after each epoch.
         on_batch: Called on rank 0 with the number of samples of each finished batch.
 
     Raises:
         DatasetError: no training samples.
-        ConfigError: a resumed state of another configuration.
+        ConfigError: a resumed state of another configuration, or an ``init`` checkpoint of
+            another architecture than ``trav``.
     """
     rank, world, device = distributed_context()
     index = load_trav_index(dataset)
@@ -218,7 +232,11 @@ def train_trav(
         raise DatasetError(f"{dataset}: no samples in the 'train' split")
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(config.seed)
-        model = TravModel(trav, build_backbone(trav, backbone_weights))
+        model = (
+            TravModel(trav, build_backbone(trav, backbone_weights))
+            if init is None
+            else _initial_model(init, trav, backbone_weights)
+        )
     model.to(device)
     frozen = trav.is_backbone_frozen
     train_samples, val_samples = (
@@ -258,6 +276,10 @@ def train_trav(
     start_epoch, best_score, best_epoch = 0, -1.0, -1
     state_path = out / STATE_FILE
     run_config: dict[str, dict[str, object]] = {"trav": trav.to_dict(), "train": config.to_dict()}
+    if init is not None:
+        run_config["init"] = {"path": str(init.path)}
+    lineage = _lineage(index, init)
+    meta = {"lineage": lineage} | (meta or {})
     if resume and state_path.is_file():
         state = torch.load(state_path, map_location=device, weights_only=True)
         if _without_epochs(state["run_config"]) != _without_epochs(run_config):
@@ -307,7 +329,7 @@ def train_trav(
             dist.all_reduce(summed)
         train_loss = float(summed[0]) / max(float(summed[1]), 1.0)
         val_image = val_edge = val_at_threshold = None
-        threshold, val_auc = 0.5, None
+        threshold, val_auc, val_fp_half = 0.5, None, None
         if val_index.size:
             probs = _probabilities(trained, val, config.batch_size)
             val_edges = edge_keys(
@@ -318,6 +340,7 @@ def train_trav(
             _, edge_labels, edge_probs = edge_level(val_edges, val_samples.labels, probs)
             threshold = threshold_for_fp_rate(edge_labels, edge_probs, MAX_FP_RATE)
             val_auc = roc_auc(edge_labels, edge_probs)
+            val_fp_half = fp_rate_at_recall(edge_labels, edge_probs, 0.5)
             val_at_threshold = binary_metrics(edge_labels, (edge_probs >= threshold).astype(int))
         report = EpochReport(epoch, train_loss, val_image, val_edge, time.perf_counter() - began)
         history.append(
@@ -329,6 +352,7 @@ def train_trav(
                 "threshold": threshold,
                 "val_edge_at_threshold": val_at_threshold.to_dict() if val_at_threshold else None,
                 "val_edge_auc": val_auc,
+                "val_edge_fp_rate_at_half_recall": val_fp_half,
                 "seconds": report.seconds,
             }
         )
@@ -368,11 +392,32 @@ def train_trav(
             )
             if on_epoch is not None:
                 on_epoch(report)
+    fitness = None
     if rank == 0:
-        _write_stats(out, index, history, world, best_epoch)
+        fitness = _write_stats(out, index, history, world, best_epoch, meta)
     if world > 1:
         dist.barrier()
-    return TrainResult(out, history, world, best_epoch)
+    return TrainResult(out, history, world, best_epoch, fitness)
+
+
+def _initial_model(init: InitModel, trav: TravConfig, backbone_weights: Path | None) -> TravModel:
+    """The init checkpoint's model, to fine-tune; its architecture must be ``trav``."""
+    loaded = load_trav_checkpoint(init.path, backbone_weights=backbone_weights)
+    if loaded.model.config != trav:
+        raise ConfigError(
+            f"{init.path}: its architecture {loaded.model.config.to_dict()} differs from the "
+            f"run's {trav.to_dict()}; a fine-tuning run keeps the init model's"
+        )
+    logger.info("fine-tuning from %s (%s)", init.name, init.path)
+    return loaded.model
+
+
+def _lineage(index: TravIndex, init: InitModel | None) -> dict[str, object]:
+    """Where the model comes from: its parent (None when trained anew) and its label snapshot."""
+    return {
+        "parent": init.to_dict() if init is not None else None,
+        "label_snapshot_id": index.info.get("label_snapshot_id"),
+    }
 
 
 def _without_epochs(run_config: dict[str, dict[str, object]]) -> dict[str, dict[str, object]]:
@@ -415,16 +460,33 @@ def _save(
             "best_epoch": best_epoch,
             # eval's default threshold, already right should the run stop before its end
             "threshold": next((h["threshold"] for h in history if h["epoch"] == best_epoch), 0.5),
+            "lineage": (meta or {}).get("lineage"),
         },
     )
 
 
 def _write_stats(
-    out: Path, index: TravIndex, history: list[dict[str, object]], world: int, best_epoch: int
-) -> None:
+    out: Path,
+    index: TravIndex,
+    history: list[dict[str, object]],
+    world: int,
+    best_epoch: int,
+    meta: dict[str, object],
+) -> Fitness:
+    """Write the finished run's stats.json, with the verdict on its validation; the verdict."""
     import json
 
     best = next((h for h in history if h["epoch"] == best_epoch), None)
+    fitness = judge_fitness(best)
+    if fitness.is_fit is False:
+        logger.warning(
+            "%s is NOT FIT TO DRIVE: %s; label more untraversable edges, fine-tune from a "
+            "trained model (--init), or validate on other maps",
+            out,
+            "; ".join(fitness.reasons),
+        )
+    elif fitness.is_fit is None:
+        logger.warning("%s: fitness to drive not judged: %s", out, "; ".join(fitness.reasons))
     stats = {
         "history": history,
         "world_size": world,
@@ -432,5 +494,17 @@ def _write_stats(
         "best": best,
         "threshold": best["threshold"] if best else 0.5,
         "data": _provenance(index),
+        "lineage": meta.get("lineage"),
+        "validation": {
+            "maps": sorted(
+                name
+                for name, m in cast(dict[str, dict[str, object]], index.info["maps"]).items()
+                if m["split"] == Split.VAL.value
+            )
+        }
+        | cast(dict[str, object], meta.get("validation") or {}),
+        "fitness": fitness.to_dict(),
+        "warnings": list(fitness.reasons),
     }
     (out / "stats.json").write_text(json.dumps(stats, indent=2, default=str))
+    return fitness
