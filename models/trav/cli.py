@@ -6,6 +6,7 @@ trained Trav_θ (``predict trav``, ``eval trav``, ``export trav``) are in
 ``--trav.*`` (:class:`TravConfig`) and ``--train.*`` (:class:`TrainConfig`), as ``train bc``'s
 ``--policy.*`` and ``--train.*``; their dataclass defaults are the recommended ones. Only
 configs are imported here; torch loads inside each command, so ``topomap --help`` stays fast.
+``--init MODEL`` fine-tunes from a checkpoint (:mod:`models.trav.finetune`).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ from __future__ import annotations
 import logging
 from dataclasses import replace
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
 import tyro
 
@@ -26,6 +27,10 @@ from models.trav.inference_cli import (
     split_names,
 )
 from topomap.errors import ConfigError
+
+if TYPE_CHECKING:
+    from models.trav.finetune import InitModel
+    from topomap.store import Store
 
 BackboneName = Literal["dinov2-s14", "small"]
 TravArgs = Annotated[TravConfig, tyro.conf.EnumChoicesFromValues]
@@ -62,11 +67,29 @@ def _trav_config(trav: TravConfig, backbone: BackboneName, weights: Path | None)
     return config.with_small_layout(layout)
 
 
+def _fine_tuning(
+    spec: str,
+    store: Store | None,
+    trav: TravConfig,
+    backbone: BackboneName | None,
+    weights: Path | None,
+    train: TrainConfig,
+) -> tuple[InitModel, TravConfig, Path | None, TrainConfig]:
+    """(init model, its architecture, backbone weights, fine-tuning optimisation) of --init."""
+    from models.trav.finetune import finetune_train_config, init_trav_config, resolve_init
+
+    init = resolve_init(spec, store)
+    config = init_trav_config(init, trav, backbone, weights)
+    kept = None if config.backbone is BackboneKind.SMALL else weights or init.backbone_weights
+    return init, config, kept, finetune_train_config(train)
+
+
 def train_trav_dataset(
     dataset: Path,
     out: Path,
     *,
-    backbone: BackboneName = "dinov2-s14",
+    init: str = "",
+    backbone: BackboneName | None = None,
     weights: Path | None = None,
     cache: Path | None = None,
     resume: bool = True,
@@ -77,12 +100,16 @@ def train_trav_dataset(
 
     Runs unchanged under torchrun for several processes or GPUs, e.g.
     ``torchrun --nproc-per-node 4 --no-python topomap train trav-dataset --dataset data/trav
-    --out runs/t1 --backbone small``.
+    --out runs/t1 --backbone small``. Fine-tune the shipped model:
+    ``topomap train trav-dataset --dataset data/trav --out runs/t2 --init trav-sim``.
 
     Args:
         dataset: Folder from ``topomap export trav-dataset``.
         out: Checkpoint folder (resumed when it holds train_state.pt).
-        backbone: ``dinov2-s14`` (needs --weights) or ``small``.
+        init: Fine-tune from this Trav_θ: a checkpoint folder or a shipped model's name (as
+            for ``train trav``; default: train anew).
+        backbone: ``dinov2-s14`` (the default; needs --weights) or ``small``; with --init,
+            the init model's.
         weights: DINOv2 ViT-S/14 weights: dinov2_vits14_pretrain.pth or a HF folder; for
             ``small``, a file from ``topomap train backbone`` (default: the shipped
             data/backbones/small-sim-deep.safetensors, pre-trained on simulator renderings),
@@ -94,6 +121,26 @@ def train_trav_dataset(
             frozen for dinov2-s14, trained end to end for small).
         train: Optimisation (--train.precision: backbone arithmetic for the token cache).
     """
+    chosen: InitModel | None = None
+    if init:
+        chosen, config, weights, train = _fine_tuning(init, None, trav, backbone, weights, train)
+    else:
+        config = _trav_config(trav, backbone or "dinov2-s14", weights)
+    _run_training(dataset, out, config, train, weights, cache, resume, chosen, None)
+
+
+def _run_training(
+    dataset: Path,
+    out: Path,
+    config: TravConfig,
+    train: TrainConfig,
+    weights: Path | None,
+    cache: Path | None,
+    resume: bool,
+    init: InitModel | None,
+    meta: dict[str, object] | None,
+) -> None:
+    """Train with a progress bar and a line per epoch; report the checkpoint and its fitness."""
     from tqdm import tqdm
 
     from models.datasets.trav import Split, load_trav_index
@@ -101,7 +148,6 @@ def train_trav_dataset(
     from models.trav.train import train_trav as run_training
 
     rank, world, _ = distributed_context()
-    config = _trav_config(trav, backbone, weights)
     total = load_trav_index(dataset).select(Split.TRAIN).size
     bar = tqdm(total=-(-total // world) * train.epochs, unit="sample", disable=rank != 0)
 
@@ -124,6 +170,8 @@ def train_trav_dataset(
         backbone_weights=weights,
         cache_root=cache,
         resume=resume,
+        init=init,
+        meta=meta,
         on_epoch=report,
         on_batch=advance,
     )
@@ -133,6 +181,8 @@ def train_trav_dataset(
             f"checkpoint {result.checkpoint} (best epoch {result.best_epoch}, "
             f"{result.world_size} process(es))"
         )
+        if result.fitness is not None and result.fitness.is_fit is False:
+            print(f"WARNING: NOT FIT TO DRIVE: {'; '.join(result.fitness.reasons)}")
 
 
 def train_trav(
@@ -142,33 +192,51 @@ def train_trav(
     maps: str = "",
     val_maps: str = "",
     annotators: str = "",
-    backbone: BackboneName = "dinov2-s14",
+    init: str = "",
+    name: str = "",
+    backbone: BackboneName | None = None,
     weights: Path | None = None,
     resume: bool = True,
     trav: TravArgs = _TRAV,
     train: TrainArgs = _TRAIN,
 ) -> None:
-    """Train Trav_θ on the labelled edges of maps in the store.
+    """Train Trav_θ on the labelled edges of maps in the store, anew or from a model (--init).
 
     Exports the maps to OUT/dataset (recording a label snapshot), then trains; OUT becomes a
-    checkpoint folder with config.json, weights.safetensors and stats.json. Examples:
+    checkpoint folder with config.json, weights.safetensors and stats.json, and the model is
+    registered in the store (``topomap models`` lists it). Without --val-maps about 20 % of the
+    training maps are held out as whole sites (whole maps when all share one site; none with a
+    single map) to choose the epoch and the threshold. At the end the model is judged on them:
+    stats.json's ``fitness`` and the log say NOT FIT TO DRIVE when it cannot separate the
+    classes (AUC < 0.8, or FP rate > 20 % at every threshold keeping half the traversable
+    edges), and the explorer warns when it loads such a model. Examples:
     ``topomap train trav --db runs/forest.sqlite --out runs/trav1 --backbone small
     --maps site1,site2 --val-maps site3``; ``topomap train trav --db runs/forest.sqlite --out
     runs/paper --backbone small --trav.has-flat-features --trav.no-has-goal-pooling
-    --trav.no-has-target-kind --train.epochs 10`` (the paper's head).
+    --trav.no-has-target-kind --train.epochs 10`` (the paper's head). With little data,
+    fine-tune the shipped model instead: ``topomap train trav --db runs/forest.sqlite --out
+    runs/trav2 --maps site1,site2 --init trav-sim``.
 
     Args:
         db: Store path or database URL.
         out: Run folder.
         maps: Training maps, comma-separated (default every map with labels).
-        val_maps: Validation maps, comma-separated (validated each epoch).
+        val_maps: Validation maps, comma-separated (validated each epoch; default: sites held
+            out of the training maps).
         annotators: Whose labels count, comma-separated (default every human; 'oracle' for the
             simulator's ground truth).
-        backbone: ``dinov2-s14`` (needs --weights) or ``small``.
-        weights: DINOv2 ViT-S/14 weights file or folder; for ``small``, a file from
-            ``topomap train backbone`` (default: the shipped
-            data/backbones/small-sim-deep.safetensors, pre-trained on simulator renderings),
-            whose layout the --trav.small-* fields take.
+        init: Fine-tune from this Trav_θ: a checkpoint folder (data/models/trav-sim), a
+            shipped model's name (trav-sim) or a model's name in the store. Its architecture
+            and backbone are kept (--backbone, --weights for small and --trav.* must agree or
+            be left out); --train.epochs and --train.learning-rate then default to 8 and 3e-4
+            (other values given win). The new model records its parent and label snapshot.
+        name: The model's name in the store (default OUT's folder name).
+        backbone: ``dinov2-s14`` (the default; needs --weights) or ``small``; with --init,
+            the init model's.
+        weights: DINOv2 ViT-S/14 weights file or folder (with --init: default the one it was
+            trained on); for ``small``, a file from ``topomap train backbone`` (default: the
+            shipped data/backbones/small-sim-deep.safetensors, pre-trained on simulator
+            renderings), whose layout the --trav.small-* fields take.
         resume: Continue an interrupted run in OUT (its dataset export is reused).
         trav: Architecture (by default the best head on the simulated validation sites: goal
             pooling and the target kind, no flat features; --trav.freeze-backbone default:
@@ -177,35 +245,92 @@ def train_trav(
     """
     from torch import distributed as dist
 
-    from models.datasets.label_choice import require_labels
-    from models.datasets.trav import assign_splits, export_trav_dataset
     from models.trav.train import distributed_context
     from topomap.store import Store
 
-    if backbone == "dinov2-s14" and weights is None:
-        raise ConfigError("--backbone dinov2-s14 needs --weights FILE; or use --backbone small")
-    _trav_config(trav, backbone, weights)  # a bad config fails before the export
+    chosen: InitModel | None = None
+    if init:
+        with Store.open(db, create=False) as store:
+            chosen, config, weights, train = _fine_tuning(
+                init, store, trav, backbone, weights, train
+            )
+    else:
+        if (backbone or "dinov2-s14") == "dinov2-s14" and weights is None:
+            raise ConfigError("--backbone dinov2-s14 needs --weights FILE; or use --backbone small")
+        config = _trav_config(trav, backbone or "dinov2-s14", weights)  # fails before export
     rank, _, _ = distributed_context()
     dataset = out / "dataset"
+    meta: dict[str, object] | None = None
     if rank == 0 and not (resume and (dataset / "info.json").is_file()):
         with Store.open(db, create=False) as store:
-            who = annotator_names(annotators)
-            given = [n for n in split_names(maps) if n not in split_names(val_maps)]
-            if split_names(maps) and not given:
-                raise ConfigError(f"--maps {maps!r}: every map is also in --val-maps")
-            others = [m for m in store.list_maps() if m.name not in split_names(val_maps)]
-            chosen = given or [m.name for m in others]
-            require_labels(store, chosen, who)
-            if not given:
-                chosen = [m.name for m in others if store.labelled_edges(m.id, who)]
-            export_trav_dataset(
-                store, assign_splits(chosen, split_names(val_maps)), dataset, annotators=who
-            )
+            meta = {"validation": _export(store, dataset, maps, val_maps, annotators, train.seed)}
     if dist.is_initialized():
         dist.barrier()
-    train_trav_dataset(
-        dataset, out, backbone=backbone, weights=weights, resume=resume, trav=trav, train=train
+    _run_training(dataset, out, config, train, weights, None, resume, chosen, meta)
+    if rank == 0:
+        with Store.open(db, create=False) as store:
+            _register(store, out, name or out.resolve().name, chosen)
+
+
+def _export(
+    store: Store, dataset: Path, maps: str, val_maps: str, annotators: str, seed: int
+) -> dict[str, object]:
+    """Export the training maps (and validation maps, given or held out); how val was chosen."""
+    from models.datasets.holdout import hold_out_validation
+    from models.datasets.label_choice import require_labels
+    from models.datasets.trav import assign_splits, export_trav_dataset
+
+    who = annotator_names(annotators)
+    given = [n for n in split_names(maps) if n not in split_names(val_maps)]
+    if split_names(maps) and not given:
+        raise ConfigError(f"--maps {maps!r}: every map is also in --val-maps")
+    others = [m for m in store.list_maps() if m.name not in split_names(val_maps)]
+    chosen = given or [m.name for m in others]
+    require_labels(store, chosen, who)
+    if not given:
+        chosen = [m.name for m in others if store.labelled_edges(m.id, who)]
+    validation: dict[str, object] = {"how": "given", "maps": split_names(val_maps)}
+    val = split_names(val_maps)
+    if not val:
+        site_of = {m.name: m.site for m in store.list_maps() if m.name in chosen}
+        held = hold_out_validation(site_of, seed=seed)
+        (logger.info if held.val else logger.warning)("no --val-maps: %s", held.note)
+        chosen, val = [m for m in chosen if m in held.train], list(held.val)
+        validation = {"how": "held-out" if val else "none", "maps": val, "note": held.note}
+    export_trav_dataset(store, assign_splits(chosen, val), dataset, annotators=who)
+    return validation
+
+
+def _register(store: Store, out: Path, name: str, init: InitModel | None) -> None:
+    """Register the trained model in the store it was trained from, with its lineage."""
+    import json
+
+    from models.trav.checkpoint import STATS_FILE, read_checkpoint_config
+    from topomap.store.lineage import headline_metrics
+
+    config = read_checkpoint_config(out)
+    path = str(out.resolve())
+    known = {m.name: m for m in store.list_models()}
+    if name in known and known[name].path != path:
+        logger.warning(
+            "the store already has a model %r (at %s); %s is not registered: pass --name",
+            name,
+            known[name].path,
+            out,
+        )
+        return
+    stats = json.loads((out / STATS_FILE).read_text())
+    data = config.get("data")
+    snapshot = data.get("label_snapshot_id") if isinstance(data, dict) else None
+    store.register_model(
+        name,
+        "trav",
+        path,
+        config | {"metrics": headline_metrics(stats, {})},
+        label_snapshot_id=snapshot if isinstance(snapshot, int) else None,
+        parent=init.name if init is not None else None,
     )
+    logger.info("registered %s as model %r in %s", out, name, store.target)
 
 
 def export_trav_dataset(

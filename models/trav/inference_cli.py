@@ -74,12 +74,21 @@ def predict_trav(
                 checkpoint=str(model.resolve()),
                 config=config,
                 label_snapshot_id=snapshot,
+                parent=parent_of(config),
             )
             n_trav = sum(p >= 0.5 for p in prediction.edge_probabilities.values())
             print(  # noqa: T201
                 f"{map_name}: {len(prediction.edge_probabilities)} edges scored "
                 f"({n_trav} traversable), {len(prediction.image_probabilities)} images-goals"
             )
+
+
+def parent_of(config: dict[str, object]) -> str | None:
+    """The parent model a checkpoint's config.json records (``lineage.parent.name``), if any."""
+    lineage = config.get("lineage")
+    parent = lineage.get("parent") if isinstance(lineage, dict) else None
+    name = parent.get("name") if isinstance(parent, dict) else None
+    return str(name) if name else None
 
 
 def _local_snapshot(store: Store, provenance: dict[str, object]) -> int | None:
@@ -116,9 +125,12 @@ def eval_trav(
     threshold: float | None = None,
     json: bool = False,
 ) -> None:
-    """Evaluate Trav_θ on labelled maps: confusion matrices (PNG + JSON), accuracy, F1, FP rate.
+    """Evaluate Trav_θ on labelled maps: FP rate, balanced accuracy, accuracy, F1, confusion.
 
-    Edge-level metrics follow Definition 2 (image-level ones are in the JSON too). Example:
+    FP rate (untraversable edges called traversable) and balanced accuracy lead: most edges are
+    traversable, so accuracy alone reads 94 % for a model that calls every edge traversable.
+    Confusion matrices go to PNG and JSON. Edge-level metrics follow Definition 2 (image-level
+    ones are in the JSON too). Example:
     ``topomap eval trav --db runs/sim.sqlite --model runs/trav1 --maps site4 --annotators
     oracle --json``.
 
@@ -131,7 +143,8 @@ def eval_trav(
         weights: DINOv2 weights, if not at the path recorded in the checkpoint.
         threshold: Probability at and above which an edge counts as traversable (default: the
             checkpoint's, chosen on its validation maps for an FP rate <= 5 %, else 0.5).
-        json: Print one JSON object per map (accuracy, f1, fp_rate, confusion).
+        json: Print one JSON object per map (fp_rate, balanced_accuracy, accuracy, f1,
+            confusion).
     """
     from models.datasets.label_choice import require_labels
     from models.datasets.trav import Split, export_trav_dataset, load_trav_index
@@ -169,8 +182,9 @@ def eval_trav(
             else:
                 e = evaluation.edge
                 print(  # noqa: T201
-                    f"{name}: {e.n} edges, accuracy {e.accuracy:.1%}, F1 {e.f1:.3f}, "
-                    f"FP rate {e.fp_rate:.1%} -> {png_path}"
+                    f"{name}: {e.n} edges, FP rate {e.fp_rate:.1%}, balanced accuracy "
+                    f"{e.balanced_accuracy:.3f}, accuracy {e.accuracy:.1%}, F1 {e.f1:.3f} "
+                    f"-> {png_path}"
                 )
 
 

@@ -88,14 +88,17 @@ def write_predictions(
     checkpoint: str,
     config: dict[str, object],
     label_snapshot_id: int | None,
+    parent: str | None = None,
 ) -> int:
     """Register the model (idempotent by name) and replace its predictions on the map.
+
+    ``parent`` is the model it was fine-tuned from, recorded with it.
 
     Returns:
         The model's id in the store.
     """
     model_id = store.register_model(
-        model_name, "trav", checkpoint, config, label_snapshot_id=label_snapshot_id
+        model_name, "trav", checkpoint, config, label_snapshot_id=label_snapshot_id, parent=parent
     )
     info = store.get_map(map_name)
     store.add_predictions(
