@@ -24,7 +24,9 @@ from robot.explore_run import (
     jsonable,
     plan_threshold_of,
     recording_path,
+    report_models,
     start_live_view,
+    warn_if_unfit,
     wrap_recorder,
 )
 from topomap.planning.heuristic import Selection
@@ -63,6 +65,7 @@ def load_learned(
         cameras,
         f"trav:{trav.name}",
     )
+    warn_if_unfit(trav)
     controller = BCGoalController(BCController(load_policy(bc, backbone_weights)), f"bc:{bc.name}")
     return scorer, controller
 
@@ -195,7 +198,7 @@ def run_ros1(
     with Ros1Backend(robot, master_uri) as backend:
         run = explore_robot(
             backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
-            site=site, settings=settings, models={"trav": str(trav), "bc": str(bc)},
+            site=site, settings=settings, models=report_models(trav, bc),
             selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
             threshold=threshold, record=record, live=live,
         )  # fmt: skip
@@ -245,7 +248,7 @@ def run_ros2(
         settings["ros2"] = {"domain_id": backend.domain_id}
         run = explore_robot(
             backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
-            site=site, settings=settings, models={"trav": str(trav), "bc": str(bc)},
+            site=site, settings=settings, models=report_models(trav, bc),
             selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
             threshold=threshold, record=record, live=live,
         )  # fmt: skip

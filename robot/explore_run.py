@@ -81,6 +81,30 @@ def plan_threshold_of(choice: PlanThreshold, trav: Path | None) -> float:
     return float(value)
 
 
+def warn_if_unfit(trav: Path) -> None:
+    """Log a warning when Trav_θ's training judged it not fit to drive (stats.json ``fitness``)."""
+    from models.trav.fitness import fitness_warning
+
+    warning = fitness_warning(trav)
+    if warning is not None:
+        logger.warning("%s", warning)
+
+
+def report_models(trav: Path | None, bc: Path | None) -> dict[str, str]:
+    """The report's ``models``: what scored edges and drove, and ``trav_fitness`` when unfit.
+
+    ``trav_fitness`` holds the NOT FIT TO DRIVE warning of a Trav_θ whose training judged it
+    unable to separate the classes on its validation maps.
+    """
+    from models.trav.fitness import fitness_warning
+
+    models = {"trav": str(trav) if trav else "oracle", "bc": str(bc) if bc else "oracle"}
+    warning = fitness_warning(trav) if trav is not None else None
+    if warning is not None:
+        models["trav_fitness"] = warning
+    return models
+
+
 def recording_path(record: RecordTarget, db: str | Path, map_name: str) -> Path | None:
     """Where the run's MCAP goes: ``record``, ``MAP.mcap`` next to the store for ``"auto"``."""
     from robot.backends.recording import default_recording_path

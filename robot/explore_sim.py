@@ -24,7 +24,9 @@ from robot.explore_run import (
     jsonable,
     plan_threshold_of,
     recording_path,
+    report_models,
     start_live_view,
+    warn_if_unfit,
     wrap_recorder,
 )
 from topomap.planning.heuristic import Selection
@@ -145,7 +147,7 @@ def run_sim(
         start_live_view(stack, db, name, live, scorer.name, config, state, explorer)
         result = explorer.run()
         stack.close()  # the recording is complete before the report is written
-        models = {"trav": str(trav) if trav else "oracle", "bc": str(bc) if bc else "oracle"}
+        models = report_models(trav, bc)
         report = _write_report(
             result, store, scorer.name, site, backend, oracle, robot, selection, models, out,
             title=name,
@@ -169,6 +171,7 @@ def _learned(
 
         predictor = TravPredictor.from_checkpoint(trav, backbone_weights=backbone_weights)
         scorer = TravEdgeScorer(predictor, cameras, f"trav:{trav.name}")
+        warn_if_unfit(trav)
     if bc is not None:
         from models.policy.controller import BCController
         from models.policy.policy import load_policy
