@@ -303,10 +303,8 @@ def _export(
 
 def _register(store: Store, out: Path, name: str, init: InitModel | None) -> None:
     """Register the trained model in the store it was trained from, with its lineage."""
-    import json
-
-    from models.trav.checkpoint import STATS_FILE, read_checkpoint_config
-    from topomap.store.lineage import headline_metrics
+    from models.trav.checkpoint import read_checkpoint_config
+    from topomap.store.lineage import folder_metrics
 
     config = read_checkpoint_config(out)
     path = str(out.resolve())
@@ -319,14 +317,13 @@ def _register(store: Store, out: Path, name: str, init: InitModel | None) -> Non
             out,
         )
         return
-    stats = json.loads((out / STATS_FILE).read_text())
     data = config.get("data")
     snapshot = data.get("label_snapshot_id") if isinstance(data, dict) else None
     store.register_model(
         name,
         "trav",
         path,
-        config | {"metrics": headline_metrics(stats, {})},
+        config | {"metrics": folder_metrics(out) or {}},
         label_snapshot_id=snapshot if isinstance(snapshot, int) else None,
         parent=init.name if init is not None else None,
     )

@@ -54,6 +54,7 @@ def predict_trav(
     from models.trav.predict import TravPredictor
     from models.trav.scoring import predict_map, write_predictions
     from topomap.store import Store
+    from topomap.store.lineage import folder_metrics
 
     predictor = TravPredictor.from_checkpoint(
         model, backbone_weights=weights, cache_root=cache or model / "cache"
@@ -72,7 +73,7 @@ def predict_trav(
                 model_name,
                 prediction,
                 checkpoint=str(model.resolve()),
-                config=config,
+                config=config | {"metrics": folder_metrics(model) or {}},
                 label_snapshot_id=snapshot,
                 parent=parent_of(config),
             )

@@ -98,13 +98,18 @@ def headline_metrics(stats: dict[str, object], metrics: dict[str, object]) -> Me
     return {k: v for k, v in out.items() if v is not None}
 
 
-def summarise_model(model: ModelInfo) -> ModelSummary:
-    """A model's lineage and metrics: from its folder if reachable, else as registered."""
-    folder = Path(model.path)
+def folder_metrics(folder: Path) -> Metrics | None:
+    """The headline metrics of a checkpoint folder's JSON files; None when it has neither."""
     stats = _json_object(folder / STATS_FILE)
     metrics = _json_object(folder / METRICS_FILE)
-    if stats or metrics:
-        return ModelSummary(model, headline_metrics(stats, metrics), "folder")
+    return headline_metrics(stats, metrics) if stats or metrics else None
+
+
+def summarise_model(model: ModelInfo) -> ModelSummary:
+    """A model's lineage and metrics: from its folder if reachable, else as registered."""
+    found = folder_metrics(Path(model.path))
+    if found is not None:
+        return ModelSummary(model, found, "folder")
     registered = model.config.get("metrics")
     if isinstance(registered, dict):
         kept: Metrics = {

@@ -119,6 +119,8 @@ def test_a_model_fine_tuned_on_labels_it_contradicts_moves_toward_them(
         after = store.edge_predictions(info.id, "after")
         # predict trav registered the base folder as 'before': the lineage names it so
         assert store.get_model("tuned").parent == store.get_model("after").parent == "before"
+        # predict trav registers the folder's headline metrics too (for when it moves)
+        assert store.get_model("after").config["metrics"]["threshold"] == 0.5
     toward = np.array([(after[e] - before[e]) * (1 if new[e] is T else -1) for e in flipped])
     assert toward.mean() > 0.1, toward
     assert (toward > 0).sum() >= 4, toward
