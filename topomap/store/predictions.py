@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Collection, Iterator, Mapping, Sequence
 
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
@@ -156,23 +156,35 @@ class PredictionRepository:
                 )
             }
 
-    def image_predictions(self, map_id: int, model: str) -> list[tuple[int, str, int, float]]:
-        """(viewer node, camera, target node, probability) rows of ``model`` on a map."""
+    def image_predictions(
+        self, map_id: int, model: str, viewers: Collection[int] | None = None
+    ) -> list[tuple[int, str, int, float]]:
+        """(viewer node, camera, target node, probability) rows of ``model`` on a map.
+
+        Args:
+            map_id: The map.
+            model: A registered model name.
+            viewers: Only the images of these nodes (default: every node's), e.g. an edge's
+                two ends, as the labeling app shows them.
+        """
         with self._db.read() as s:
             model_id = model_id_of(s, model)
+            query = (
+                select(
+                    ImageRow.node_idx,
+                    ImageRow.camera,
+                    PredictionRow.target_idx,
+                    PredictionRow.probability,
+                )
+                .join(ImageRow, ImageRow.id == PredictionRow.image_id)
+                .where(PredictionRow.model_id == model_id, ImageRow.map_id == map_id)
+                .order_by(PredictionRow.id)
+            )
+            if viewers is not None:
+                query = query.where(ImageRow.node_idx.in_([int(v) for v in viewers]))
             return [
                 (int(node), str(camera), int(target or 0), float(p))
-                for node, camera, target, p in s.execute(
-                    select(
-                        ImageRow.node_idx,
-                        ImageRow.camera,
-                        PredictionRow.target_idx,
-                        PredictionRow.probability,
-                    )
-                    .join(ImageRow, ImageRow.id == PredictionRow.image_id)
-                    .where(PredictionRow.model_id == model_id, ImageRow.map_id == map_id)
-                    .order_by(PredictionRow.id)
-                )
+                for node, camera, target, p in s.execute(query)
             ]
 
 

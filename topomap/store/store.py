@@ -20,7 +20,7 @@ a session per transaction):
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Self
@@ -270,9 +270,14 @@ class Store:
         """Edge index -> ``model``'s probability that the edge is traversable."""
         return self._predictions.edge_predictions(map_id, model)
 
-    def image_predictions(self, map_id: int, model: str) -> list[tuple[int, str, int, float]]:
-        """(viewer node, camera, target node, probability) rows of ``model`` on a map."""
-        return self._predictions.image_predictions(map_id, model)
+    def image_predictions(
+        self, map_id: int, model: str, viewers: Collection[int] | None = None
+    ) -> list[tuple[int, str, int, float]]:
+        """(viewer node, camera, target node, probability) rows of ``model`` on a map.
+
+        With ``viewers``, only the rows of those nodes' images.
+        """
+        return self._predictions.image_predictions(map_id, model, viewers)
 
     # -- marks.py -----------------------------------------------------------------------------
 
