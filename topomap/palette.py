@@ -15,6 +15,7 @@ from typing import Literal, NamedTuple
 import numpy as np
 import numpy.typing as npt
 
+from topomap.agreement import EdgeAgreement
 from topomap.model import EdgeKind, Traversability
 
 RGB = tuple[int, int, int]
@@ -37,6 +38,16 @@ PREDICTED_RGB: dict[Traversability, RGB] = {
     Traversability.UNTRAVERSABLE: (235, 140, 140),
 }
 """Edges whose state is only a model's prediction (the labeling app): the state colours, lighter."""
+AGREEMENT_RGB: dict[EdgeAgreement, RGB] = {
+    EdgeAgreement.AGREE: (0, 158, 100),
+    EdgeAgreement.DISAGREE: (213, 94, 0),
+    EdgeAgreement.ONLY_MODEL: (110, 60, 180),
+    EdgeAgreement.ONLY_HUMAN: (140, 86, 75),
+    EdgeAgreement.NEITHER: STATE_RGB[Traversability.UNKNOWN],
+}
+"""Other edges in the labeling app's agreement view (people's majority vs the model): bluish
+green, vermillion, purple, brown, grey. Apart from the grey, none is a state colour, so the view
+cannot be mistaken for the state view."""
 SELECTED_EDGE_RGB: RGB = (20, 20, 20)
 """The edge being labelled, drawn thick over the others: black."""
 NODE_A_RGB: RGB = (40, 110, 255)
@@ -75,16 +86,35 @@ MAP_LEGEND: tuple[LegendEntry, ...] = (
 """What every map picture shows; visited nodes are coloured by height (:data:`HEIGHT_NOTE`)."""
 HEIGHT_NOTE = f"visited nodes by height ({HEIGHT_COLOURMAP})"
 """The legend's last words, for the nodes that have no single colour."""
+SELECTION_LEGEND: tuple[LegendEntry, ...] = (
+    LegendEntry("current edge", "black", SELECTED_EDGE_RGB, "edge"),
+    LegendEntry("node A", "blue", NODE_A_RGB, "node"),
+    LegendEntry("node B", "yellow", NODE_B_RGB, "node"),
+)
+"""The labeling app's marks of the edge being labelled (in every view of its map)."""
 LABELING_LEGEND: tuple[LegendEntry, ...] = (
     LegendEntry("model: traversable", "light green", PREDICTED_RGB[Traversability.TRAVERSABLE],
                 "edge"),
     LegendEntry("model: untraversable", "light red", PREDICTED_RGB[Traversability.UNTRAVERSABLE],
                 "edge"),
-    LegendEntry("current edge", "black", SELECTED_EDGE_RGB, "edge"),
-    LegendEntry("node A", "blue", NODE_A_RGB, "node"),
-    LegendEntry("node B", "yellow", NODE_B_RGB, "node"),
+    *SELECTION_LEGEND,
 )  # fmt: skip
 """What the labeling app adds to :data:`MAP_LEGEND`."""
+AGREEMENT_LEGEND: tuple[LegendEntry, ...] = (
+    LegendEntry("driven edge", "blue", DRIVEN_RGB, "edge"),
+    LegendEntry("people and model agree", "bluish green",
+                AGREEMENT_RGB[EdgeAgreement.AGREE], "edge"),
+    LegendEntry("people and model disagree", "vermillion",
+                AGREEMENT_RGB[EdgeAgreement.DISAGREE], "edge"),
+    LegendEntry("only the model judged it", "purple",
+                AGREEMENT_RGB[EdgeAgreement.ONLY_MODEL], "edge"),
+    LegendEntry("only people judged it", "brown",
+                AGREEMENT_RGB[EdgeAgreement.ONLY_HUMAN], "edge"),
+    LegendEntry("nobody judged it", "grey", AGREEMENT_RGB[EdgeAgreement.NEITHER], "edge"),
+    LegendEntry("frontier node", "magenta", FRONTIER_RGB, "node"),
+    *SELECTION_LEGEND,
+)  # fmt: skip
+"""The labeling app's agreement view: replaces :data:`MAP_LEGEND` and :data:`LABELING_LEGEND`."""
 RUN_LEGEND: tuple[LegendEntry, ...] = (
     LegendEntry("robot's command", "black", ROBOT_RGB, "edge"),
     LegendEntry("robot's track", "dark grey", TRACK_RGB, "edge"),
@@ -131,6 +161,26 @@ def edge_rgb(
     return colours
 
 
+def agreement_rgb(
+    edge_kinds: npt.NDArray[np.int8], agreement_codes: npt.NDArray[np.int8]
+) -> npt.NDArray[np.uint8]:
+    """(E, 3) colour per edge in the agreement view: driven :data:`DRIVEN_RGB`, others by class.
+
+    Classes take :data:`AGREEMENT_RGB`.
+
+    Args:
+        edge_kinds: (E,) :class:`~topomap.model.EdgeKind` codes.
+        agreement_codes: (E,) :attr:`~topomap.agreement.EdgeAgreement.code` per edge (see
+            :func:`topomap.agreement.classify_agreement`).
+    """
+    table = np.zeros((len(EdgeAgreement), 3), np.uint8)
+    for agreement, rgb in AGREEMENT_RGB.items():
+        table[agreement.code] = rgb
+    colours: npt.NDArray[np.uint8] = table[agreement_codes.astype(np.int64)]
+    colours[edge_kinds == EdgeKind.DRIVEN.code] = DRIVEN_RGB
+    return colours
+
+
 def height_rgb(z_m: npt.NDArray[np.float64]) -> npt.NDArray[np.uint8]:
     """(N, 3) colour of heights ``z_m`` (N,) on :data:`HEIGHT_COLOURMAP`, scaled to their range."""
     import matplotlib as mpl
@@ -144,6 +194,8 @@ def height_rgb(z_m: npt.NDArray[np.float64]) -> npt.NDArray[np.uint8]:
 
 
 __all__ = [
+    "AGREEMENT_LEGEND",
+    "AGREEMENT_RGB",
     "DRIVEN_RGB",
     "FRONTIER_RGB",
     "HEIGHT_COLOURMAP",
@@ -158,10 +210,12 @@ __all__ = [
     "ROBOT_RGB",
     "RUN_LEGEND",
     "SELECTED_EDGE_RGB",
+    "SELECTION_LEGEND",
     "STATE_RGB",
     "TRACK_RGB",
     "ZONE_RGB",
     "LegendEntry",
+    "agreement_rgb",
     "edge_rgb",
     "height_rgb",
     "hex_colour",
