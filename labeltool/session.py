@@ -169,7 +169,7 @@ class Status:
     remaining: int
     """Edges left in the annotator's queue (including the current one)."""
     labelled_today: int
-    """Labels by anyone on this map since local midnight."""
+    """Labels by people on this map since local midnight (the simulator's oracle is no one)."""
     rate_per_h: float
     """This client's labels per hour since it connected."""
     by_annotator: int
@@ -412,7 +412,11 @@ class Labeler:
             base = _Counts(
                 at_s=now_s,
                 annotator=session.annotator,
-                today=sum(1 for s in labels if s.created_ns >= midnight_ns),
+                today=sum(
+                    1
+                    for s in labels
+                    if s.created_ns >= midnight_ns and s.annotator != ORACLE_ANNOTATOR
+                ),
                 by_annotator=len(
                     {s.edge_index for s in labels if s.annotator == session.annotator}
                 ),
