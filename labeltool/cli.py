@@ -2,11 +2,17 @@
 
 from __future__ import annotations
 
+import json
 import logging
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Annotated, Literal
+
+import tyro
 
 from topomap.errors import ConfigError
+
+if TYPE_CHECKING:
+    from topomap.store.records import MapInfo
 
 logger = logging.getLogger(__name__)
 
@@ -67,31 +73,109 @@ def label(
             app.stop()
 
 
-def review(db: str, map: str, out: Path, model: str | None = None, threshold: float = 0.5) -> None:
-    """Write a map's label review: confusion matrix model vs human (PNG + JSON), Cohen's kappa.
+def review(
+    db: str,
+    map: str | None = None,
+    out: Path | None = None,
+    model: str | None = None,
+    threshold: float = 0.5,
+    site: str | None = None,
+    json_output: Annotated[bool, tyro.conf.arg(name="json")] = False,
+) -> None:
+    """Review labels: per-site confusion matrices model vs human (paper Fig. 5), Cohen's kappa.
+
+    Prints, per site, the model's confusion matrix against the people's majority labels (rows
+    human, columns model) with accuracy, FP rate and balanced accuracy, and per map the kappa
+    between each pair of annotators. The simulator's oracle labels are not people's and are
+    left out.
 
     Examples:
+        topomap review --db runs/forest.sqlite --model trav-v1
+        topomap review --db runs/forest.sqlite --site test-site --model trav-v1 --json
         topomap review --db runs/forest.sqlite --map test-a --out runs/review-a --model trav-v1
 
     Args:
         db: The store (SQLite path or database URL).
-        map: The map to review.
-        out: Directory for review.json and confusion.png.
+        map: Review this map only (default: every map, or those of --site).
+        out: Directory to write into: with --map, that map's review.json and confusion.png; with
+            a model, sites.json and confusion-by-site.png.
         model: Model whose edge predictions are compared with the human labels.
         threshold: Probability at or above which the model says traversable.
+        site: Review this site's maps only.
+        json_output: Print one JSON object (model, per-site matrices, per-map reviews).
     """
-    from labeltool.review import build_review, save_review
-    from labeltool.session import read_predictions
+    from labeltool.review import build_review, describe_kappas, save_review
+    from labeltool.site_review import (
+        describe_site_confusions,
+        save_site_confusions,
+        site_confusions,
+    )
     from topomap.store.store import Store
 
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold={threshold} must be in (0, 1)")
     with Store.open(db, create=False) as store:
-        info = store.get_map(map)
-        probabilities = read_predictions(store, info.id, model) if model else None
-        result = build_review(info.name, store.labels(info.id), model, probabilities, threshold)
-    for path in save_review(result, out):
+        maps = review_scope(store.list_maps(), map, site)
+        reviews = [
+            build_review(
+                info.name,
+                store.labels(info.id),
+                model,
+                store.edge_predictions(info.id, model) if model else None,
+                threshold,
+            )
+            for info in maps
+        ]
+        sites = site_confusions(store, maps, model, threshold) if model else []
+    written = []
+    if out is not None:
+        if map is not None:
+            written += save_review(reviews[0], out)
+        if model:
+            written += save_site_confusions(sites, model, out)
+    if json_output:
+        print(
+            json.dumps(
+                {
+                    "model": model,
+                    "threshold": threshold,
+                    "sites": [s.to_dict() for s in sites],
+                    "maps": [r.to_dict() for r in reviews],
+                },
+                indent=2,
+            )
+        )
+        return
+    if model:
+        print(describe_site_confusions(sites, model))
+    else:
+        print("no --model: no confusion matrices (give --model NAME to compare with one)")
+    for r in reviews:
+        print(f"map {r.map}: {r.labelled_edges} edges labelled by {len(r.annotators)} people")
+        print(describe_kappas(r))
+    for path in written:
         print(f"wrote {path}")
+
+
+def review_scope(maps: list[MapInfo], map: str | None, site: str | None) -> list[MapInfo]:
+    """The maps ``topomap review`` covers: ``map``, else ``site``'s maps, else all.
+
+    Raises:
+        ConfigError: no such map or site (the message lists them), or a map not on ``site``.
+    """
+    if map is not None:
+        found = [m for m in maps if m.name == map]
+        if not found:
+            raise ConfigError(f"no map {map!r}; maps: {sorted(m.name for m in maps)}")
+        if site is not None and found[0].site != site:
+            raise ConfigError(f"map {map!r} is on site {found[0].site!r}, not {site!r}")
+        return found
+    if site is not None:
+        found = [m for m in maps if m.site == site]
+        if not found:
+            raise ConfigError(f"no site {site!r}; sites: {sorted({m.site for m in maps})}")
+        return found
+    return maps
 
 
 def export_labels(db: str, map: str, out: Path) -> None:
@@ -145,8 +229,6 @@ def import_labels(db: str, map: str, path: Path) -> None:
 
 def main() -> None:
     """``python -m labeltool.cli ...``: the label command alone (as the tests run it)."""
-    import tyro
-
     logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
     tyro.cli(label)
 

@@ -21,6 +21,7 @@ from topomap.store.store import ORACLE_ANNOTATOR
 
 if TYPE_CHECKING:
     import plotly.graph_objects as go  # type: ignore[import-untyped]  # no stubs
+    from matplotlib.axes import Axes
 
 logger = logging.getLogger(__name__)
 
@@ -46,6 +47,40 @@ class ConfusionMatrix:
     def accuracy(self) -> float | None:
         """Share on the diagonal; None when nothing was compared."""
         return float(np.trace(self.counts) / self.total) if self.total else None
+
+    @property
+    def fp_rate(self) -> float | None:
+        """Share of human-untraversable edges the model calls traversable (the dangerous error).
+
+        None without human-untraversable edges.
+        """
+        untraversable = int(self.counts[1].sum())
+        return float(self.counts[1, 0] / untraversable) if untraversable else None
+
+    @property
+    def balanced_accuracy(self) -> float | None:
+        """Mean of the per-class recalls; None unless people gave both classes.
+
+        Unlike :attr:`accuracy` it reads 0.5 for a model that calls every edge traversable.
+        """
+        rows = self.counts.sum(axis=1)
+        if not (rows > 0).all():
+            return None
+        return float(np.mean(np.diag(self.counts) / rows))
+
+    def to_dict(self) -> dict[str, object]:
+        """JSON-ready: classes, counts (rows human, columns model) and the rates."""
+        return {
+            "classes": [c.value for c in CLASSES],
+            "rows": "human",
+            "columns": "model",
+            "counts": self.counts.tolist(),
+            "threshold": self.threshold,
+            "accuracy": self.accuracy,
+            "total": self.total,
+            "fp_rate": self.fp_rate,
+            "balanced_accuracy": self.balanced_accuracy,
+        }
 
     @property
     def row_normalised(self) -> npt.NDArray[np.float64]:
@@ -85,17 +120,7 @@ class Review:
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready."""
-        confusion = None
-        if self.confusion is not None:
-            confusion = {
-                "classes": [c.value for c in CLASSES],
-                "rows": "human",
-                "columns": "model",
-                "counts": self.confusion.counts.tolist(),
-                "threshold": self.confusion.threshold,
-                "accuracy": self.confusion.accuracy,
-                "total": self.confusion.total,
-            }
+        confusion = None if self.confusion is None else self.confusion.to_dict()
         return {
             "map": self.map,
             "model": self.model,
@@ -224,24 +249,8 @@ def save_review(review: Review, out_dir: Path) -> list[Path]:
         mpl.use("Agg")
         import matplotlib.pyplot as plt
 
-        names = [c.value for c in CLASSES]
-        share = review.confusion.row_normalised
         fig, ax = plt.subplots(figsize=(4.5, 4.0), dpi=120)
-        ax.imshow(share, cmap="Blues", vmin=0.0, vmax=1.0)
-        for i, j in itertools.product(range(2), range(2)):
-            ax.text(
-                j,
-                i,
-                f"{share[i, j]:.2f}\n({review.confusion.counts[i, j]})",
-                ha="center",
-                va="center",
-                color="white" if share[i, j] > 0.5 else "black",
-            )
-        ax.set_xticks([0, 1], names)
-        ax.set_yticks([0, 1], names)
-        ax.set_xlabel(f"model {review.model}")
-        ax.set_ylabel("human")
-        ax.set_title(_title(review), fontsize=8)
+        draw_confusion(ax, review.confusion, f"model {review.model}", _title(review))
         fig.tight_layout()
         png_path = out_dir / "confusion.png"
         fig.savefig(png_path)
@@ -249,6 +258,47 @@ def save_review(review: Review, out_dir: Path) -> list[Path]:
         written.append(png_path)
     logger.info("wrote review of map %r to %s", review.map, out_dir)
     return written
+
+
+def draw_confusion(ax: Axes, confusion: ConfusionMatrix, xlabel: str, title: str) -> None:
+    """Draw one confusion matrix on a matplotlib axis: row shares, counts in brackets."""
+    names = [c.value for c in CLASSES]
+    share = confusion.row_normalised
+    ax.imshow(share, cmap="Blues", vmin=0.0, vmax=1.0)
+    for i, j in itertools.product(range(2), range(2)):
+        ax.text(
+            j,
+            i,
+            f"{share[i, j]:.2f}\n({confusion.counts[i, j]})",
+            ha="center",
+            va="center",
+            color="white" if share[i, j] > 0.5 else "black",
+        )
+    ax.set_xticks([0, 1], names)
+    ax.set_yticks([0, 1], names)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel("human")
+    ax.set_title(title, fontsize=8)
+
+
+def confusion_heatmap(confusion: ConfusionMatrix, *, show_scale: bool = True) -> go.Heatmap:
+    """A plotly heat map trace of one confusion matrix: row shares, counts in brackets."""
+    import plotly.graph_objects as go
+
+    names = [c.value for c in CLASSES]
+    share = confusion.row_normalised
+    text = [[f"{share[i, j]:.2f} ({confusion.counts[i, j]})" for j in range(2)] for i in range(2)]
+    return go.Heatmap(
+        z=share,
+        x=[f"model {n}" for n in names],
+        y=[f"human {n}" for n in names],
+        text=text,
+        texttemplate="%{text}",
+        colorscale="Blues",
+        zmin=0.0,
+        zmax=1.0,
+        showscale=show_scale,
+    )
 
 
 def review_figure(review: Review) -> go.Figure:
@@ -259,23 +309,7 @@ def review_figure(review: Review) -> go.Figure:
         fig = go.Figure()
         fig.update_layout(title="no model predictions to compare with")
         return fig
-    names = [c.value for c in CLASSES]
-    share = review.confusion.row_normalised
-    text = [
-        [f"{share[i, j]:.2f} ({review.confusion.counts[i, j]})" for j in range(2)] for i in range(2)
-    ]
-    fig = go.Figure(
-        go.Heatmap(
-            z=share,
-            x=[f"model {n}" for n in names],
-            y=[f"human {n}" for n in names],
-            text=text,
-            texttemplate="%{text}",
-            colorscale="Blues",
-            zmin=0.0,
-            zmax=1.0,
-        )
-    )
+    fig = go.Figure(confusion_heatmap(review.confusion))
     fig.update_layout(title=_title(review), yaxis={"autorange": "reversed"})
     return fig
 
@@ -292,6 +326,21 @@ def describe_agreement(review: Review) -> str:
     return "\n".join(lines)
 
 
+def describe_kappas(review: Review) -> str:
+    """Plain-text lines of the pairwise kappas (as ``topomap review`` prints them)."""
+    if not review.agreements:
+        return "  Cohen's kappa: needs two annotators"
+    lines = []
+    for a in review.agreements:
+        observed = "n/a" if a.observed is None else f"{a.observed:.2f}"
+        kappa = "n/a" if a.kappa is None else f"{a.kappa:.2f}"
+        lines.append(
+            f"  {a.annotator_a} / {a.annotator_b}: {a.edges} common edges, "
+            f"agreement {observed}, kappa {kappa}"
+        )
+    return "\n".join(lines)
+
+
 __all__ = [
     "CLASSES",
     "Agreement",
@@ -299,8 +348,11 @@ __all__ = [
     "Review",
     "build_review",
     "cohen_kappa",
+    "confusion_heatmap",
     "confusion_matrix",
     "describe_agreement",
+    "describe_kappas",
+    "draw_confusion",
     "human_majority",
     "latest_by_annotator",
     "review_figure",
