@@ -11,6 +11,8 @@ import numpy as np
 import viser
 
 from labeltool.auth import TokenGate, check_token_policy
+from labeltool.evidence import read_evidence
+from labeltool.panels.confusion_view import ConfusionTab, build_confusion_tab
 from labeltool.panels.edge_view import (
     LABEL_BUTTONS,
     DecodedImages,
@@ -19,7 +21,16 @@ from labeltool.panels.edge_view import (
     render_edge,
     wire_actions,
 )
-from labeltool.panels.map_view import MapView, Pick, build_map_view, edge_sources
+from labeltool.panels.map_view import (
+    MapLegend,
+    MapView,
+    Pick,
+    agreement_colours,
+    build_map_legend,
+    build_map_view,
+    edge_sources,
+    source_colours,
+)
 from labeltool.panels.queue import QueuePanel, build_queue_panel, map_choice
 from labeltool.review import build_review, describe_agreement, human_majority, review_figure
 from labeltool.session import (
@@ -31,6 +42,7 @@ from labeltool.session import (
     StoreLeases,
     read_predictions,
 )
+from labeltool.site_review import site_confusions
 from topomap.errors import ConfigError, StoreError, TopomapError
 from topomap.queue import QueueKind, labelable_mask, probability_array
 from topomap.store.records import MapInfo
@@ -79,6 +91,8 @@ class _ClientUi:
     edge: EdgePanel
     controls: QueuePanel
     map_view: MapView
+    legend: MapLegend
+    confusion: ConfusionTab
     labels_since_redraw: int = 0
     gate: list[viser.GuiInputHandle[str] | viser.GuiButtonHandle] = field(default_factory=list)
 
@@ -99,6 +113,8 @@ class LabelApp:
             self._first_map = store.get_map(config.map)
         else:
             self._first_map = maps[0]
+        if config.model is not None:  # fail at start, naming the models there are
+            store.edge_predictions(self._first_map.id, config.model)
         self.store = store
         self.config = config
         self.gate = TokenGate(config.token)
@@ -206,8 +222,10 @@ class LabelApp:
             session.model,
         )
         edge_panel = build_edge_panel(client)
+        confusion = build_confusion_tab(client, edge_panel.panel)
         map_view = build_map_view(client, context.topo, lambda hit: self._on_pick(client, hit))
-        ui = _ClientUi(edge_panel, controls, map_view)
+        legend = build_map_legend(client)
+        ui = _ClientUi(edge_panel, controls, map_view, legend, confusion)
         with self._lock:
             self._ui[client.client_id] = ui
         wire_actions(edge_panel, lambda name: self.act(client, name))
@@ -259,14 +277,24 @@ class LabelApp:
         self, client: viser.ClientHandle, session: ClientSession, ui: _ClientUi, message: str
     ) -> None:
         edge = session.current_edge
-        images = (
-            render_edge(self.store, session.context, edge, self.images)
-            if edge is not None
-            else None
-        )
+        images = evidence = None
+        if edge is not None:
+            images = render_edge(self.store, session.context, edge, self.images)
+            evidence = read_evidence(
+                self.store,
+                session.context,
+                edge,
+                session.model,
+                is_review=session.queue is QueueKind.DISAGREEMENT,
+            )
+        elif session.queue is QueueKind.UNCERTAIN and session.model is None:
+            message = (
+                f"{message} The uncertain queue ranks edges by a model's predictions: "
+                "choose a model in the Model box."
+            ).strip()
         status = self.labeler.status(session).describe()
         with client.atomic():
-            ui.edge.show(images, status, message)
+            ui.edge.show(images, status, message, evidence)
             ui.map_view.highlight(edge)
         if session.upcoming and not self._stopped.is_set():
             self._prefetch.submit(self.images.warm, self.store, session.context, session.upcoming)
@@ -280,7 +308,14 @@ class LabelApp:
                 read_predictions(self.store, session.context.info.id, session.model),
                 topo.num_edges,
             )
-        ui.map_view.draw(edge_sources(topo, human_majority(labels), probabilities))
+        human = human_majority(labels)
+        if ui.legend.is_agreement:
+            colours, counts = agreement_colours(topo, human, probabilities)
+            ui.legend.show(counts)
+        else:
+            colours = source_colours(edge_sources(topo, human, probabilities))
+            ui.legend.show(None)
+        ui.map_view.draw_colours(colours)
         ui.labels_since_redraw = 0
 
     def _on_pick(self, client: viser.ClientHandle, hit: Pick) -> None:
@@ -341,7 +376,28 @@ class LabelApp:
                     ui.edge.message.content = str(err)
                     return
             session.model = model
-            ui.edge.message.content = f"Model: {model or 'none'}."
+            if session.queue in (QueueKind.UNCERTAIN, QueueKind.DISAGREEMENT):
+                self.labeler.next_edge(session)  # these queues rank by the model
+            self._redraw_map(session, ui)
+            self._show(client, session, ui, f"Model: {model or 'none'}.")
+
+        @ui.legend.colouring.on_update
+        def _(_event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:
+            session = self.sessions.get(client.client_id)
+            if session is not None:
+                self._redraw_map(session, ui)
+
+        @ui.confusion.refresh.on_click
+        def _(_event: viser.GuiEvent[viser.GuiButtonHandle]) -> None:
+            session = self.sessions.get(client.client_id)
+            if session is None:
+                return
+            sites = (
+                site_confusions(self.store, self.store.list_maps(), session.model)
+                if session.model
+                else None
+            )
+            ui.confusion.show(sites, session.model)
 
         @controls.site.on_update
         def _(_event: viser.GuiEvent[viser.GuiDropdownHandle[str]]) -> None:

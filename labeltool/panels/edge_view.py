@@ -12,6 +12,7 @@ from typing import Literal
 import numpy as np
 import viser
 
+from labeltool.evidence import EdgeEvidence
 from labeltool.render import (
     NODE_A_RGB,
     NODE_B_RGB,
@@ -170,9 +171,22 @@ class EdgePanel:
     commands: dict[str, viser.CommandHandle]
     status: viser.GuiMarkdownHandle
     message: viser.GuiMarkdownHandle
+    verdict: viser.GuiMarkdownHandle
+    """The model's edge probability (or how to choose a model)."""
+    labels: viser.GuiMarkdownHandle
+    """Each annotator's label, and in review why the edge is in the queue."""
+    model_a: viser.GuiMarkdownHandle
+    """The model on each of node A's images, under A's panorama."""
+    model_b: viser.GuiMarkdownHandle
 
-    def show(self, images: EdgeImages | None, status_line: str, message: str = "") -> None:
-        """Show an edge (or "queue empty") with the status line."""
+    def show(
+        self,
+        images: EdgeImages | None,
+        status_line: str,
+        message: str = "",
+        evidence: EdgeEvidence | None = None,
+    ) -> None:
+        """Show an edge (or "queue empty") with what was said about it and the status line."""
         if images is None:
             empty = placeholder_image(PANEL_WIDTH_PX, 240, "no edge left in this queue")
             self.title.content = "**No edge left in this queue.**"
@@ -182,6 +196,11 @@ class EdgePanel:
             self.title.content = images.title
             self.image_a.image = images.panorama_a
             self.image_b.image = images.panorama_b
+        shown = evidence if images is not None else None
+        self.verdict.content = shown.model_markdown() if shown else ""
+        self.labels.content = shown.labels_markdown() if shown else ""
+        self.model_a.content = shown.images_markdown("A") if shown else ""
+        self.model_b.content = shown.images_markdown("B") if shown else ""
         self.comment.value = ""  # type: ignore[misc]  # viser: setter takes T | ndarray
         self.status.content = status_line
         self.message.content = message
@@ -194,8 +213,12 @@ def build_edge_panel(client: viser.ClientHandle) -> EdgePanel:
     blank = placeholder_image(PANEL_WIDTH_PX, 240, "loading…")
     with panel.add_tab("Edge"):
         title = gui.add_markdown("**Loading…**")
+        verdict = gui.add_markdown("")
+        labels = gui.add_markdown("")
         image_a = gui.add_image(blank, label="Node A (blue)", format="jpeg", jpeg_quality=85)
+        model_a = gui.add_markdown("")
         image_b = gui.add_image(blank, label="Node B (yellow)", format="jpeg", jpeg_quality=85)
+        model_b = gui.add_markdown("")
         buttons = {
             "Traversable": gui.add_button("Traversable", color="green"),
             "Untraversable": gui.add_button("Untraversable", color="red"),
@@ -212,7 +235,10 @@ def build_edge_panel(client: viser.ClientHandle) -> EdgePanel:
         name: gui.add_command(name, description=f"hotkey {key}", hotkey=key)
         for name, key in HOTKEYS.items()
     }
-    return EdgePanel(panel, title, image_a, image_b, comment, buttons, commands, status, message)
+    return EdgePanel(
+        panel, title, image_a, image_b, comment, buttons, commands, status, message, verdict,
+        labels, model_a, model_b,
+    )  # fmt: skip
 
 
 def wire_actions(panel: EdgePanel, act: Callable[[str], None]) -> None:

@@ -1,4 +1,4 @@
-"""The global map in viser's 3D scene: nodes by height, edges by state, ray-picked clicks."""
+"""The global map in viser's 3D scene: nodes by height, edges by state or agreement, clicks."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import numpy.typing as npt
 import viser
 
 from topomap import palette
+from topomap.agreement import EdgeAgreement, classify_agreement, count_agreement
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability
 
 logger = logging.getLogger(__name__)
@@ -30,6 +31,14 @@ EDGE_RGB: dict[str, palette.RGB] = {
 """Edge colour by where its state comes from (:mod:`topomap.palette`)."""
 LEGEND_MARKDOWN = palette.legend_markdown((*palette.MAP_LEGEND, *palette.LABELING_LEGEND))
 """The map's legend in the control panel: the shared map legend plus the labeling marks."""
+AGREEMENT_LEGEND_MARKDOWN = palette.legend_markdown(palette.AGREEMENT_LEGEND)
+"""The legend of the agreement view (people's majority against the chosen model)."""
+STATE_VIEW = "state"
+"""Edge colours by state: people's labels, else the model's prediction (light), else unknown."""
+AGREEMENT_VIEW = "agreement"
+"""Edge colours by whether people's majority and the model agree."""
+COLOURINGS = (STATE_VIEW, AGREEMENT_VIEW)
+"""What the map's edge colours can mean (the "Edge colours" dropdown)."""
 PICK_RADIUS_M = 0.6
 """A click selects the node or edge nearest the ray within this distance."""
 
@@ -136,6 +145,10 @@ class MapView:
 
     def draw(self, sources: list[str]) -> None:
         """(Re)draw nodes and edges coloured by state source (one entry per edge)."""
+        self.draw_colours(source_colours(sources))
+
+    def draw_colours(self, colours: npt.NDArray[np.uint8]) -> None:
+        """(Re)draw nodes, and edges in the given (E, 3) colours."""
         scene = self.client.scene
         topo = self.topo
         visited = topo.node_kinds == NodeKind.VISITED.code
@@ -156,7 +169,6 @@ class MapView:
             )
         if topo.num_edges:
             points = topo.positions[topo.edges].astype(np.float32)  # (E, 2, 3)
-            colours = source_colours(sources)
             scene.add_line_segments(
                 "/map/edges",
                 points,
@@ -189,13 +201,69 @@ class MapView:
             self.client.camera.position = middle + np.array([-6.0, -6.0, 8.0])
 
 
+@dataclass(frozen=True, slots=True)
+class MapLegend:
+    """The control panel's map legend and the choice of what the edge colours mean."""
+
+    colouring: viser.GuiDropdownHandle[str]
+    """One of :data:`COLOURINGS`."""
+    legend: viser.GuiMarkdownHandle
+    summary: viser.GuiMarkdownHandle
+    """Edges per agreement class (agreement view only)."""
+
+    @property
+    def is_agreement(self) -> bool:
+        """Whether edges are coloured by agreement rather than by state."""
+        return self.colouring.value == AGREEMENT_VIEW
+
+    def show(self, counts: Mapping[EdgeAgreement, int] | None) -> None:
+        """Show the legend of the chosen view (and, for agreement, the counts per class)."""
+        if not self.is_agreement:
+            self.legend.content = LEGEND_MARKDOWN
+            self.summary.content = ""
+            return
+        self.legend.content = AGREEMENT_LEGEND_MARKDOWN
+        self.summary.content = (
+            "Edges: " + " · ".join(f"{a.value} {n}" for a, n in counts.items()) if counts else ""
+        )
+
+
+def build_map_legend(client: viser.ClientHandle) -> MapLegend:
+    """Add the legend folder, with the view choice, to a client's control panel (once)."""
+    with client.gui.add_folder("Map legend", expand_by_default=False):
+        colouring = client.gui.add_dropdown("Edge colours", COLOURINGS, initial_value=STATE_VIEW)
+        legend = client.gui.add_markdown(LEGEND_MARKDOWN)
+        summary = client.gui.add_markdown("")
+    return MapLegend(colouring, legend, summary)
+
+
+def agreement_colours(
+    topo: TopoMap,
+    human_states: Mapping[int, Traversability],
+    model_probabilities: FloatArray | None,
+    threshold: float = 0.5,
+) -> tuple[npt.NDArray[np.uint8], dict[EdgeAgreement, int]]:
+    """(E, 3) colours of the agreement view and the edges per class (driven edges left out).
+
+    Args:
+        topo: the map.
+        human_states: edge index -> majority human state.
+        model_probabilities: (E,) probability traversable, NaN where none; None without a model.
+        threshold: probability at or above which the model says traversable.
+    """
+    codes = classify_agreement(human_states, model_probabilities, topo.num_edges, threshold)
+    counts = count_agreement(codes[topo.edge_kinds != EdgeKind.DRIVEN.code])
+    return palette.agreement_rgb(topo.edge_kinds, codes), counts
+
+
 def build_map_view(
     client: viser.ClientHandle, topo: TopoMap, on_pick: Callable[[Pick], None]
 ) -> MapView:
-    """Set up the scene of one (authorised) client and route its clicks to ``on_pick``."""
+    """Set up the scene of one (authorised) client and route its clicks to ``on_pick``.
+
+    The legend is the control panel's (:func:`build_map_legend`), built once per client.
+    """
     client.scene.set_up_direction("+z")
-    with client.gui.add_folder("Map legend", expand_by_default=False):
-        client.gui.add_markdown(LEGEND_MARKDOWN)
 
     @client.scene.on_click()
     def _(event: viser.SceneClickEvent) -> None:
@@ -207,11 +275,18 @@ def build_map_view(
 
 
 __all__ = [
+    "AGREEMENT_LEGEND_MARKDOWN",
+    "AGREEMENT_VIEW",
+    "COLOURINGS",
     "EDGE_RGB",
     "FRONTIER_RGB",
     "LEGEND_MARKDOWN",
+    "STATE_VIEW",
+    "MapLegend",
     "MapView",
     "Pick",
+    "agreement_colours",
+    "build_map_legend",
     "build_map_view",
     "edge_sources",
     "height_colours",
