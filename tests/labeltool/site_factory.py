@@ -68,6 +68,7 @@ def write_site(
     row_length: int = 8,
     image_size: tuple[int, int] | None = None,
     map_name: str = MAP_NAME,
+    site: str = SITE,
 ) -> int:
     """Build the map and store it with images; returns the map id."""
     robot = sim_robot()
@@ -98,6 +99,6 @@ def write_site(
         cameras=cameras,
     )
     with Store.open(db) as store:
-        info = store.get_or_create_map(SITE, map_name, ORIGIN, robot)
+        info = store.get_or_create_map(site, map_name, ORIGIN, robot)
         store.add_recording(info.id, write)
         return info.id
