@@ -255,13 +255,18 @@ class Labeler:
         n = topo.num_edges
         labelled = np.zeros(n, bool)
         votes = None
+        reviewed: set[int] = set()
         if session.queue is QueueKind.DISAGREEMENT:
+            stored = self.store.labels(map_id)
             triples = [
                 (s.edge_index, s.annotator, s.state)
-                for s in self.store.labels(map_id)
+                for s in stored
                 if s.annotator != ORACLE_ANNOTATOR
             ]
             votes = vote_counts(triples, n)
+            # a reviewer who has given an edge their label is done with it, even if it stays
+            # disputed; otherwise the queue would offer it to them again at once
+            reviewed = {s.edge_index for s in stored if s.annotator == session.annotator}
         else:
             labelled[list(self.store.labelled_edges(map_id))] = True
         probabilities = (
@@ -272,8 +277,8 @@ class Labeler:
         ranked = rank_edges(
             topo, session.queue, labelled=labelled, probabilities=probabilities, votes=votes
         )
-        if session.skipped:
-            ranked = ranked[~np.isin(ranked, list(session.skipped))]
+        if session.skipped or reviewed:
+            ranked = ranked[~np.isin(ranked, [*session.skipped, *reviewed])]
         return ranked
 
     def next_edge(self, session: ClientSession) -> int | None:
