@@ -151,7 +151,8 @@ def review(
     else:
         print("no --model: no confusion matrices (give --model NAME to compare with one)")
     for r in reviews:
-        print(f"map {r.map}: {r.labelled_edges} edges labelled by {len(r.annotators)} people")
+        people = f"{len(r.annotators)} {'person' if len(r.annotators) == 1 else 'people'}"
+        print(f"map {r.map}: {r.labelled_edges} edges labelled by {people}")
         print(describe_kappas(r))
     for path in written:
         print(f"wrote {path}")

@@ -288,11 +288,13 @@ def confusion_heatmap(confusion: ConfusionMatrix, *, show_scale: bool = True) ->
     names = [c.value for c in CLASSES]
     share = confusion.row_normalised
     text = [[f"{share[i, j]:.2f} ({confusion.counts[i, j]})" for j in range(2)] for i in range(2)]
+    # plotly draws the first row at the bottom; flip so human traversable is the top row, as in
+    # the PNG (viser's plotly ignores yaxis autorange="reversed")
     return go.Heatmap(
-        z=share,
+        z=share[::-1],
         x=[f"model {n}" for n in names],
-        y=[f"human {n}" for n in names],
-        text=text,
+        y=[f"human {n}" for n in names][::-1],
+        text=text[::-1],
         texttemplate="%{text}",
         colorscale="Blues",
         zmin=0.0,
@@ -310,7 +312,7 @@ def review_figure(review: Review) -> go.Figure:
         fig.update_layout(title="no model predictions to compare with")
         return fig
     fig = go.Figure(confusion_heatmap(review.confusion))
-    fig.update_layout(title=_title(review), yaxis={"autorange": "reversed"})
+    fig.update_layout(title=_title(review))
     return fig
 
 

@@ -152,7 +152,7 @@ def site_confusion_figure(sites: Sequence[SiteConfusion], model: str) -> go.Figu
     )
     for k, s in enumerate(sites):
         fig.add_trace(confusion_heatmap(s.confusion, show_scale=False), row=1, col=k + 1)
-        fig.update_yaxes(autorange="reversed", showticklabels=k == 0, row=1, col=k + 1)
+        fig.update_yaxes(showticklabels=k == 0, row=1, col=k + 1)
     fig.update_layout(title=f"people vs model {model}, per site")
     return fig
 

@@ -49,7 +49,7 @@ def build_confusion_tab(client: viser.ClientHandle, panel: viser.PanelHandle) ->
     with panel.add_tab(TAB_NAME):
         refresh = gui.add_button(REFRESH_NAME)
         table = gui.add_markdown(f"Press {REFRESH_NAME} to count the chosen model's matrices.")
-        plot = gui.add_plotly(go.Figure(), aspect=2.5)
+        plot = gui.add_plotly(go.Figure(), aspect=0.45)  # viser draws height = width * aspect
     return ConfusionTab(refresh, plot, table)
 
 
