@@ -153,12 +153,8 @@ def edge_rgb(
         edge_kinds: (E,) :class:`~topomap.model.EdgeKind` codes.
         edge_states: (E,) :class:`~topomap.model.Traversability` codes (resolved states).
     """
-    table = np.zeros((len(Traversability), 3), np.uint8)
-    for state, rgb in STATE_RGB.items():
-        table[state.code] = rgb
-    colours: npt.NDArray[np.uint8] = table[edge_states.astype(np.int64)]
-    colours[edge_kinds == EdgeKind.DRIVEN.code] = DRIVEN_RGB
-    return colours
+    table = [(state.code, rgb) for state, rgb in STATE_RGB.items()]
+    return _coded_rgb(table, len(Traversability), edge_kinds, edge_states)
 
 
 def agreement_rgb(
@@ -173,10 +169,21 @@ def agreement_rgb(
         agreement_codes: (E,) :attr:`~topomap.agreement.EdgeAgreement.code` per edge (see
             :func:`topomap.agreement.classify_agreement`).
     """
-    table = np.zeros((len(EdgeAgreement), 3), np.uint8)
-    for agreement, rgb in AGREEMENT_RGB.items():
-        table[agreement.code] = rgb
-    colours: npt.NDArray[np.uint8] = table[agreement_codes.astype(np.int64)]
+    table = [(agreement.code, rgb) for agreement, rgb in AGREEMENT_RGB.items()]
+    return _coded_rgb(table, len(EdgeAgreement), edge_kinds, agreement_codes)
+
+
+def _coded_rgb(
+    table: list[tuple[int, RGB]],
+    size: int,
+    edge_kinds: npt.NDArray[np.int8],
+    codes: npt.NDArray[np.int8],
+) -> npt.NDArray[np.uint8]:
+    """(E, 3) colour of each edge's code (E,) by ``table`` (code, colour); driven edges blue."""
+    lookup = np.zeros((size, 3), np.uint8)
+    for code, rgb in table:
+        lookup[code] = rgb
+    colours: npt.NDArray[np.uint8] = lookup[codes.astype(np.int64)]
     colours[edge_kinds == EdgeKind.DRIVEN.code] = DRIVEN_RGB
     return colours
 
