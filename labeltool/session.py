@@ -255,18 +255,13 @@ class Labeler:
         n = topo.num_edges
         labelled = np.zeros(n, bool)
         votes = None
-        reviewed: set[int] = set()
         if session.queue is QueueKind.DISAGREEMENT:
-            stored = self.store.labels(map_id)
             triples = [
                 (s.edge_index, s.annotator, s.state)
-                for s in stored
+                for s in self.store.labels(map_id)
                 if s.annotator != ORACLE_ANNOTATOR
             ]
             votes = vote_counts(triples, n)
-            # a reviewer who has given an edge their label is done with it, even if it stays
-            # disputed; otherwise the queue would offer it to them again at once
-            reviewed = {s.edge_index for s in stored if s.annotator == session.annotator}
         else:
             labelled[list(self.store.labelled_edges(map_id))] = True
         probabilities = (
@@ -277,8 +272,8 @@ class Labeler:
         ranked = rank_edges(
             topo, session.queue, labelled=labelled, probabilities=probabilities, votes=votes
         )
-        if session.skipped or reviewed:
-            ranked = ranked[~np.isin(ranked, [*session.skipped, *reviewed])]
+        if session.skipped:
+            ranked = ranked[~np.isin(ranked, list(session.skipped))]
         return ranked
 
     def next_edge(self, session: ClientSession) -> int | None:
@@ -290,7 +285,7 @@ class Labeler:
         map_id = session.context.info.id
         if session.current_edge is not None:
             self.leases.release(map_id, session.current_edge, session.lease_holder)
-        ranked = self.candidates(session)
+        ranked = self._not_reviewed(session, self.candidates(session))
         session.remaining = len(ranked)
         ordered = [int(e) for e in ranked]
         # The queue was ranked from labels read before this lease: skip what others labelled
@@ -307,6 +302,19 @@ class Labeler:
         session.upcoming = tuple(later[:2])
         logger.debug("client %d (%s): edge %s", session.client_id, session.annotator, edge)
         return edge
+
+    def _not_reviewed(
+        self, session: ClientSession, ranked: npt.NDArray[np.int64]
+    ) -> npt.NDArray[np.int64]:
+        """In the disagreement queue, the edges the session's annotator has not labelled.
+
+        A reviewer who has given an edge their label is done with it, even if it stays
+        disputed; otherwise the queue would offer it to them again at once.
+        """
+        if session.queue is not QueueKind.DISAGREEMENT:
+            return ranked
+        mine = self.store.labelled_edges(session.context.info.id, [session.annotator])
+        return ranked[~np.isin(ranked, list(mine))] if mine else ranked
 
     def open_edge(self, session: ClientSession, edge: int) -> bool:
         """Make ``edge`` current (from a map click) if no one else holds it."""

@@ -44,8 +44,8 @@ def test_disagreement_queue_puts_annotators_first_then_model_by_confidence(
         # carol's review of e0 leaves it disputed (alice T; bob, carol U), but not for her
         result = labeler.submit(with_model, U)
         assert result is not None and result[1] == e[1]
-        assert labeler.candidates(with_model).tolist() == [e[1], e[2]]
-        assert labeler.candidates(without_model).tolist() == [e[0]]
+        assert with_model.remaining == 2  # e1, e2
+        assert labeler.next_edge(without_model) == e[0]
 
 
 def test_review_panel_says_who_disagrees_with_whom(reviewed: ReviewedSite) -> None:
