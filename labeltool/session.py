@@ -17,7 +17,7 @@ from topomap.label_queue import queue_edges
 from topomap.model import TopoMap, Traversability
 from topomap.queue import QueueKind
 from topomap.store.records import LabelRecord, MapInfo
-from topomap.store.store import Store
+from topomap.store.store import ORACLE_ANNOTATOR, Store
 
 logger = logging.getLogger(__name__)
 
@@ -170,7 +170,7 @@ class Status:
     remaining: int
     """Edges left in the annotator's queue (including the current one)."""
     labelled_today: int
-    """Labels by anyone on this map since local midnight."""
+    """Labels by people on this map since local midnight (the simulator's oracle is no one)."""
     rate_per_h: float
     """This client's labels per hour since it connected."""
     by_annotator: int
@@ -268,7 +268,7 @@ class Labeler:
         map_id = session.context.info.id
         if session.current_edge is not None:
             self.leases.release(map_id, session.current_edge, session.lease_holder)
-        ranked = self.candidates(session)
+        ranked = self._not_reviewed(session, self.candidates(session))
         session.remaining = len(ranked)
         ordered = [int(e) for e in ranked]
         # The queue was ranked from labels read before this lease: skip what others labelled
@@ -285,6 +285,19 @@ class Labeler:
         session.upcoming = tuple(later[:2])
         logger.debug("client %d (%s): edge %s", session.client_id, session.annotator, edge)
         return edge
+
+    def _not_reviewed(
+        self, session: ClientSession, ranked: npt.NDArray[np.int64]
+    ) -> npt.NDArray[np.int64]:
+        """In the disagreement queue, the edges the session's annotator has not labelled.
+
+        A reviewer who has given an edge their label is done with it, even if it stays
+        disputed; otherwise the queue would offer it to them again at once.
+        """
+        if session.queue is not QueueKind.DISAGREEMENT:
+            return ranked
+        mine = self.store.labelled_edges(session.context.info.id, [session.annotator])
+        return ranked[~np.isin(ranked, list(mine))] if mine else ranked
 
     def open_edge(self, session: ClientSession, edge: int) -> bool:
         """Make ``edge`` current (from a map click) if no one else holds it."""
@@ -395,7 +408,11 @@ class Labeler:
             base = _Counts(
                 at_s=now_s,
                 annotator=session.annotator,
-                today=sum(1 for s in labels if s.created_ns >= midnight_ns),
+                today=sum(
+                    1
+                    for s in labels
+                    if s.created_ns >= midnight_ns and s.annotator != ORACLE_ANNOTATOR
+                ),
                 by_annotator=len(
                     {s.edge_index for s in labels if s.annotator == session.annotator}
                 ),
