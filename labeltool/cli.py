@@ -46,11 +46,16 @@ def label(
         queue: Which edges come first: frontier, uncertain, disagreement, all or
             frontier-paths (the model's edges on the robot's paths to the frontiers).
         token: Access token every browser must enter before it sees any data.
-        model: Model whose predictions drive the uncertain/disagreement queues and review.
+        model: Model whose predictions drive the uncertain/disagreement queues and review: its
+            name in the store, or the checkpoint folder (or shipped name) ``predict trav
+            --model`` scored the maps with.
         lease_s: Seconds an offered edge stays reserved for its annotator.
     """
+    from dataclasses import replace
+
     from labeltool.app import AppConfig, LabelApp
     from topomap.queue import QueueKind
+    from topomap.store.lineage import model_named
     from topomap.store.store import Store
 
     config = AppConfig(
@@ -64,6 +69,8 @@ def label(
         lease_s=lease_s,
     )
     with Store.open(db, create=False) as store:
+        if model is not None:
+            config = replace(config, model=model_named(store.list_models(), model))
         app = LabelApp(store, config)
         print(f"labeling app at {app.url} (Ctrl-C to stop)", flush=True)
         try:
@@ -100,7 +107,8 @@ def review(
         map: Review this map only (default: every map, or those of --site).
         out: Directory to write into: with --map, that map's review.json and confusion.png; with
             a model, sites.json and confusion-by-site.png.
-        model: Model whose edge predictions are compared with the human labels.
+        model: Model whose edge predictions are compared with the human labels: its name in
+            the store, or the checkpoint folder ``predict trav --model`` scored the maps with.
         threshold: Probability at or above which the model says traversable.
         site: Review this site's maps only.
         json_output: Print one JSON object (model, per-site matrices, per-map reviews).
@@ -111,11 +119,14 @@ def review(
         save_site_confusions,
         site_confusions,
     )
+    from topomap.store.lineage import model_named
     from topomap.store.store import Store
 
     if not 0.0 < threshold < 1.0:
         raise ConfigError(f"threshold={threshold} must be in (0, 1)")
     with Store.open(db, create=False) as store:
+        if model is not None:
+            model = model_named(store.list_models(), model)
         maps = review_scope(store.list_maps(), map, site)
         reviews = [
             build_review(

@@ -11,7 +11,7 @@ from site_factory import write_site
 
 from labeltool.cli import review
 from labeltool.site_review import site_confusions
-from topomap.errors import ConfigError
+from topomap.errors import ConfigError, StoreError
 from topomap.model import Traversability
 from topomap.store.records import LabelRecord
 from topomap.store.store import ORACLE_ANNOTATOR, Store
@@ -66,6 +66,17 @@ def test_review_command_prints_per_site_text(
     rows = [line.split() for line in out.splitlines() if line.startswith("  human ")]
     assert rows[:2] == [["human", "traversable", "2", "0"], ["human", "untraversable", "3", "2"]]
     assert "alice / bob: 2 common edges, agreement 0.50, kappa" in out  # forest-a's annotators
+
+
+def test_review_takes_the_checkpoint_folder_predict_trav_scored_with(
+    two_sites: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    folder = tmp_path / "checkpoints" / MODEL  # predict trav names a model by its folder
+    folder.mkdir(parents=True)
+    review(str(two_sites), model=str(folder))
+    assert "model trav-test, threshold 0.50" in capsys.readouterr().out
+    with pytest.raises(StoreError, match=r"--model .*nope: no such model.*trav-test"):
+        review(str(two_sites), model=str(tmp_path / "nope"))
 
 
 def test_review_command_json_and_files(

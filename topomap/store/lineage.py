@@ -12,6 +12,7 @@ import logging
 from dataclasses import dataclass
 from pathlib import Path
 
+from topomap.errors import StoreError
 from topomap.store.records import ModelInfo
 
 logger = logging.getLogger(__name__)
@@ -153,3 +154,38 @@ def format_table(summaries: list[ModelSummary]) -> list[str]:
         "  ".join(cell.ljust(w) for cell, w in zip(row[:-1], widths, strict=True)) + "  " + row[-1]
         for row in rows
     ]
+
+
+def model_named(models: list[ModelInfo], spec: str) -> str:
+    """The store's name of the model that ``--model SPEC`` names.
+
+    ``SPEC`` is a model's name in the store, or what ``predict trav --model`` takes: a
+    checkpoint folder (or a shipped model's name, which is its folder's name). A folder names
+    the model registered from that path, else the one named as ``predict trav`` names it (the
+    folder's name) or as the explorer does (``trav:FOLDER``).
+
+    Args:
+        models: The store's models (``Store.list_models()``).
+        spec: What the user gave.
+
+    Raises:
+        StoreError: no model matches; the message lists the store's models and says how to
+            register one.
+    """
+    names = {m.name for m in models}
+    if spec in names:
+        return spec
+    path = Path(spec).expanduser()
+    if path.is_dir():
+        wanted = path.resolve()
+        for model in reversed(models):  # newest first
+            if model.path and Path(model.path).expanduser().resolve() == wanted:
+                return model.name
+    for candidate in (path.name, f"trav:{path.name}"):
+        if candidate in names:
+            return candidate
+    listed = ", ".join(sorted(names)) or "none"
+    raise StoreError(
+        f"--model {spec}: no such model in the store (models: {listed}); score the maps with "
+        f"it first: topomap predict trav --db DB --model FOLDER"
+    )

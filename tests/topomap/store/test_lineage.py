@@ -12,7 +12,12 @@ from store_factories import ORIGIN
 from topomap.cli import main
 from topomap.errors import StoreError
 from topomap.robot_config import RobotConfig
-from topomap.store.lineage import format_metrics, headline_metrics, summarise_model
+from topomap.store.lineage import (
+    format_metrics,
+    headline_metrics,
+    model_named,
+    summarise_model,
+)
 from topomap.store.store import Store
 
 
@@ -129,3 +134,22 @@ def test_summary_without_any_metrics_says_none(tmp_path: Path) -> None:
     summary = summarise_model(model)
     assert (summary.metrics, summary.metrics_source) == ({}, "none")
     assert format_metrics(summary.metrics) == "-"
+
+
+def test_model_named_takes_a_store_name_or_the_folder_predict_trav_scored_with(
+    tmp_path: Path, robot: RobotConfig
+) -> None:
+    moved = _model_folder(tmp_path, "trav-v1", auc=0.9, fp=0.05, is_fit=True)
+    other = _model_folder(tmp_path, "elsewhere", auc=0.9, fp=0.05, is_fit=True)
+    with Store.open(tmp_path / "s.sqlite") as store:
+        store.get_or_create_map("gault", "site-a", ORIGIN, robot)
+        store.register_model("trav-v1", "trav", str(moved), {})  # as predict trav names it
+        store.register_model("custom", "trav", str(other), {})  # predict trav --name custom
+        store.register_model("trav:trav-sim", "trav", "/gone/trav-sim", {})  # the explorer
+        models = store.list_models()
+    assert model_named(models, "custom") == "custom"
+    assert model_named(models, str(other)) == "custom"  # by the registered path
+    assert model_named(models, str(moved)) == "trav-v1"
+    assert model_named(models, "trav-sim") == "trav:trav-sim"  # a shipped name, as explored
+    with pytest.raises(StoreError, match=r"--model nope: no such model.*custom.*predict trav"):
+        model_named(models, "nope")
