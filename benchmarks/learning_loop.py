@@ -12,7 +12,8 @@ One new simulated site, K rounds. Round r:
 
 MODEL_1 is the shipped ``data/models/trav-sim``. Prints, per round, coverage, interventions per
 100 m (total and Trav_θ's: cause ``traversability``), and MODEL_r's edge accuracy, FP rate and
-balanced accuracy on that round's map; writes ``WORK/loop.json``. Usage::
+balanced accuracy on that round's map at 0.5 (the explorer's planning threshold); writes
+``WORK/loop.json``. A rerun reuses the explorations, labels and models WORK holds. Usage::
 
     .venv/bin/python benchmarks/learning_loop.py --work runs/loop --site 2201 --rounds 3 \\
         --labels-per-round 100 --queue uncertain
@@ -48,7 +49,9 @@ def explore(work: Path, site: int, r: int, model: Path, minutes: float) -> dict[
 
 
 def score(work: Path, r: int, model: Path) -> dict[str, Any]:
-    """Oracle-label round ``r``'s map (once) and score ``model`` on it, edge level."""
+    """Oracle-label round ``r``'s map (once) and score ``model`` on it, edge level, at 0.5: the
+    threshold the explorer plans with (``--plan-threshold`` default), whatever threshold the
+    model was validated at."""
     db = str(work / "loop.sqlite")
     oracle = work / f"round{r}.oracle.json"
     if not oracle.is_file():
@@ -59,7 +62,8 @@ def score(work: Path, r: int, model: Path) -> dict[str, Any]:
         oracle.write_text(out)
     out = run_step(
         [*TOPOMAP, "-q", "eval", "trav", "--db", db, "--model", str(model), "--maps",
-         f"round{r}", "--annotators", "oracle", "--out", str(work / f"round{r}-eval"), "--json"],
+         f"round{r}", "--annotators", "oracle", "--out", str(work / f"round{r}-eval"), "--json",
+         "--threshold", "0.5"],
         work / f"round{r}.eval.log",
     )  # fmt: skip
     return dict(json.loads(out.strip().splitlines()[-1]))

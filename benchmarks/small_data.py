@@ -1,0 +1,91 @@
+"""A lab's first small dataset: Trav_θ from scratch against fine-tuning the shipped model.
+
+Three unseen dense sites (the label-budget family, ``label_budget.py``: 30 m x 30 m,
+``--obstacle-scale 4``, 3 minutes of expert driving each), every edge oracle-labelled
+(``topomap sim label``). Two trainings on them with the defaults:
+
+- scratch: ``topomap train trav --backbone small --maps A,B,C --annotators oracle``;
+- fine-tuned: the same with ``--init trav-sim``.
+
+Both hold out one of the three sites for validation (threshold, epoch, fitness verdict) and are
+scored on the four held-out family sites (``eval trav --annotators oracle``), pooled. Needs
+``label_budget.py prepare`` first. Usage::
+
+    .venv/bin/python benchmarks/small_data.py --work runs/label-budget
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from sim_steps import REPO, TOPOMAP, parse_sites, run_step
+
+
+def pooled(lines: str) -> dict[str, Any]:
+    """``eval trav --json`` lines (one per map) pooled into one confusion and its rates."""
+    tn = fp = fn = tp = 0
+    for line in lines.strip().splitlines():
+        (a, b), (c, d) = json.loads(line)["confusion"]
+        tn, fp, fn, tp = tn + a, fp + b, fn + c, tp + d
+    n = tn + fp + fn + tp
+    tpr, tnr = tp / max(tp + fn, 1), tn / max(tn + fp, 1)
+    return {
+        "edges": n, "untraversable": tn + fp, "fp_rate": fp / max(fp + tn, 1),
+        "balanced_accuracy": (tpr + tnr) / 2, "accuracy": (tp + tn) / max(n, 1),
+    }  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--work", type=Path, default=REPO / "runs" / "label-budget")
+    parser.add_argument("--sites", default="920-922", help="the lab's three sites")
+    parser.add_argument("--heldout", default="930-933")
+    args = parser.parse_args()
+    folder = args.work / "small-data"
+    folder.mkdir(parents=True, exist_ok=True)
+    db = folder / "lab.sqlite"
+    maps = [f"s{site}" for site in parse_sites(args.sites)]
+    if not db.is_file():
+        shutil.copyfile(args.work / "pool.sqlite", folder / "lab.tmp")
+        for name in maps:
+            run_step(
+                [*TOPOMAP, "-q", "sim", "label", "--db", str(folder / "lab.tmp"), "--map", name],
+                folder / f"{name}.label.log",
+            )
+        (folder / "lab.tmp").replace(db)
+    heldout = ",".join(f"s{site}" for site in parse_sites(args.heldout))
+    results = {}
+    for run, extra in (("scratch", ["--backbone", "small"]), ("init", ["--init", "trav-sim"])):
+        model = folder / run
+        if not (model / "stats.json").is_file():
+            shutil.rmtree(model, ignore_errors=True)
+            run_step(
+                [*TOPOMAP, "-q", "train", "trav", "--db", str(db), "--out", str(model),
+                 "--maps", ",".join(maps), "--annotators", "oracle", *extra],
+                folder / f"{run}.train.log",
+            )  # fmt: skip
+        out = run_step(
+            [*TOPOMAP, "-q", "eval", "trav", "--db", str(args.work / "heldout.sqlite"),
+             "--model", str(model), "--maps", heldout, "--annotators", "oracle", "--json"],
+            folder / f"{run}.eval.log",
+        )  # fmt: skip
+        stats = json.loads((model / "stats.json").read_text())
+        results[run] = {"heldout": pooled(out), "fitness": stats.get("fitness"),
+                        "warnings": stats.get("warnings")}  # fmt: skip
+        h = results[run]["heldout"]
+        print(
+            f"{run:>8}: held-out FP rate {h['fp_rate']:.1%}, balanced accuracy "
+            f"{h['balanced_accuracy']:.3f}, accuracy {h['accuracy']:.1%} "
+            f"({h['edges']} edges, {h['untraversable']} untraversable); fitness "
+            f"{stats.get('fitness')}",
+            flush=True,
+        )
+    (folder / "results.json").write_text(json.dumps(results, indent=1))
+
+
+if __name__ == "__main__":
+    main()
