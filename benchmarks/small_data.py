@@ -4,8 +4,11 @@ Three unseen dense sites (the label-budget family, ``label_budget.py``: 30 m x 3
 ``--obstacle-scale 4``, 3 minutes of expert driving each), every edge oracle-labelled
 (``topomap sim label``). Two trainings on them with the defaults:
 
-- scratch: ``topomap train trav --backbone small --maps A,B,C --annotators oracle``;
-- fine-tuned: the same with ``--init trav-sim``.
+- scratch: ``topomap train trav --backbone small --trav.freeze-backbone True --maps A,B,C
+  --annotators oracle`` (the shipped model's recipe: the pre-trained small backbone frozen, its
+  tokens cached; trained end to end, the default for ``small``, one epoch of these 2,082
+  samples took 5 min here);
+- fine-tuned: ``--init trav-sim`` instead (its architecture, frozen backbone included).
 
 Both hold out one of the three sites for validation (threshold, epoch, fitness verdict) and are
 scored on the four held-out family sites (``eval trav --annotators oracle``), pooled. Needs
@@ -59,7 +62,10 @@ def main() -> None:
         (folder / "lab.tmp").replace(db)
     heldout = ",".join(f"s{site}" for site in parse_sites(args.heldout))
     results = {}
-    for run, extra in (("scratch", ["--backbone", "small"]), ("init", ["--init", "trav-sim"])):
+    for run, extra in (
+        ("scratch", ["--backbone", "small", "--trav.freeze-backbone", "True"]),
+        ("init", ["--init", "trav-sim"]),
+    ):
         model = folder / run
         if not (model / "stats.json").is_file():
             shutil.rmtree(model, ignore_errors=True)

@@ -25,7 +25,8 @@ def test_demo_ingests_the_sample_once_and_migrates_an_old_store(
     assert info.site == "sim-7-20x20" and stats.to_dict()["nodes"]
     # An older schema (here the first one) is migrated in place, and ingest is idempotent.
     con = sqlite3.connect(db)
-    con.execute("DROP TABLE image_labels")
+    con.execute("DROP TABLE image_labels")  # schema 0002's
+    con.execute("ALTER TABLE models DROP COLUMN parent")  # schema 0003's
     con.execute("UPDATE alembic_version SET version_num = '0001'")
     con.commit()
     con.close()
