@@ -42,8 +42,6 @@ if TYPE_CHECKING:
     from topomap.robot_config import RobotConfig
     from topomap.store import Store
 
-"""The simulated Husky's robot config."""
-
 
 @dataclass(frozen=True, slots=True)
 class SimRun:
