@@ -9,6 +9,7 @@ by the caller.
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Literal
 
@@ -24,6 +25,20 @@ ORACLE = "oracle"
 
 ModelKind = Literal["trav", "bc"]
 _DEFAULT: dict[ModelKind, Path] = {"trav": SHIPPED_TRAV, "bc": SHIPPED_BC}
+
+
+def feature_cache_root(model: Path) -> Path:
+    """Where ``predict trav`` and ``eval trav`` cache a model's features by default.
+
+    ``MODEL/cache`` for a model of one's own; for a shipped model (inside :data:`SHIPPED_MODELS`,
+    which may be an installed, read-only package, and whose size the repository budgets) the
+    user's cache, ``$XDG_CACHE_HOME/topomap/features/NAME`` (``~/.cache`` without it).
+    """
+    folder = model.resolve()
+    if SHIPPED_MODELS.is_dir() and folder.is_relative_to(SHIPPED_MODELS.resolve()):
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+        return base / "topomap" / "features" / folder.name
+    return model / "cache"
 
 
 def shipped_names() -> list[str]:

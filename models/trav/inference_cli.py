@@ -12,6 +12,8 @@ import tempfile
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from models.shipped import feature_cache_root
+
 if TYPE_CHECKING:
     from topomap.store import Store
 
@@ -48,7 +50,8 @@ def predict_trav(
         map: Maps to score, comma-separated (default every map).
         name: Model name in the store (default the checkpoint folder's name).
         weights: DINOv2 weights, if not at the path recorded in the checkpoint.
-        cache: Feature cache folder (default MODEL/cache).
+        cache: Feature cache folder (default MODEL/cache; for a shipped model the user's
+            cache, ~/.cache/topomap/features/NAME).
     """
     from models.trav.checkpoint import read_checkpoint_config
     from models.trav.predict import TravPredictor
@@ -57,7 +60,7 @@ def predict_trav(
     from topomap.store.lineage import folder_metrics
 
     predictor = TravPredictor.from_checkpoint(
-        model, backbone_weights=weights, cache_root=cache or model / "cache"
+        model, backbone_weights=weights, cache_root=cache or feature_cache_root(model)
     )
     config = read_checkpoint_config(model)
     data = config.get("data")
@@ -156,7 +159,7 @@ def eval_trav(
     with Store.open(db, create=False) as store:  # before the model loads: fail fast
         require_labels(store, split_names(maps), annotator_names(annotators))
     predictor = TravPredictor.from_checkpoint(
-        model, backbone_weights=weights, cache_root=model / "cache"
+        model, backbone_weights=weights, cache_root=feature_cache_root(model)
     )
     folder = out or model / "eval"
     if threshold is None:

@@ -8,7 +8,13 @@ from pathlib import Path
 import pytest
 
 from models.model_check import bc_check, read_check
-from models.shipped import SHIPPED_BC, SHIPPED_MODELS, SHIPPED_TRAV, resolve_model
+from models.shipped import (
+    SHIPPED_BC,
+    SHIPPED_MODELS,
+    SHIPPED_TRAV,
+    feature_cache_root,
+    resolve_model,
+)
 from topomap.cli import main
 from topomap.errors import ConfigError
 from topomap.store import Store
@@ -75,3 +81,27 @@ def test_model_names_resolve_to_folders_or_say_what_ships(tmp_path: Path) -> Non
     assert resolve_model(str(tmp_path), "trav") == tmp_path
     with pytest.raises(ConfigError, match=r"--trav nothing-here: .*shipped: bc-sim, trav-sim"):
         resolve_model("nothing-here", "trav")
+
+
+def test_a_shipped_model_caches_its_features_in_the_users_cache(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert (
+        feature_cache_root(SHIPPED_TRAV) == tmp_path / "xdg" / "topomap" / "features" / "trav-sim"
+    )
+    own = tmp_path / "runs" / "trav1"
+    assert feature_cache_root(own) == own / "cache"  # a model of one's own keeps its cache
+
+
+@pytest.mark.slow
+def test_predict_trav_with_the_shipped_model_writes_nothing_into_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    before = sorted(p.relative_to(SHIPPED_TRAV) for p in SHIPPED_TRAV.rglob("*"))
+    db = tmp_path / "demo.sqlite"
+    assert main(["demo", "--db", str(db), "--no-label"]) == 0  # scores with the shipped Trav_θ
+    assert main(["predict", "trav", "--db", str(db), "--model", str(SHIPPED_TRAV)]) == 0
+    assert sorted(p.relative_to(SHIPPED_TRAV) for p in SHIPPED_TRAV.rglob("*")) == before
+    assert any((tmp_path / "xdg" / "topomap" / "features" / "trav-sim").rglob("*"))
