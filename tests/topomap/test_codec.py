@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from image_factories import BLUE, GREEN, RED, quadrants
 
 from topomap.codec import (
     decode_pixels,
@@ -18,21 +19,9 @@ from topomap.codec import (
 )
 from topomap.errors import ImageDecodeError, TopomapError
 
-RED, GREEN, BLUE = (220, 40, 20), (30, 200, 60), (10, 50, 230)
-
-
-def quadrants(height: int = 32, width: int = 48) -> np.ndarray:
-    """RGB image (H, W, 3): red, green, blue and white quadrants."""
-    image = np.zeros((height, width, 3), np.uint8)
-    image[: height // 2, : width // 2] = RED
-    image[: height // 2, width // 2 :] = GREEN
-    image[height // 2 :, : width // 2] = BLUE
-    image[height // 2 :, width // 2 :] = 255
-    return image
-
 
 def test_jpeg_round_trip_keeps_rgb_order() -> None:
-    rgb = quadrants()
+    rgb = quadrants(32, 48)
     decoded = decode_rgb(encode_jpeg(rgb, 95))
     assert decoded.shape == rgb.shape and decoded.dtype == np.uint8
     for (row, col), colour in zip([(4, 4), (4, 40), (28, 4)], [RED, GREEN, BLUE], strict=True):
@@ -52,7 +41,7 @@ def test_jpeg_quality_changes_the_bytes() -> None:
 
 
 def test_jpeg_of_a_flipped_view_equals_jpeg_of_its_copy() -> None:
-    rgb = quadrants()
+    rgb = quadrants(32, 48)
     flipped = rgb[::-1, ::-1]  # negative strides, as a renderer's flipped buffer
     assert encode_jpeg(flipped, 90) == encode_jpeg(flipped.copy(), 90)
 
@@ -77,7 +66,7 @@ def test_png_round_trip_is_lossless(
 
 
 def test_png_compression_level_keeps_the_pixels() -> None:
-    rgb = quadrants()
+    rgb = quadrants(32, 48)
     fast, small = encode_png(rgb, compression=0), encode_png(rgb, compression=9)
     assert len(small) < len(fast)
     np.testing.assert_array_equal(decode_pixels(fast), decode_pixels(small))
@@ -147,7 +136,7 @@ def test_reduced_validation_catches_broken_jpegs() -> None:
 def test_corrupt_bytes_are_an_error_naming_them(decode: Callable[[bytes], np.ndarray]) -> None:
     with pytest.raises(ImageDecodeError, match=r"cannot decode 4 image bytes starting b'nope'"):
         decode(b"nope")
-    png = encode_png(quadrants())
+    png = encode_png(quadrants(32, 48))
     broken = png[:8] + bytes(len(png) - 8)  # PNG signature, zeroed chunks
     with pytest.raises(ImageDecodeError, match=rf"cannot decode {len(png)} image bytes starting"):
         decode(broken)

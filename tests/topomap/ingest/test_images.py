@@ -5,6 +5,7 @@ import struct
 import cv2
 import numpy as np
 import pytest
+from image_factories import BLUE, GREEN, RED, quadrants
 
 from topomap.codec import jpeg_size, validate_jpeg
 from topomap.ingest.images import (
@@ -19,21 +20,9 @@ from topomap.ingest.images import (
     store_raw,
 )
 
-RED, GREEN, BLUE = (220, 40, 20), (30, 200, 60), (10, 50, 230)
-
-
-def quadrants(height: int = 8, width: int = 12) -> np.ndarray:
-    """RGB image (H, W, 3): red, green, blue and white quadrants."""
-    image = np.zeros((height, width, 3), np.uint8)
-    image[: height // 2, : width // 2] = RED
-    image[: height // 2, width // 2 :] = GREEN
-    image[height // 2 :, : width // 2] = BLUE
-    image[height // 2 :, width // 2 :] = 255
-    return image
-
 
 def test_rgb8_and_bgr8_give_the_same_rgb_pixels() -> None:
-    rgb = quadrants()
+    rgb = quadrants(8, 12)
     from_rgb = decode_raw_image("rgb8", 12, 8, 36, rgb.tobytes())
     from_bgr = decode_raw_image("bgr8", 12, 8, 36, rgb[..., ::-1].copy().tobytes())
     np.testing.assert_array_equal(from_rgb, rgb)
@@ -42,17 +31,19 @@ def test_rgb8_and_bgr8_give_the_same_rgb_pixels() -> None:
 
 
 def test_rgba8_drops_alpha() -> None:
-    rgba = np.dstack([quadrants(), np.full((8, 12), 7, np.uint8)])
-    np.testing.assert_array_equal(decode_raw_image("rgba8", 12, 8, 48, rgba.tobytes()), quadrants())
+    rgba = np.dstack([quadrants(8, 12), np.full((8, 12), 7, np.uint8)])
+    np.testing.assert_array_equal(
+        decode_raw_image("rgba8", 12, 8, 48, rgba.tobytes()), quadrants(8, 12)
+    )
 
 
 def test_step_zero_is_read_as_packed_rows() -> None:
-    rgb = quadrants()
+    rgb = quadrants(8, 12)
     np.testing.assert_array_equal(decode_raw_image("bgr8", 12, 8, 0, rgb.tobytes()), rgb[..., ::-1])
 
 
 def test_padded_rows_are_cut_to_width() -> None:
-    rgb = quadrants()
+    rgb = quadrants(8, 12)
     padded = np.zeros((8, 40), np.uint8)
     padded[:, :36] = rgb.reshape(8, 36)
     np.testing.assert_array_equal(decode_raw_image("rgb8", 12, 8, 40, padded.tobytes()), rgb)
@@ -191,7 +182,7 @@ def test_corrupt_jpeg_is_an_error() -> None:
 
 
 def test_raw_images_are_stored_as_lossless_png() -> None:
-    rgb = quadrants()
+    rgb = quadrants(8, 12)
     stored, pixels = store_raw("bgr8", 12, 8, 36, rgb[..., ::-1].copy().tobytes())
     assert stored.encoding == "png" and (stored.width, stored.height) == (12, 8)
     np.testing.assert_array_equal(load_stored(stored), rgb)
