@@ -39,7 +39,7 @@ from sim_steps import REPO, TOPOMAP, parse_sites, run_step
 from models.datasets.trav import Split, TravIndex, export_trav_dataset, load_trav_index
 from models.trav.evaluate import binary_metrics, edge_level, roc_auc
 from models.trav.predict import TravPredictor, score_index
-from topomap.label_queue import queue_edges
+from robot.sim.annotator import judge_edges, offered_edges
 from topomap.model import Traversability
 from topomap.queue import QueueKind
 from topomap.store import ORACLE_ANNOTATOR, LabelRecord, Store
@@ -113,8 +113,6 @@ def score_pool(work: Path, pool: list[int]) -> None:
 
 def oracle_verdicts(work: Path, pool: list[int]) -> dict[str, dict[int, Traversability]]:
     """Map -> edge -> the oracle's verdict, judged once per pool map and kept in WORK."""
-    from robot.sim.annotator import judge_edges
-
     cache = work / "pool.verdicts.json"
     if not cache.is_file():
         out: dict[str, dict[str, str]] = {}
@@ -146,10 +144,8 @@ def label_budget(
             built = store.load_built(info.id)
             assert built is not None
             kind = QueueKind.UNCERTAIN if queue == "random" else QueueKind.parse(queue)
-            ranked = [int(e) for e in queue_edges(store, info.id, built.topo, kind, SHIPPED_NAME)]
-            if queue == "random":
-                order = np.random.default_rng(seed * 1000 + info.id).permutation(len(ranked))
-                ranked = [ranked[i] for i in order]
+            draw = seed * 1000 + info.id if queue == "random" else None
+            ranked = offered_edges(store, info.id, built.topo, kind, SHIPPED_NAME, draw)
             records = []
             for rank, edge in enumerate(ranked[:per_map], start=1):
                 state = truth.get(edge, Traversability.UNKNOWN)

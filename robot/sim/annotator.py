@@ -25,7 +25,7 @@ from robot.sim.truth import compute_truth
 from robot.sim.world import build_world
 from topomap.errors import ConfigError, StoreError
 from topomap.label_queue import queue_edges
-from topomap.model import Traversability
+from topomap.model import TopoMap, Traversability
 from topomap.queue import QueueKind
 from topomap.store import ORACLE_ANNOTATOR, LabelRecord, MapInfo, Store
 
@@ -104,6 +104,26 @@ def judge_edges(
     return OracleRun(sim_site.name, labels)
 
 
+def offered_edges(
+    store: Store,
+    map_id: int,
+    topo: TopoMap,
+    queue: QueueKind,
+    model: str | None,
+    shuffle_seed: int | None = None,
+) -> list[int]:
+    """The edges a map's queue offers, in the app's order.
+
+    With ``shuffle_seed``, the same edges permuted with that seed: the random-choice baseline,
+    a uniform draw from what the queue offers.
+    """
+    ranked = [int(e) for e in queue_edges(store, map_id, topo, queue, model)]
+    if shuffle_seed is None:
+        return ranked
+    order = np.random.default_rng(shuffle_seed).permutation(len(ranked))
+    return [ranked[i] for i in order]
+
+
 def label_queue(
     store: Store,
     info: MapInfo,
@@ -154,11 +174,7 @@ def label_queue(
     built = store.load_built(info.id)
     if built is None:
         raise StoreError(f"{store.target}: map {info.name!r} has no nodes to label")
-    ranked = [int(e) for e in queue_edges(store, info.id, built.topo, queue, model)]
-    offered = ranked
-    if shuffle_seed is not None:
-        order = np.random.default_rng(shuffle_seed).permutation(len(ranked))
-        offered = [ranked[i] for i in order]
+    offered = offered_edges(store, info.id, built.topo, queue, model, shuffle_seed)
     chosen = offered if limit is None else offered[:limit]
     run = judge_edges(
         store, info, site=site, config=config, has_occlusion=has_occlusion, edges=chosen
@@ -181,9 +197,9 @@ def label_queue(
     store.add_labels(info.id, records)
     logger.info(
         "%s labelled %d of %d edges of the %s queue of map %r",
-        annotator, len(records), len(ranked), queue.value, info.name,
+        annotator, len(records), len(offered), queue.value, info.name,
     )  # fmt: skip
-    return QueueLabels(run.site, len(ranked), records)
+    return QueueLabels(run.site, len(offered), records)
 
 
 def queue_model(db: str, store: Store, info: MapInfo, spec: str) -> str:
