@@ -11,7 +11,8 @@ Three unseen dense sites (the label-budget family, ``label_budget.py``: 30 m x 3
 - fine-tuned: ``--init trav-sim`` instead (its architecture, frozen backbone included).
 
 Both hold out one of the three sites for validation (threshold, epoch, fitness verdict) and are
-scored on the four held-out family sites (``eval trav --annotators oracle``), pooled. Needs
+scored on the four held-out family sites as ``label_budget.py`` scores its models (Definition 2,
+pooled, at the model's threshold and at 0.5, and the AUC). Needs
 ``label_budget.py prepare`` first. Usage::
 
     .venv/bin/python benchmarks/small_data.py --work runs/label-budget
@@ -23,23 +24,9 @@ import argparse
 import json
 import shutil
 from pathlib import Path
-from typing import Any
 
+from label_budget import heldout_index, score_model
 from sim_steps import REPO, TOPOMAP, parse_sites, run_step
-
-
-def pooled(lines: str) -> dict[str, Any]:
-    """``eval trav --json`` lines (one per map) pooled into one confusion and its rates."""
-    tn = fp = fn = tp = 0
-    for line in lines.strip().splitlines():
-        (a, b), (c, d) = json.loads(line)["confusion"]
-        tn, fp, fn, tp = tn + a, fp + b, fn + c, tp + d
-    n = tn + fp + fn + tp
-    tpr, tnr = tp / max(tp + fn, 1), tn / max(tn + fp, 1)
-    return {
-        "edges": n, "untraversable": tn + fp, "fp_rate": fp / max(fp + tn, 1),
-        "balanced_accuracy": (tpr + tnr) / 2, "accuracy": (tp + tn) / max(n, 1),
-    }  # fmt: skip
 
 
 def main() -> None:
@@ -60,7 +47,8 @@ def main() -> None:
                 folder / f"{name}.label.log",
             )
         (folder / "lab.tmp").replace(db)
-    heldout = ",".join(f"s{site}" for site in parse_sites(args.heldout))
+    heldout = parse_sites(args.heldout)
+    index = heldout_index(args.work, heldout)
     results = {}
     for run, extra in (
         ("scratch", ["--backbone", "small", "--trav.freeze-backbone", "True"]),
@@ -74,20 +62,16 @@ def main() -> None:
                  "--maps", ",".join(maps), "--annotators", "oracle", *extra],
                 folder / f"{run}.train.log",
             )  # fmt: skip
-        out = run_step(
-            [*TOPOMAP, "-q", "eval", "trav", "--db", str(args.work / "heldout.sqlite"),
-             "--model", str(model), "--maps", heldout, "--annotators", "oracle", "--json"],
-            folder / f"{run}.eval.log",
-        )  # fmt: skip
         stats = json.loads((model / "stats.json").read_text())
-        results[run] = {"heldout": pooled(out), "fitness": stats.get("fitness"),
+        scores = score_model(model, index, heldout)
+        results[run] = {"heldout": scores, "fitness": stats.get("fitness"),
                         "warnings": stats.get("warnings")}  # fmt: skip
-        h = results[run]["heldout"]
+        h = scores["at_threshold"]
         print(
             f"{run:>8}: held-out FP rate {h['fp_rate']:.1%}, balanced accuracy "
-            f"{h['balanced_accuracy']:.3f}, accuracy {h['accuracy']:.1%} "
-            f"({h['edges']} edges, {h['untraversable']} untraversable); fitness "
-            f"{stats.get('fitness')}",
+            f"{h['balanced_accuracy']:.3f}, accuracy {h['accuracy']:.1%}, AUC "
+            f"{scores['auc']:.3f} ({scores['edges']} edges, {scores['untraversable']} "
+            f"untraversable); fitness {stats.get('fitness')}",
             flush=True,
         )
     (folder / "results.json").write_text(json.dumps(results, indent=1))
