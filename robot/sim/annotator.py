@@ -28,6 +28,7 @@ from topomap.label_queue import queue_edges
 from topomap.model import TopoMap, Traversability
 from topomap.queue import QueueKind
 from topomap.store import ORACLE_ANNOTATOR, LabelRecord, MapInfo, Store
+from topomap.store.lineage import model_named
 
 logger = logging.getLogger(__name__)
 
@@ -206,9 +207,10 @@ def queue_model(db: str, store: Store, info: MapInfo, spec: str) -> str:
     """The store's name of the model ``--model`` names, with its predictions on the map.
 
     ``spec`` is a model in the store with predictions on the map, or what ``predict trav
-    --model`` takes: a checkpoint folder or a shipped model's name, stored under the folder's
-    name as ``predict trav`` stores it. When the store has no predictions of that name on the
-    map, the map is scored first (``predict trav --db DB --model FOLDER --map MAP``).
+    --model`` takes: a checkpoint folder or a shipped model's name, found in the store as
+    :func:`topomap.store.lineage.model_named` finds it (as ``label --model`` does). When the
+    store has no predictions of that name on the map, the map is scored first
+    (``predict trav --db DB --model FOLDER --map MAP``).
 
     Raises:
         ConfigError: ``spec`` is no model in the store with predictions on the map, and no
@@ -218,9 +220,14 @@ def queue_model(db: str, store: Store, info: MapInfo, spec: str) -> str:
     from models.shipped import resolve_model, shipped_names
     from models.trav.inference_cli import predict_trav
 
-    has_them, why = has_predictions(store, info, spec)
-    if has_them:
-        return spec
+    try:  # a store name, or the folder or shipped name predict trav (or the explorer) used
+        named: str | None = model_named(store.list_models(), spec)
+    except StoreError:
+        named, why = None, has_predictions(store, info, spec)[1]  # names the store's models
+    if named is not None:
+        has_them, why = has_predictions(store, info, named)
+        if has_them:
+            return named
     try:
         folder = resolve_model(spec, "trav")
     except ConfigError as err:
@@ -230,8 +237,6 @@ def queue_model(db: str, store: Store, info: MapInfo, spec: str) -> str:
             f"predict trav --db {db} --model FOLDER --map {info.name}"
         ) from err
     name = folder.resolve().name
-    if name != spec and has_predictions(store, info, name)[0]:
-        return name
     logger.warning(
         "no predictions of model %r on map %r in the store: scoring them first "
         "(topomap predict trav --db %s --model %s --map %s)",
