@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import hashlib
 import logging
+import resource
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple, Protocol
@@ -85,6 +87,10 @@ __all__ = [
 ]
 
 logger = logging.getLogger(__name__)
+
+IMAGE_CACHE_NODES = 256
+"""Nodes whose JPEGs the explorer keeps in memory for scoring their new edges; older nodes'
+images (an edge to a node from long ago, on a revisit) are read back from the store."""
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -176,6 +182,15 @@ class _Run:
     stale_since_ns: int | None = None
     stops: list[StopRecord] = field(default_factory=list)
     trajectory: list[tuple[float, float, float, float]] = field(default_factory=list)
+    backend_s: float = 0.0
+    """Wall time spent in the robot backend so far (the simulator's, on a simulated robot)."""
+    model_s: float = 0.0
+    """Wall time spent in Trav_θ's scoring and π_θ's steps so far."""
+    tick_s: list[float] = field(default_factory=list)
+    model_tick_s: list[float] = field(default_factory=list)
+    node_ticks: list[bool] = field(default_factory=list)
+    added_node: bool = False
+    """Whether the current tick added a node."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -231,7 +246,8 @@ class Explorer:
         self.config = config or ExplorerConfig()
         self.trav_path = trav_path
         self.cameras: tuple[CameraModel, ...] = tuple(c.model() for c in robot.cameras)
-        self._images: dict[int, dict[str, ImageRecord]] = {}
+        self._images: OrderedDict[int, dict[str, ImageRecord]] = OrderedDict()
+        """The JPEGs of the nodes added last (:data:`IMAGE_CACHE_NODES`), the rest in the store."""
         self._plan: PlanSnapshot | None = None
 
     def current_plan(self) -> PlanSnapshot | None:
@@ -281,54 +297,82 @@ class Explorer:
             trajectory=np.array(state.trajectory, dtype=np.float64).reshape(-1, 4),
             origin=state.origin if state.origin is not None else GeoOrigin(0.0, 0.0, 0.0),
             frontier_retries=decided.frontier_retries,
+            tick_s=np.array(state.tick_s, dtype=np.float64),
+            model_tick_s=np.array(state.model_tick_s, dtype=np.float64),
+            node_ticks=np.array(state.node_ticks, dtype=bool),
+            peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
         )
 
     def _loop(self, state: _Run) -> EndReason:
-        cfg = self.config
         period_s = 1.0 / self.robot.control_hz
         next_tick = time.monotonic()
         while True:
-            if cfg.is_realtime:  # every iteration, whichever branch it ends in, is one tick
+            if self.config.is_realtime:  # every iteration, whichever way it ends, is one tick
                 time.sleep(max(0.0, next_tick - time.monotonic()))
                 next_tick = max(next_tick + period_s, time.monotonic() - period_s)
-            obs = self.backend.observe(with_images=self.controller.needs_images)
-            if state.start_ns is None:
-                state.start_ns = obs.stamp_ns
-            elapsed_s = (obs.stamp_ns - state.start_ns) * 1e-9
-            if elapsed_s > cfg.max_duration_s:
-                return EndReason.TIME_LIMIT
-            reason = stale_reason(obs, cfg.safety)
-            if reason is not None:
-                if state.stale_since_ns is None:
-                    state.stale_since_ns = obs.stamp_ns
-                if (obs.stamp_ns - state.stale_since_ns) * 1e-9 > cfg.safety.give_up_s:
-                    self._stop(state, obs.stamp_ns, f"{reason}: giving up")
-                    return EndReason.SENSORS
-                self._stop(state, obs.stamp_ns, reason)
-                continue
-            state.stale_since_ns = None
-            if state.frame is None:
-                self._open_map(state, obs)
-            assert state.frame is not None
-            T = pose_from_observation(obs, state.frame, self.robot.gps_antenna_m)
-            if T is None:
-                self._stop(state, obs.stamp_ns, "no IMU orientation yet")
-                continue
-            xy = T[:2, 3].copy()
-            yaw = float(yaw_from_quaternion(quaternion_from_rotation(T[:3, :3])))
-            state.trajectory.append((float(xy[0]), float(xy[1]), yaw, elapsed_s))
-            tick = _Tick(obs, T, xy, yaw, elapsed_s)
-            topo = state.built.topo if state.built is not None else None
-            event: ExplorerEvent
-            if obs.interventions:
-                causes = tuple((i.stamp_ns, i.cause) for i in obs.interventions)
-                event = Intervened(causes, topo)
-            else:
-                occupancy = state.builder.occupancy
-                grid = occupancy.grid if occupancy is not None else None
-                event = Sensed(obs.stamp_ns, xy, yaw, topo, grid)
-            if self._apply(state, event, tick):
-                return EndReason.EXPLORED
+            started, in_backend, in_models = time.perf_counter(), state.backend_s, state.model_s
+            state.added_node = False
+            end = self._tick(state)
+            state.tick_s.append(time.perf_counter() - started - (state.backend_s - in_backend))
+            state.model_tick_s.append(state.model_s - in_models)
+            state.node_ticks.append(state.added_node)
+            if end is not None:
+                return end
+
+    def _observe(self, state: _Run, *, with_images: bool) -> Observation:
+        started = time.perf_counter()
+        try:
+            return self.backend.observe(with_images=with_images)
+        finally:
+            state.backend_s += time.perf_counter() - started
+
+    def _command(self, state: _Run, v_mps: float, omega_radps: float) -> None:
+        started = time.perf_counter()
+        try:
+            self.backend.command(v_mps, omega_radps)
+        finally:
+            state.backend_s += time.perf_counter() - started
+
+    def _tick(self, state: _Run) -> EndReason | None:
+        """One control tick: sense, step the state machine, act; the end reason, if it ends."""
+        cfg = self.config
+        obs = self._observe(state, with_images=self.controller.needs_images)
+        if state.start_ns is None:
+            state.start_ns = obs.stamp_ns
+        elapsed_s = (obs.stamp_ns - state.start_ns) * 1e-9
+        if elapsed_s > cfg.max_duration_s:
+            return EndReason.TIME_LIMIT
+        reason = stale_reason(obs, cfg.safety)
+        if reason is not None:
+            if state.stale_since_ns is None:
+                state.stale_since_ns = obs.stamp_ns
+            if (obs.stamp_ns - state.stale_since_ns) * 1e-9 > cfg.safety.give_up_s:
+                self._stop(state, obs.stamp_ns, f"{reason}: giving up")
+                return EndReason.SENSORS
+            self._stop(state, obs.stamp_ns, reason)
+            return None
+        state.stale_since_ns = None
+        if state.frame is None:
+            self._open_map(state, obs)
+        assert state.frame is not None
+        T = pose_from_observation(obs, state.frame, self.robot.gps_antenna_m)
+        if T is None:
+            self._stop(state, obs.stamp_ns, "no IMU orientation yet")
+            return None
+        xy = T[:2, 3].copy()
+        yaw = float(yaw_from_quaternion(quaternion_from_rotation(T[:3, :3])))
+        state.trajectory.append((float(xy[0]), float(xy[1]), yaw, elapsed_s))
+        tick = _Tick(obs, T, xy, yaw, elapsed_s)
+        topo = state.built.topo if state.built is not None else None
+        event: ExplorerEvent
+        if obs.interventions:
+            causes = tuple((i.stamp_ns, i.cause) for i in obs.interventions)
+            event = Intervened(causes, topo)
+        else:
+            occupancy = state.builder.occupancy
+            grid = occupancy.grid if occupancy is not None else None
+            event = Sensed(obs.stamp_ns, xy, yaw, topo, grid)
+        return EndReason.EXPLORED if self._apply(state, event, tick) else None
 
     def _apply(self, state: _Run, event: ExplorerEvent, tick: _Tick) -> bool:
         """Step the state machine and carry out its actions in order; True when it finished."""
@@ -339,17 +383,19 @@ class Explorer:
         """Carry out one action (and the events it answers with); True on Finish."""
         match action:
             case Halt():
-                self.backend.command(0.0, 0.0)
+                self._command(state, 0.0, 0.0)
             case Turn():
-                self.backend.command(0.0, action.omega_radps)
+                self._command(state, 0.0, action.omega_radps)
             case Drive():
+                started = time.perf_counter()
                 v, omega = self.controller.select_action(
                     tick.observation, tick.T_world_robot, action.goal_world
                 )
+                state.model_s += time.perf_counter() - started
                 limits = self.robot.limits
                 v = min(max(v, limits.v_min_mps), limits.v_max_mps)
                 omega = min(max(omega, limits.omega_min_radps), limits.omega_max_radps)
-                self.backend.command(v, omega)
+                self._command(state, v, omega)
             case ResetController():
                 self.controller.reset()
             case AddNode():
@@ -381,7 +427,7 @@ class Explorer:
         if not state.stops or state.stops[-1].reason != reason:
             logger.warning("stop: %s", reason)
         state.stops.append(StopRecord(stamp_ns, reason))
-        self.backend.command(0.0, 0.0)
+        self._command(state, 0.0, 0.0)
 
     def _open_map(self, state: _Run, obs: Observation) -> None:
         if state.origin is None:
@@ -403,7 +449,7 @@ class Explorer:
 
         False (and a stop) when a camera has no image for it.
         """
-        shot = self.backend.observe(with_images=True)
+        shot = self._observe(state, with_images=True)
         missing = [name for name in self.robot.camera_names if name not in shot.images]
         if missing:
             self._stop(state, shot.stamp_ns, f"no image from cameras {missing} for a new node")
@@ -421,6 +467,9 @@ class Explorer:
             for name in self.robot.camera_names
         ]
         self._images[node] = {r.camera: r for r in records}
+        while len(self._images) > IMAGE_CACHE_NODES:
+            self._images.popitem(last=False)
+        state.added_node = True
         self._store_growth(state, records, elapsed_s)
         return True
 
@@ -449,7 +498,11 @@ class Explorer:
         state.built = built
         state.stored_nodes = built.topo.num_nodes
         new_edges = np.flatnonzero(built.topo.edges.max(axis=1) >= first).astype(np.int64)
-        scores = self.scorer.score_edges(built, new_edges, self._decode)
+        started = time.perf_counter()
+        scores = self.scorer.score_edges(
+            built, new_edges, lambda node: self._decode(state.map_id, node)
+        )
+        state.model_s += time.perf_counter() - started
         self.store.add_predictions(
             state.map_id, self.scorer.name, scores.edges, scores.images, is_update=True
         )
@@ -463,10 +516,13 @@ class Explorer:
         data = encode_jpeg(rgb, self.config.jpeg_quality)
         return ImageRecord(node, camera, stamp_ns, data, "jpeg", width, height)
 
-    def _decode(self, node: int) -> dict[str, ImageArray]:
-        """Camera name -> (H, W, 3) RGB of a node of this run."""
+    def _decode(self, map_id: int, node: int) -> dict[str, ImageArray]:
+        """Camera name -> (H, W, 3) RGB of a node of this run (from the store if not kept)."""
+        records = self._images.get(node)
+        if records is None:
+            records = {r.camera: r for r in self.store.node_images(map_id, node)}
         out: dict[str, ImageArray] = {}
-        for name, record in self._images.get(node, {}).items():
+        for name, record in records.items():
             try:
                 out[name] = decode_rgb(record.data)
             except ImageDecodeError as err:

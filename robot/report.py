@@ -156,6 +156,12 @@ class RunReport:
     """Candidate frontier nodes added for cells whose frontier node could not be reached."""
     models: tuple[tuple[str, str], ...] = ()
     """(role, model) of the run: ``("trav", "data/models/trav-sim")``, ``("bc", "oracle")``."""
+    tick_ms: tuple[tuple[str, float], ...] = ()
+    """Explorer work per tick (see :attr:`robot.run_result.RunResult.tick_s`): ``p50``, ``p99``,
+    ``max``, ``node_p50``/``node_p99`` over the ticks that added a node, and ``map_p50``,
+    ``map_p99``, ``map_max`` without the time in the models (what grows with the map)."""
+    peak_rss_mb: float = 0.0
+    """Peak resident memory of the process at the run's end."""
 
     @property
     def total_interventions(self) -> int:
@@ -212,6 +218,8 @@ class RunReport:
             "is_upper_bound": self.is_upper_bound,
             "intervention_log": [list(row) for row in self.intervention_log],
             "frontier_retries": self.frontier_retries,
+            "tick_ms": {k: round(v, 2) for k, v in self.tick_ms},
+            "peak_rss_mb": round(self.peak_rss_mb, 1),
         }
 
     def to_text(self) -> str:
@@ -242,7 +250,18 @@ class RunReport:
                     if between is not None
                     else "none over the run"
                 ),
+                *([self._tick_line()] if self.tick_ms else []),
             ]
+        )
+
+    def _tick_line(self) -> str:
+        ticks = dict(self.tick_ms)
+        return (
+            f"  tick p50 {ticks['p50']:.1f} ms, p99 {ticks['p99']:.1f} ms, max "
+            f"{ticks['max']:.0f} ms (node ticks p50 {ticks['node_p50']:.1f}, p99 "
+            f"{ticks['node_p99']:.1f} ms); without the models p50 {ticks['map_p50']:.1f}, p99 "
+            f"{ticks['map_p99']:.1f}, max {ticks['map_max']:.0f} ms; peak memory "
+            f"{self.peak_rss_mb:.0f} MiB"
         )
 
 
@@ -285,6 +304,25 @@ def make_report(
         ),
         frontier_retries=result.frontier_retries,
         models=tuple((models or {}).items()),
+        tick_ms=_tick_summary(result),
+        peak_rss_mb=result.peak_rss_mb,
+    )
+
+
+def _tick_summary(result: RunResult) -> tuple[tuple[str, float], ...]:
+    """The tick-time quantiles of ``result`` (empty for a run without ticks)."""
+    if not len(result.tick_s):
+        return ()
+    has_nodes = bool(result.node_ticks.any())
+    return (
+        ("p50", result.tick_ms(0.5)),
+        ("p99", result.tick_ms(0.99)),
+        ("max", result.tick_ms(1.0)),
+        ("node_p50", result.tick_ms(0.5, nodes_only=True) if has_nodes else 0.0),
+        ("node_p99", result.tick_ms(0.99, nodes_only=True) if has_nodes else 0.0),
+        ("map_p50", result.tick_ms(0.5, without_models=True)),
+        ("map_p99", result.tick_ms(0.99, without_models=True)),
+        ("map_max", result.tick_ms(1.0, without_models=True)),
     )
 
 
@@ -340,14 +378,19 @@ def save_map_picture(
     from matplotlib.collections import LineCollection
     from matplotlib.patches import Rectangle
 
-    fig, ax = plt.subplots(figsize=(7, 7), dpi=120)
+    p = topo.positions
+    span = _picture_span_m(topo, frontiers)
+    # Drawn at the paper's 20 m scale up to 30 m; larger maps get a larger figure and thinner
+    # strokes and dots in proportion, so that 1 ha shows nodes and frontiers, not a blot.
+    inches = 7.0 if span <= 30.0 else 11.0
+    shrink = min(1.0, (20.0 / span) * (inches / 7.0))
+    fig, ax = plt.subplots(figsize=(inches, inches), dpi=120 if inches == 7.0 else 150)
     try:
-        p = topo.positions
         if topo.num_edges:
             segments = p[topo.edges][:, :, :2]
             colours = palette.edge_rgb(topo.edge_kinds, topo.edge_states) / 255.0
             driven = topo.edge_kinds == EdgeKind.DRIVEN.code
-            widths = np.where(driven, 1.6, 0.6)
+            widths = np.where(driven, max(0.5, 1.6 * shrink), max(0.12, 0.6 * shrink))
             ax.add_collection(LineCollection(list(segments), colors=colours, linewidths=widths))
         if trajectory_xy is not None and len(trajectory_xy):
             ax.plot(
@@ -361,14 +404,16 @@ def save_map_picture(
                 p[visited, 1],
                 c=p[visited, 2],
                 cmap=palette.HEIGHT_COLOURMAP,
-                s=14,
+                s=max(1.0, 14 * shrink**2),
+                linewidths=0,
                 zorder=3,
             )
             fig.colorbar(dots, ax=ax, shrink=0.7, label="height (m)")
         frontier = topo.frontier_mask
         ax.scatter(
             p[frontier, 0], p[frontier, 1], marker="D", facecolors="none",
-            edgecolors=hex_colour(palette.FRONTIER_RGB), s=16, zorder=3,
+            edgecolors=hex_colour(palette.FRONTIER_RGB), s=max(6.0, 16 * shrink**2),
+            linewidths=max(0.6, shrink), zorder=4,
         )  # fmt: skip
         if frontiers is not None and visited.any():
             first = p[np.flatnonzero(visited)[0], :2]
@@ -396,6 +441,15 @@ def save_map_picture(
     finally:
         plt.close(fig)
     logger.info("wrote map picture %s", path)
+
+
+def _picture_span_m(topo: TopoMap, frontiers: FrontierConfig | None) -> float:
+    """The larger side (m) of what the map picture shows: the zone, or the nodes' extent."""
+    if frontiers is not None:
+        return float(frontiers.zone_size_m)
+    if topo.num_nodes == 0:
+        return 1.0
+    return max(1.0, float(np.ptp(topo.positions[:, :2], axis=0).max()))
 
 
 def site_positions(topo: TopoMap, result: RunResult, site: Site) -> FloatArray:

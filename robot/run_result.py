@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from enum import Enum
 
 import numpy as np
@@ -50,6 +50,27 @@ class RunResult:
     origin: GeoOrigin
     frontier_retries: int = 0
     """Candidate frontier nodes added for cells whose frontier node could not be reached."""
+    tick_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """(K,) wall time of the explorer's own work at each tick (scoring new edges, frontiers,
+    planning, store writes, π_θ's step), without the time spent in the robot backend."""
+    model_tick_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    """(K,) the part of :attr:`tick_s` spent in the models (Trav_θ scoring, π_θ's step): what a
+    GPU speeds up; the rest grows with the map, if anything does."""
+    node_ticks: npt.NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    """(K,) whether the tick added a node (the heaviest ticks)."""
+    peak_rss_mb: float = 0.0
+    """Peak resident memory of the process at the run's end (MiB)."""
+
+    def tick_ms(
+        self, quantile: float, *, nodes_only: bool = False, without_models: bool = False
+    ) -> float:
+        """The ``quantile`` (0-1) of :attr:`tick_s` in milliseconds; NaN without ticks.
+
+        ``without_models`` leaves out :attr:`model_tick_s`.
+        """
+        ticks = self.tick_s - self.model_tick_s if without_models else self.tick_s
+        ticks = ticks[self.node_ticks] if nodes_only else ticks
+        return float(np.quantile(ticks, quantile) * 1e3) if len(ticks) else math.nan
 
     @property
     def distance_m(self) -> float:

@@ -3,7 +3,9 @@
 :class:`TravEdgeScorer` turns a :class:`models.trav.predict.TravPredictor` into an
 :class:`~robot.explorer.EdgeScorer`: for every visibility row of the new edges it puts the
 target node into the viewing camera's optical frame, encodes each image once and scores every
-(image, goal) pair; the edge takes the maximum (Definition 2). :class:`BCGoalController` turns a
+(image, goal) pair; the edge takes the maximum (Definition 2). An image's features are kept for
+the images used last (:data:`FEATURE_CACHE_IMAGES`): a node's images see the nodes added after
+it, and each new node would otherwise re-encode its neighbours'. :class:`BCGoalController` turns a
 :class:`models.policy.controller.BCController` into a :class:`~robot.explorer.GoalController`.
 torch and the models are imported here, so only the explorer's model path pulls them in.
 """
@@ -11,6 +13,7 @@ torch and the models are imported here, so only the explorer's model path pulls 
 from __future__ import annotations
 
 import logging
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 
 import cv2
@@ -33,6 +36,8 @@ IndexArray = npt.NDArray[np.int64]
 
 TRAV_IMAGE_PX = 224
 """Side of the square images Trav_θ takes."""
+FEATURE_CACHE_IMAGES = 1024
+"""Images whose reduced Trav_θ features the scorer keeps (about 10 KiB each)."""
 
 
 class TravEdgeScorer:
@@ -49,6 +54,8 @@ class TravEdgeScorer:
         self.predictor = predictor
         self.cameras = tuple(cameras)
         self.name = name
+        self._features: OrderedDict[str, torch.Tensor] = OrderedDict()
+        """``"viewer:camera"`` -> (2560,) reduced features, the last used at the end."""
 
     def score_edges(
         self,
@@ -60,9 +67,9 @@ class TravEdgeScorer:
         topo, vis = built.topo, built.visibility
         pairs = topo.edges[np.asarray(edges, dtype=np.int64)]
         edge_of = {(int(a), int(b)): int(e) for e, (a, b) in zip(edges, pairs, strict=True)}
-        lo = np.minimum(vis.viewer, vis.target)
-        hi = np.maximum(vis.viewer, vis.target)
-        rows = [k for k in range(len(vis)) if (int(lo[k]), int(hi[k])) in edge_of]
+        n = max(topo.num_nodes, 1)
+        keys_of_rows = np.minimum(vis.viewer, vis.target) * n + np.maximum(vis.viewer, vis.target)
+        rows = np.flatnonzero(np.isin(keys_of_rows, pairs[:, 0] * n + pairs[:, 1])).tolist()
         if not rows:
             return EdgeScores({}, ())
         keys = [f"{int(vis.viewer[k])}:{int(vis.camera[k])}" for k in rows]
@@ -79,7 +86,7 @@ class TravEdgeScorer:
                 return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
             return np.ascontiguousarray(image, dtype=np.uint8)
 
-        reduced = self.predictor.reduced_features(unique, load)
+        reduced = self._reduced(unique, load)
         position = {key: i for i, key in enumerate(unique)}
         goal_camera = np.empty((len(rows), 3))
         image_wh = np.empty((len(rows), 2))
@@ -110,6 +117,22 @@ class TravEdgeScorer:
             edge_p[edge] = max(edge_p.get(edge, 0.0), p)
             image_p.append((viewer, self.cameras[int(vis.camera[k])].name, target, p))
         return EdgeScores(edge_p, tuple(image_p))
+
+    def _reduced(
+        self, keys: list[str], load: Callable[[str], npt.NDArray[np.uint8]]
+    ) -> torch.Tensor:
+        """(len(keys), 2560) reduced features, encoding only the images not kept."""
+        missing = [key for key in keys if key not in self._features]
+        if missing:
+            computed = self.predictor.reduced_features(missing, load)
+            for key, row in zip(missing, computed, strict=True):
+                self._features[key] = row
+        for key in keys:
+            self._features.move_to_end(key)
+        rows = torch.stack([self._features[key] for key in keys])
+        while len(self._features) > FEATURE_CACHE_IMAGES:
+            self._features.popitem(last=False)
+        return rows
 
 
 class BCGoalController:

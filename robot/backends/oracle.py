@@ -67,12 +67,25 @@ class OracleEdgeScorer:
         """Probabilities (0 or 1) for ``edges`` (k,) from every image that sees the other end."""
         del images_of  # the truth needs no pixels
         topo, vis = built.topo, built.visibility
-        wanted = {(int(topo.edges[e, 0]), int(topo.edges[e, 1])): int(e) for e in np.asarray(edges)}
-        positions = map_to_site(topo.positions, self.map_origin, self.site)
+        edges = np.asarray(edges, dtype=np.int64)
+        wanted = {(int(topo.edges[e, 0]), int(topo.edges[e, 1])): int(e) for e in edges}
+        # Only the visibility rows of the wanted edges, and only their nodes' positions: the
+        # cost stays that of the new edges however large the map grows.
+        n = max(topo.num_nodes, 1)
+        keys = np.minimum(vis.viewer, vis.target) * n + np.maximum(vis.viewer, vis.target)
+        edge_keys = topo.edges[edges, 0] * n + topo.edges[edges, 1]
+        rows = np.flatnonzero(np.isin(keys, edge_keys))
+        nodes = np.unique(np.concatenate([vis.viewer[rows], vis.target[rows]])).astype(np.int64)
+        positions = np.zeros((topo.num_nodes, 3))
+        if len(nodes):
+            positions[nodes] = map_to_site(topo.positions[nodes], self.map_origin, self.site)
         edge_p: dict[int, float] = {}
         image_p: list[tuple[int, str, int, float]] = []
         for viewer, cam, target in zip(
-            vis.viewer.tolist(), vis.camera.tolist(), vis.target.tolist(), strict=True
+            vis.viewer[rows].tolist(),
+            vis.camera[rows].tolist(),
+            vis.target[rows].tolist(),
+            strict=True,
         ):
             edge = wanted.get((min(viewer, target), max(viewer, target)))
             if edge is None:
@@ -96,6 +109,8 @@ _OUTLINE = np.array(
 _OUTLINE_MARGIN_M = 0.06
 """A chassis point nearer than this to a hazard counts as a collision to come."""
 _LOOKAHEAD_S, _LOOKAHEAD_STEPS = 0.6, 3
+_SEARCH_SLACK_M = 20.0
+"""Cost allowance on top of the straight line before the oracle's path search widens."""
 _TURN_CLEARANCE_M = 0.62
 """Clearance needed to turn a Husky on the spot (half its diagonal plus a little)."""
 
@@ -161,7 +176,14 @@ class OracleController:
         end = _nearest_ok(truth, cells[1], max_cells=4)
         if start is None or end is None:
             return np.zeros((0, 2))
-        dist, pred = dijkstra(self._graph, indices=start, return_predecessors=True)
+        # Dijkstra stops past a cost bound that any path to the goal but a long detour keeps
+        # under (a step costs at most 5x its length): the search stays near the robot instead
+        # of spreading over a whole 1 ha grid, and the path is the same; without a path within
+        # the bound, the search is repeated unbounded.
+        bound = 5.0 * float(np.linalg.norm(goal - xy)) + _SEARCH_SLACK_M
+        dist, pred = dijkstra(self._graph, indices=start, return_predecessors=True, limit=bound)
+        if not np.isfinite(dist[end]):
+            dist, pred = dijkstra(self._graph, indices=start, return_predecessors=True)
         if not np.isfinite(dist[end]):
             return np.zeros((0, 2))
         chain = [end]

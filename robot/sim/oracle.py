@@ -75,7 +75,23 @@ def view_mask(
             (:meth:`robot.sim.render.CameraRig.render_depth`); a ground point farther than what
             the image shows at its pixel is hidden. None ignores occlusion.
     """
-    config = config or OracleConfig()
+    mask = np.zeros(site.heights_m.shape, dtype=bool)
+    seen, rows, cols = _view_window(site, T_world_robot, camera, config or OracleConfig(), depth_m)
+    mask[rows, cols] = seen
+    return mask
+
+
+def _view_window(
+    site: Site,
+    T_world_robot: FloatArray,
+    camera: CameraModel,
+    config: OracleConfig,
+    depth_m: npt.NDArray[np.float32] | None,
+) -> tuple[BoolArray, slice, slice]:
+    """:func:`view_mask` in the box of ``config.view_range_m`` around the robot: nothing outside.
+
+    Returns (mask, rows, cols): the mask (rows, cols) of the box and the box's grid slices.
+    """
     ny, nx = site.heights_m.shape
     cell = site.cell_m
     reach = config.view_range_m
@@ -84,12 +100,13 @@ def view_mask(
     c1 = min(nx, int((x0 + reach) / cell) + 2)
     r0 = max(0, int((y0 - reach) / cell))
     r1 = min(ny, int((y0 + reach) / cell) + 2)
-    mask = np.zeros((ny, nx), dtype=bool)
+    rows, cols = slice(r0, max(r0, r1)), slice(c0, max(c0, c1))
     if c0 >= c1 or r0 >= r1:
-        return mask
-    cols, rows = np.meshgrid(np.arange(c0, c1), np.arange(r0, r1))
+        return np.zeros((rows.stop - r0, cols.stop - c0), dtype=bool), rows, cols
+    col_ids, row_ids = np.meshgrid(np.arange(c0, c1), np.arange(r0, r1))
     points = np.stack(
-        [cols.ravel() * cell, rows.ravel() * cell, site.heights_m[rows, cols].ravel()], axis=1
+        [col_ids.ravel() * cell, row_ids.ravel() * cell, site.heights_m[rows, cols].ravel()],
+        axis=1,
     )
     pixels, visible = project(points, T_world_robot, camera)
     near = np.hypot(points[:, 0] - x0, points[:, 1] - y0) <= reach
@@ -106,8 +123,7 @@ def view_mask(
         v = np.clip(np.rint(pixels[seen, 1]).astype(np.int64), 0, camera.height - 1)
         shown = farthest[v, u]
         seen[np.nonzero(seen)[0]] = z <= shown + config.depth_tolerance_m + 0.05 * z
-    mask[r0:r1, c0:c1] = seen.reshape(rows.shape)
-    return mask
+    return seen.reshape(row_ids.shape), rows, cols
 
 
 def image_traversable(
@@ -120,6 +136,10 @@ def image_traversable(
     depth_m: npt.NDArray[np.float32] | None = None,
 ) -> bool:
     """Definition 1: a safe path from the robot to ``goal`` (3,) that stays in the image.
+
+    The path may only use the camera's view (within ``config.view_range_m``) and the start disc
+    around the robot, both inside the view box around it, so the search looks only there: its
+    cost does not grow with the site.
 
     Args:
         site: The site.
@@ -134,11 +154,13 @@ def image_traversable(
     _, goal_visible = project(goal[None, :], T_world_robot, camera)
     if not goal_visible[0]:
         return False
-    allowed = view_mask(site, T_world_robot, camera, config, depth_m)
-    gx, gy = site.grid_xy()
+    allowed, rows, cols = _view_window(site, T_world_robot, camera, config, depth_m)
+    cell = site.cell_m
     start = T_world_robot[:2, 3]
-    allowed |= np.hypot(gx - start[0], gy - start[1]) <= config.start_radius_m
-    return has_safe_path(truth, start, goal[:2], allowed, snap_m=config.snap_m)
+    xs = np.arange(cols.start, cols.stop) * cell
+    ys = np.arange(rows.start, rows.stop) * cell
+    allowed |= np.hypot(xs[None, :] - start[0], ys[:, None] - start[1]) <= config.start_radius_m
+    return has_safe_path(truth, start, goal[:2], allowed, snap_m=config.snap_m, window=(rows, cols))
 
 
 def map_to_site(positions_map: FloatArray, map_origin: GeoOrigin, site: Site) -> FloatArray:

@@ -149,7 +149,12 @@ def geom_classes(world: World) -> npt.NDArray[np.int8]:
         ValueError: a visible geom whose material has no class (a bug in the world's MJCF).
     """
     model = world.model
-    names = {int(model.material(name).id): name for name in _MATERIAL_CLASS}
+    # Terrain tiles of large sites have materials ``ground_COLSxROWS`` (robot.sim.world).
+    names = {
+        m: base
+        for m in range(model.nmat)
+        if (base := model.material(m).name.split("_")[0]) in _MATERIAL_CLASS
+    }
     out = np.full(model.ngeom, -1, dtype=np.int8)
     for g in range(model.ngeom):
         if int(model.geom_group[g]) == ROBOT_GROUP:

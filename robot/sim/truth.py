@@ -183,6 +183,7 @@ def has_safe_path(
     goal_xy: FloatArray,
     allowed: BoolArray | None = None,
     snap_m: float = 0.3,
+    window: tuple[slice, slice] | None = None,
 ) -> bool:
     """Whether the robot can drive from ``start_xy`` (2,) to ``goal_xy`` (2,) on safe ground.
 
@@ -194,12 +195,17 @@ def has_safe_path(
             view); everywhere when None.
         snap_m: Start and goal count as reached from any safe allowed vertex this close, which
             absorbs GPS noise in node positions.
+        window: (rows, cols) slices of the grid that ``allowed`` covers (its shape is theirs):
+            nothing outside them is allowed, and only they are searched.
     """
-    ok = truth.traversable if allowed is None else truth.traversable & allowed
+    rows, cols = window if window is not None else (slice(None), slice(None))
+    traversable = truth.traversable[rows, cols]
+    ok = traversable if allowed is None else traversable & allowed
     labels, _ = label(ok, structure=np.ones((3, 3), dtype=bool))
     ny, nx = ok.shape
     snap = max(1, math.ceil(snap_m / truth.cell_m))
     rc = truth.cell_of(np.stack([start_xy, goal_xy]))
+    rc -= np.array([rows.start or 0, cols.start or 0])
 
     def reached(row: int, col: int) -> set[int]:
         ys, xs = np.mgrid[row - snap : row + snap + 1, col - snap : col + snap + 1]

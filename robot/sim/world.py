@@ -69,6 +69,10 @@ class World:
     camera_names: tuple[str, ...]
     chassis_geom: int
     obstacle_geoms: frozenset[int]
+    terrain_lod: tuple[tuple[int, int], ...] = ()
+    """(fine, coarse) geom ids of each terrain tile of a large site (:func:`terrain_tiles`):
+    the coarse one, in :data:`COARSE_GROUP`, is drawn in place of the fine one far from a camera
+    (:class:`robot.sim.render.CameraRig`)."""
 
     def set_pose(self, T_world_robot: FloatArray) -> None:
         """Place base_link at ``T_world_robot`` (4, 4, site frame); update geometry and contacts."""
@@ -216,6 +220,98 @@ def terrain_heights(site: Site, terrain_cell_m: float) -> FloatArray:
     return site.height_at(np.stack([gx.ravel(), gy.ravel()], axis=1)).reshape(rows, cols)
 
 
+TILE_ABOVE_M = 40.0
+"""Sites larger than this (either side) get their terrain as square tiles of :data:`TILE_M`, so
+that the cameras render only the tiles near them (:class:`robot.sim.render.CameraRig` culls the
+rest); smaller sites keep one heightfield named ``terrain``, as before."""
+TILE_M = 5.0
+"""Side of a terrain tile on large sites."""
+COARSE_STEP = 5
+"""A tile's coarse heightfield keeps every this-many-th vertex of the fine one (1 m at 0.2 m)."""
+COARSE_GROUP = 5
+"""Geom group of the coarse terrain tiles: hidden unless a camera draws them for a far tile
+(MuJoCo shows groups 0-2 by default)."""
+
+
+class TerrainTile(NamedTuple):
+    """One heightfield of the terrain: its name and its vertices' rows and columns."""
+
+    name: str
+    rows: slice
+    cols: slice
+
+
+def terrain_tiles(site: Site, heights: FloatArray) -> list[TerrainTile]:
+    """The heightfields ``heights`` (rows, cols) is drawn as; neighbours share their edge vertices.
+
+    One tile ``terrain`` on sites of at most :data:`TILE_ABOVE_M` a side; square tiles
+    ``terrain_I_J`` of about :data:`TILE_M` on larger ones.
+    """
+    ny, nx = heights.shape
+    if max(site.size_x_m, site.size_y_m) <= TILE_ABOVE_M:
+        return [TerrainTile("terrain", slice(0, ny), slice(0, nx))]
+    step_x = max(1, round(TILE_M / (site.size_x_m / (nx - 1))))
+    step_y = max(1, round(TILE_M / (site.size_y_m / (ny - 1))))
+    starts_y = list(range(0, ny - 1, step_y))
+    starts_x = list(range(0, nx - 1, step_x))
+    return [
+        TerrainTile(f"terrain_{i}_{j}", slice(r, min(r + step_y, ny - 1) + 1),
+                    slice(c, min(c + step_x, nx - 1) + 1))
+        for i, r in enumerate(starts_y)
+        for j, c in enumerate(starts_x)
+    ]  # fmt: skip
+
+
+def _coarse(tile: TerrainTile) -> TerrainTile:
+    """The coarse heightfield of ``tile``: every :data:`COARSE_STEP`-th vertex, ends included."""
+
+    def thin(part: slice) -> slice:
+        n = part.stop - part.start
+        step = COARSE_STEP if (n - 1) % COARSE_STEP == 0 else max(1, n - 1)
+        return slice(part.start, part.stop, step)
+
+    return TerrainTile(f"{tile.name}_coarse", thin(tile.rows), thin(tile.cols))
+
+
+def _terrain_xml(site: Site, heights: FloatArray) -> tuple[str, str]:
+    """(assets, geoms) MJCF of the terrain's heightfields, heights set after compiling."""
+    zmin, zmax = float(heights.min()), float(heights.max())
+    zrange = max(zmax - zmin, 1e-3)
+    ny, nx = heights.shape
+    dx, dy = site.size_x_m / (nx - 1), site.size_y_m / (ny - 1)
+    assets, geoms, materials = [], [], set()
+    for tile in terrain_tiles(site, heights):
+        rows, cols = tile.rows.stop - tile.rows.start, tile.cols.stop - tile.cols.start
+        hx, hy = (cols - 1) * dx / 2, (rows - 1) * dy / 2
+        cx, cy = tile.cols.start * dx + hx, tile.rows.start * dy + hy
+        assets.append(
+            f'<hfield name="{tile.name}" nrow="{rows}" ncol="{cols}" '
+            f'size="{_f(hx, hy, zrange, 1.0)}"/>'
+        )
+        # The soil texture repeats every 2 m whatever the tile's size.
+        material = "ground" if tile.name == "terrain" else f"ground_{cols - 1}x{rows - 1}"
+        if material not in materials:
+            materials.add(material)
+            assets.append(f'<material name="{material}" texture="soil" texrepeat="{_f(hx, hy)}"/>')
+        geoms.append(
+            f'<geom name="{tile.name}" type="hfield" hfield="{tile.name}" '
+            f'pos="{_f(cx, cy, zmin)}" material="{material}" contype="1" conaffinity="1"/>'
+        )
+        if tile.name != "terrain":
+            coarse = _coarse(tile)
+            rows, cols = len(range(*coarse.rows.indices(ny))), len(range(*coarse.cols.indices(nx)))
+            assets.append(
+                f'<hfield name="{coarse.name}" nrow="{rows}" ncol="{cols}" '
+                f'size="{_f(hx, hy, zrange, 1.0)}"/>'
+            )
+            geoms.append(
+                f'<geom name="{coarse.name}" type="hfield" hfield="{coarse.name}" '
+                f'pos="{_f(cx, cy, zmin)}" material="{material}" contype="0" conaffinity="0" '
+                f'group="{COARSE_GROUP}"/>'
+            )
+    return "\n    ".join(assets), "\n    ".join(geoms)
+
+
 def world_xml(
     site: Site,
     robot: RobotConfig,
@@ -229,10 +325,8 @@ def world_xml(
     ``offsamples`` is the offscreen multisampling (0: none, the fastest in software GL).
     """
     heights = terrain_heights(site, terrain_cell_m)
-    zmin, zmax = float(heights.min()), float(heights.max())
-    zrange = max(zmax - zmin, 1e-3)
     sx, sy = site.size_x_m, site.size_y_m
-    ny, nx = heights.shape
+    hfields, terrain = _terrain_xml(site, heights)
     extent = math.hypot(sx, sy) + 20.0
     width = max((c.intrinsics.width for c in robot.cameras if c.intrinsics), default=224)
     height = max((c.intrinsics.height for c in robot.cameras if c.intrinsics), default=224)
@@ -255,7 +349,6 @@ def world_xml(
     <texture name="soil" type="2d" builtin="checker" rgb1="0.36 0.30 0.20"
              rgb2="0.30 0.26 0.17" mark="random"
              markrgb="0.22 0.32 0.14" random="0.25" width="512" height="512"/>
-    <material name="ground" texture="soil" texrepeat="{_f(sx / 2, sy / 2)}"/>
     <material name="bark" rgba="0.33 0.24 0.16 1"/>
     <material name="leaves" rgba="0.18 0.42 0.16 1"/>
     <material name="log" rgba="0.45 0.34 0.22 1"/>
@@ -263,13 +356,12 @@ def world_xml(
     <material name="brush" rgba="0.32 0.55 0.2 1"/>
     <material name="water" rgba="0.15 0.35 0.6 0.9" specular="0.6"/>
     <material name="glow" emission="1" specular="0"/>
-    <hfield name="terrain" nrow="{ny}" ncol="{nx}" size="{_f(sx / 2, sy / 2, zrange, 1.0)}"/>
+    {hfields}
   </asset>
   <worldbody>
     <light directional="true" pos="0 0 30" dir="0.3 0.2 -1" diffuse="0.6 0.6 0.55"
            castshadow="false"/>
-    <geom name="terrain" type="hfield" hfield="terrain" pos="{_f(sx / 2, sy / 2, zmin)}"
-          material="ground" contype="1" conaffinity="1"/>
+    {terrain}
     {body}
     {_robot_xml(robot, start)}
   </worldbody>
@@ -299,7 +391,18 @@ def build_world(
     heights = terrain_heights(site, terrain_cell_m)
     zmin = float(heights.min())
     zrange = max(float(heights.max()) - zmin, 1e-3)
-    model.hfield_data[:] = ((heights - zmin) / zrange).ravel()
+    normalised = (heights - zmin) / zrange
+    tiles = terrain_tiles(site, heights)
+    lod: list[tuple[int, int]] = []
+    for tile in tiles:
+        parts = [tile] if tile.name == "terrain" else [tile, _coarse(tile)]
+        for part in parts:
+            k = int(model.hfield(part.name).id)
+            adr = int(model.hfield_adr[k])
+            block = normalised[part.rows, part.cols]
+            model.hfield_data[adr : adr + block.size] = block.ravel()
+        if len(parts) == 2:
+            lod.append((int(model.geom(tile.name).id), int(model.geom(parts[1].name).id)))
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
     obstacles = frozenset(
@@ -315,4 +418,5 @@ def build_world(
         camera_names=robot.camera_names,
         chassis_geom=int(model.geom("chassis").id),
         obstacle_geoms=obstacles,
+        terrain_lod=tuple(lod),
     )

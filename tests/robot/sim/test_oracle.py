@@ -12,6 +12,7 @@ from robot.sim.site import Log, Rock, Site
 from robot.sim.truth import compute_truth
 from robot.sim.world import build_world
 from topomap.config import MapConfig
+from topomap.geometry.camera import project
 from topomap.geometry.frames import quaternion_from_yaw
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import build_map
@@ -131,3 +132,32 @@ def test_ground_behind_a_rock_is_hidden(sim_robot: RobotConfig) -> None:
     mask = view_mask(site, T, camera, depth_m=depth)
     assert not mask[50, 90]  # (9, 5): behind the rock
     assert mask[50, 60]  # (6, 5): in front of it
+
+
+def test_the_windowed_search_answers_as_the_whole_grid_does(sim_robot: RobotConfig) -> None:
+    from robot.sim.oracle import OracleConfig
+    from robot.sim.site import SiteConfig, generate_site
+    from robot.sim.truth import has_safe_path
+
+    site = generate_site(11, SiteConfig(size_x_m=50.0, size_y_m=40.0))
+    truth = compute_truth(site)
+    config = OracleConfig()
+    gx, gy = site.grid_xy()
+    cameras = [spec.model() for spec in sim_robot.cameras]
+    rng = np.random.default_rng(4)
+    answers = []
+    for x, y, yaw in rng.uniform([0.0, 0.0, -3.0], [50.0, 40.0, 3.0], (60, 3)):
+        T = pose_on_terrain(site, x, y, yaw)
+        camera = cameras[int(rng.integers(len(cameras)))]
+        d, a = rng.uniform(0.5, 5.0), rng.uniform(-math.pi, math.pi)
+        goal = np.array([x + d * math.cos(a), y + d * math.sin(a), 0.0])
+        goal[2] = float(site.height_at(goal[:2])[0])
+        windowed = image_traversable(site, truth, T, camera, goal, config)
+        # Definition 1 on the whole grid, as the oracle computed it before it was windowed.
+        allowed = view_mask(site, T, camera, config)
+        allowed |= np.hypot(gx - x, gy - y) <= config.start_radius_m
+        visible = bool(project(goal[None, :], T, camera)[1][0])
+        whole = visible and has_safe_path(truth, T[:2, 3], goal[:2], allowed, config.snap_m)
+        assert windowed == whole, (x, y, yaw, camera.name, goal)
+        answers.append(windowed)
+    assert 0 < sum(answers) < len(answers)  # both answers were exercised
