@@ -35,6 +35,7 @@ from topomap.planning.heuristic import (
     selection_costs,
     turn_angles_rad,
 )
+from topomap.planning.selection import SelectionGraph, path_times_s, tour_choice
 
 __all__ = [
     "Adjacency",
@@ -46,6 +47,7 @@ __all__ = [
     "Path",
     "PlanRequest",
     "Selection",
+    "SelectionGraph",
     "bearing_errors_rad",
     "build_adjacency",
     "check_waypoint",
@@ -55,6 +57,7 @@ __all__ = [
     "map_adjacency",
     "mark_untraversable",
     "nearest_visited_node",
+    "path_times_s",
     "plan_next",
     "plan_path",
     "plan_path_reference",
@@ -62,6 +65,7 @@ __all__ = [
     "select_frontier",
     "selection_costs",
     "step",
+    "tour_choice",
     "traversable_edges",
     "turn_angles_rad",
     "zone_nodes",

@@ -8,7 +8,8 @@ Sec. III-D):
    the robot can reach over traversable edges (:func:`topomap.planning.astar.traversable_edges`)
    without leaving the zone are the candidates;
 2. the candidate with the least turn-then-drive time from the robot's pose is selected
-   (:class:`Selection.EUCLIDEAN` ranks by distance instead, for comparison);
+   (:class:`Selection.EUCLIDEAN` ranks by distance instead, for comparison; ``PATH_TIME`` and
+   ``TOUR`` rank on the planning graph, :mod:`topomap.planning.selection`);
 3. A* gives the path, and only its first waypoint (the node after the last one within the
    arrival radius) goes to the goal controller; a waypoint far off the heading is first turned
    to on the spot (:func:`needs_alignment`), as the kinematic cost assumes. On arrival the
@@ -35,6 +36,7 @@ from topomap.frontiers import GridExtent, active_frontier_nodes, map_grid
 from topomap.model import TopoMap, Traversability
 from topomap.planning.astar import Adjacency, Path, map_adjacency, plan_path
 from topomap.planning.heuristic import Selection, bearing_errors_rad, selection_costs
+from topomap.planning.selection import SelectionGraph, path_times_s, tour_choice
 
 logger = logging.getLogger(__name__)
 
@@ -49,7 +51,8 @@ class ExploreConfig:
     """How the explorer chooses and pursues frontiers."""
 
     selection: Selection = Selection.KINEMATIC
-    """Frontier ranking: the paper's turn-then-drive time, or straight-line distance."""
+    """Frontier ranking: the paper's turn-then-drive time (default), straight-line distance, or
+    one on the planning graph (path time, an open tour over frontier clusters)."""
     max_speed_mps: float = 1.0
     """Top speed used by the kinematic cost (the robot config's v_max)."""
     max_turn_radps: float = 1.0
@@ -166,6 +169,7 @@ def select_frontier(
     xy_m: FloatArray,
     yaw_rad: float,
     config: ExploreConfig,
+    graph: SelectionGraph | None = None,
 ) -> int | None:
     """The candidate node with the least cost under ``config.selection``; ties -> lowest index.
 
@@ -175,19 +179,31 @@ def select_frontier(
         xy_m: (2,) robot position, map frame.
         yaw_rad: robot heading.
         config: selection and the kinematic limits.
+        graph: the planning graph and start node, needed by ``PATH_TIME`` and ``TOUR``
+            (:attr:`Selection.needs_graph`); :func:`plan_next` passes its own.
+
+    Raises:
+        ValueError: a graph ranking without ``graph``.
     """
     if len(candidates) == 0:
         return None
     order = np.sort(np.asarray(candidates, dtype=np.int64))
-    costs = selection_costs(
-        config.selection,
-        xy_m,
-        yaw_rad,
-        topo.positions[order],
-        config.max_speed_mps,
-        config.max_turn_radps,
-    )
-    return int(order[int(np.argmin(costs))])
+    if not config.selection.needs_graph:
+        costs = selection_costs(
+            config.selection,
+            xy_m,
+            yaw_rad,
+            topo.positions[order],
+            config.max_speed_mps,
+            config.max_turn_radps,
+        )
+        return int(order[int(np.argmin(costs))])
+    if graph is None:
+        raise ValueError(f"selection {config.selection.value!r} needs the planning graph")
+    times = path_times_s(graph, xy_m, yaw_rad, order, config.max_speed_mps, config.max_turn_radps)
+    if config.selection is Selection.PATH_TIME:
+        return int(order[int(np.argmin(times))])
+    return int(order[tour_choice(topo, graph, order, times, config.max_speed_mps)])
 
 
 def nearest_visited_node(topo: TopoMap, xy_m: FloatArray) -> int | None:
@@ -290,7 +306,8 @@ def plan_next(
     if current_frontier is not None and np.any(candidates == current_frontier):
         frontier: int | None = current_frontier
     else:
-        frontier = select_frontier(topo, candidates, xy_m, request.yaw_rad, config)
+        graph = SelectionGraph(adjacency, start, frontiers)
+        frontier = select_frontier(topo, candidates, xy_m, request.yaw_rad, config, graph)
     if frontier is None:
         logger.debug(
             "no reachable frontier: %d active, none connected to node %d", len(active), start

@@ -1,4 +1,8 @@
-"""Frontier-selection costs: the paper's turn-then-drive time, and straight-line distance."""
+"""Frontier-selection costs: the paper's turn-then-drive time, and straight-line distance.
+
+The rankings on the planning graph (``PATH_TIME``, ``TOUR``) are in
+:mod:`topomap.planning.selection`.
+"""
 
 from __future__ import annotations
 
@@ -13,12 +17,23 @@ FloatArray = npt.NDArray[np.float64]
 
 
 class Selection(Enum):
-    """How the explorer ranks frontiers (paper Sec. III-D; Euclidean kept for comparison)."""
+    """How the explorer ranks frontiers (paper Sec. III-D; the others for comparison)."""
 
     KINEMATIC = "kinematic"
-    """Least time to turn toward the frontier at the max turn rate, then drive to it."""
+    """Least time to turn toward the frontier at the max turn rate, then drive to it (the paper)."""
     EUCLIDEAN = "euclidean"
     """Least straight-line distance."""
+    PATH_TIME = "path-time"
+    """Least time to turn toward the path's first hop, then drive the planning graph's shortest
+    path (:func:`topomap.planning.selection.path_times_s`)."""
+    TOUR = "tour"
+    """The first frontier cluster of an open tour through all of them (greedy, then 2-opt), to
+    its candidate of least path time (:func:`topomap.planning.selection.tour_choice`)."""
+
+    @property
+    def needs_graph(self) -> bool:
+        """Whether the ranking needs the planning graph (not just the straight line)."""
+        return self in (Selection.PATH_TIME, Selection.TOUR)
 
 
 def bearing_errors_rad(xy_m: FloatArray, yaw_rad: float, targets_xy_m: FloatArray) -> FloatArray:
@@ -85,7 +100,17 @@ def selection_costs(
     max_speed_mps: float,
     max_turn_radps: float,
 ) -> FloatArray:
-    """Costs (n,) of ``targets_xy_m`` (n, 2+) under ``selection``; lower is preferred."""
+    """Costs (n,) of ``targets_xy_m`` (n, 2+) under ``selection``; lower is preferred.
+
+    Raises:
+        ValueError: a ranking that needs the planning graph (:attr:`Selection.needs_graph`).
+    """
     if selection is Selection.KINEMATIC:
         return kinematic_times_s(xy_m, yaw_rad, targets_xy_m, max_speed_mps, max_turn_radps)
-    return euclidean_distances_m(xy_m, targets_xy_m)
+    if selection is Selection.EUCLIDEAN:
+        return euclidean_distances_m(xy_m, targets_xy_m)
+    raise ValueError(
+        f"selection {selection.value!r} ranks on the planning graph: use "
+        "topomap.planning.explore.select_frontier with a SelectionGraph; straight-line costs "
+        f"are {Selection.KINEMATIC.value!r} and {Selection.EUCLIDEAN.value!r}"
+    )
