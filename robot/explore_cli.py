@@ -21,7 +21,8 @@ if TYPE_CHECKING:
     from models.shipped import ModelKind
     from robot.explore_run import PlanThreshold, RecordTarget
 
-SelectionName = Literal["kinematic", "euclidean"]
+SelectionName = Literal["kinematic", "euclidean", "path-time", "tour"]
+"""The values of :class:`~topomap.planning.heuristic.Selection` (a test keeps them equal)."""
 
 
 def _parse_threshold(text: str) -> PlanThreshold:
@@ -113,7 +114,10 @@ def explore(
         size: Simulated site size, metres east x north; the zone is the whole site.
         robot: Robot config (cameras, topics, d, r, λ, limits).
         map: Name of the new map (default: explore-SITE-SELECTION).
-        selection: Frontier ranking: kinematic (turn-then-drive time) or euclidean.
+        selection: Frontier ranking: kinematic (the paper's turn-then-drive time on the
+            straight line), euclidean (straight-line distance), path-time (turn toward the
+            path, then drive the planning graph's shortest path) or tour (the first frontier
+            cluster of a greedy + 2-opt tour through all clusters from the robot).
         max_minutes: Stop after this much (simulated) time.
         seed: Seed of the sensor noise.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.

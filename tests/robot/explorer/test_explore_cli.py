@@ -2,11 +2,13 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import get_args
 
 import pytest
 
-from robot.explore_cli import explore
+from robot.explore_cli import SelectionName, explore
 from topomap.errors import ConfigError
+from topomap.planning.heuristic import Selection
 from topomap.store import Store
 
 
@@ -76,3 +78,7 @@ def test_explore_sim_uses_the_shipped_models_by_default(
 def test_plan_threshold_must_be_a_probability_or_model(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"--plan-threshold high: give a probability"):
         explore(db=str(tmp_path / "x.sqlite"), out=tmp_path / "x", sim=5, plan_threshold="high")
+
+
+def test_every_selection_can_be_chosen_on_the_command_line() -> None:
+    assert get_args(SelectionName) == tuple(s.value for s in Selection)
