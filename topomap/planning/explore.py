@@ -200,8 +200,17 @@ def select_frontier(
         return int(order[int(np.argmin(costs))])
     if graph is None:
         raise ValueError(f"selection {config.selection.value!r} needs the planning graph")
-    times = path_times_s(graph, xy_m, yaw_rad, order, config.max_speed_mps, config.max_turn_radps)
-    if config.selection is Selection.PATH_TIME:
+    is_least_only = config.selection is Selection.PATH_TIME
+    times = path_times_s(
+        graph,
+        xy_m,
+        yaw_rad,
+        order,
+        config.max_speed_mps,
+        config.max_turn_radps,
+        is_least_only=is_least_only,
+    )
+    if is_least_only:
         return int(order[int(np.argmin(times))])
     return int(order[tour_choice(topo, graph, order, times, config.max_speed_mps)])
 

@@ -5,18 +5,19 @@ the straight line to it; at 1 ha obstacles make that lie, and greedy nearest-fir
 behind that cost a long trip back later. The two rankings here use the planning graph
 :func:`topomap.planning.explore.plan_next` already builds:
 
-- ``PATH_TIME`` (:func:`path_times_s`): one Dijkstra from the start node gives every candidate's
-  shortest-path length; the cost is the turn toward the path's first hop at the top turn rate
-  plus that length at the top speed.
+- ``PATH_TIME`` (:func:`path_times_s`): one Dijkstra from the start node gives the candidates'
+  shortest-path lengths; the cost is the turn toward the path's first hop at the top turn rate
+  plus that length at the top speed. The search stops once no open candidate can beat the best.
 - ``TOUR`` (:func:`tour_choice`): the candidates are grouped into clusters (8-connected frontier
   cells within one tile of :data:`CLUSTER_TILE_CELLS` x :data:`CLUSTER_TILE_CELLS` cells, so that
   one long frontier strip becomes several stops); an open tour from the robot through the
-  clusters (greedy, then 2-opt, :mod:`topomap.planning.tour_kernel`) costs the robot's leg by path
-  time and the legs between clusters by straight-line time between their centroids. The robot
+  clusters (greedy, then 2-opt) costs the robot's leg by path time and the legs between
+  clusters by straight-line time between their centroids. The robot
   heads for the first cluster of the tour, to its candidate of least path time. A pocket beside
   the robot comes first when leaving it for later would cost the way back.
 
-Everything is pure: arrays in, indices out.
+Everything is pure: arrays in, indices out. The loops are compiled
+(:mod:`topomap.planning.selection_kernel`).
 """
 
 from __future__ import annotations
@@ -26,14 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import connected_components, dijkstra
+from scipy.sparse.csgraph import connected_components
 
 from topomap.config import FrontierConfig
 from topomap.frontiers import GridExtent, map_grid
 from topomap.model import TopoMap
 from topomap.planning.astar import Adjacency
-from topomap.planning.heuristic import bearing_errors_rad
-from topomap.planning.tour_kernel import open_tour_kernel
+from topomap.planning.selection_kernel import open_tour_kernel, path_times_kernel
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -61,52 +61,41 @@ def path_times_s(
     targets: IndexArray,
     max_speed_mps: float,
     max_turn_radps: float,
+    *,
+    is_least_only: bool = False,
 ) -> FloatArray:
     """Turn-then-drive times (t,) along the planning graph to the nodes ``targets`` (t,).
 
     ``t = |wrap(bearing to the first hop - yaw)| / max_turn_radps + path length / max_speed``,
-    the first hop being the node after ``graph.start`` on the shortest path; inf where a target
-    cannot be reached, and no turn for the start node itself.
+    the first hop being the node after ``graph.start`` on the shortest path (no turn for the
+    start itself); inf where a target cannot be reached. One Dijkstra from the start
+    (:data:`~topomap.planning.selection_kernel.path_times_kernel`). With ``is_least_only`` it
+    stops once no open target can beat the best: the least time is exact (ties included), the
+    others may be inf.
     """
     if not (max_speed_mps > 0 and max_turn_radps > 0):
         raise ValueError(
             f"max_speed_mps={max_speed_mps} and max_turn_radps={max_turn_radps} must be > 0"
         )
-    adjacency, start = graph.adjacency, graph.start
+    adjacency = graph.adjacency
     targets = np.asarray(targets, dtype=np.int64)
-    n = adjacency.num_nodes
-    matrix = csr_matrix((adjacency.weights_m, adjacency.indices, adjacency.indptr), shape=(n, n))
-    distances, predecessors = dijkstra(
-        matrix, directed=True, indices=start, return_predecessors=True
+    is_target = np.zeros(adjacency.num_nodes, dtype=bool)
+    is_target[targets] = True
+    times = path_times_kernel(
+        adjacency.indptr,
+        adjacency.indices,
+        adjacency.weights_m,
+        adjacency.positions_m,
+        graph.start,
+        is_target,
+        np.asarray(xy_m, dtype=np.float64)[:2].copy(),
+        float(yaw_rad),
+        float(max_speed_mps),
+        float(max_turn_radps),
+        is_least_only,
     )
-    lengths = np.asarray(distances, dtype=np.float64)[targets]
-    hops = first_hops(np.asarray(predecessors, dtype=np.int64), start, targets)
-    turns = np.zeros(len(targets))
-    is_turn = (hops >= 0) & (hops != start)
-    if np.any(is_turn):
-        positions = adjacency.positions_m[hops[is_turn]]
-        turns[is_turn] = np.abs(bearing_errors_rad(xy_m, yaw_rad, positions))
-    times: FloatArray = turns / max_turn_radps + lengths / max_speed_mps
-    return times
-
-
-def first_hops(predecessors: IndexArray, start: int, targets: IndexArray) -> IndexArray:
-    """The node (t,) after ``start`` on the shortest-path tree to each of ``targets`` (t,).
-
-    ``predecessors`` (N,) is Dijkstra's tree from ``start`` (negative: none). A target that is
-    ``start`` gives ``start``; one off the tree gives -1. All targets walk up the tree together,
-    one level per step, so the work is the tree's depth in numpy steps.
-    """
-    current = np.asarray(targets, dtype=np.int64).copy()
-    is_off = (predecessors[current] < 0) & (current != start)
-    current[is_off] = -1
-    moving = np.flatnonzero((current >= 0) & (current != start))
-    while len(moving):
-        parents = predecessors[current[moving]]
-        climbing = parents != start
-        current[moving[climbing]] = parents[climbing]
-        moving = moving[climbing]
-    return current
+    chosen: FloatArray = times[targets]
+    return chosen
 
 
 def frontier_clusters(cells: IndexArray, tile_cells: int = CLUSTER_TILE_CELLS) -> IndexArray:

@@ -5,20 +5,22 @@ import math
 
 import numpy as np
 import pytest
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
+from scipy.spatial import cKDTree
 
 from topomap.config import FrontierConfig
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability
-from topomap.planning.astar import map_adjacency
+from topomap.planning.astar import build_adjacency, map_adjacency
 from topomap.planning.explore import ExploreConfig, PlanRequest, plan_next, select_frontier
-from topomap.planning.heuristic import Selection, selection_costs
+from topomap.planning.heuristic import Selection, bearing_errors_rad, selection_costs
 from topomap.planning.selection import (
     SelectionGraph,
-    first_hops,
     frontier_clusters,
     open_tour,
     path_times_s,
 )
-from topomap.planning.tour_kernel import _open_tour
+from topomap.planning.selection_kernel import _open_tour
 
 FRONTIERS = FrontierConfig(cell_size_m=2.0, zone_cells=40)
 HERE = np.zeros(2)
@@ -158,11 +160,45 @@ def test_unreachable_targets_take_forever_and_the_start_takes_no_turn() -> None:
     assert math.isinf(times[2])
 
 
-def test_first_hops_walk_the_tree_up_to_the_start() -> None:
-    # Tree from 0: 0 -> 1 -> 2 -> 3, 0 -> 4; node 5 off the tree.
-    predecessors = np.array([-9999, 0, 1, 2, 0, -9999])
-    hops = first_hops(predecessors, 0, np.array([3, 2, 1, 4, 0, 5]))
-    assert hops.tolist() == [1, 1, 1, 4, 0, -1]
+def _reference_times(graph: SelectionGraph, yaw: float, targets: np.ndarray) -> np.ndarray:
+    """scipy's Dijkstra, first hops walked up its tree in Python, numpy bearings."""
+    a = graph.adjacency
+    n = a.num_nodes
+    matrix = csr_matrix((a.weights_m, a.indices, a.indptr), shape=(n, n))
+    lengths, parents = dijkstra(matrix, indices=graph.start, return_predecessors=True)
+    out = []
+    for target in targets.tolist():
+        if not np.isfinite(lengths[target]):
+            out.append(math.inf)
+            continue
+        hop = target
+        while hop != graph.start and parents[hop] != graph.start:
+            hop = parents[hop]
+        turn = (
+            0.0 if hop == graph.start else abs(bearing_errors_rad(HERE, yaw, a.positions_m[hop])[0])
+        )
+        out.append(turn / 0.7 + lengths[target] / 1.3)
+    return np.array(out)
+
+
+def test_path_times_match_scipy_dijkstra_and_the_early_stop_keeps_the_least() -> None:
+    rng = np.random.default_rng(11)
+    for _ in range(10):
+        xy = rng.uniform(-15, 15, (300, 2))
+        xy[0] = 0.0
+        positions = np.column_stack([xy, rng.normal(0, 0.2, len(xy))])
+        pairs = cKDTree(xy).query_pairs(2.2, output_type="ndarray")
+        usable = rng.uniform(size=len(pairs)) < 0.7
+        graph = SelectionGraph(build_adjacency(positions, pairs, usable), 0, FRONTIERS)
+        targets = np.sort(rng.choice(np.arange(1, len(xy)), 25, replace=False))
+        yaw = float(rng.uniform(-math.pi, math.pi))
+        full = path_times_s(graph, HERE, yaw, targets, 1.3, 0.7)
+        assert full == pytest.approx(_reference_times(graph, yaw, targets))
+        least = path_times_s(graph, HERE, yaw, targets, 1.3, 0.7, is_least_only=True)
+        if np.isfinite(full).any():
+            assert int(np.argmin(least)) == int(np.argmin(full))
+            assert least.min() == full.min()
+            assert np.all((least == full) | np.isinf(least))
 
 
 def test_clusters_are_connected_cells_within_one_tile() -> None:
