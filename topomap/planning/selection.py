@@ -107,11 +107,24 @@ def frontier_clusters(cells: IndexArray, tile_cells: int = CLUSTER_TILE_CELLS) -
     c = len(cells)
     if c == 0:
         return np.zeros(0, dtype=np.int64)
+    low = cells.min(axis=0) - 1
+    span = int(cells[:, 1].max() - low[1] + 2)
+    keys = (cells[:, 0] - low[0]) * span + (cells[:, 1] - low[1])
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
     tiles = np.floor_divide(cells, tile_cells)
-    gap = np.abs(cells[:, None, :] - cells[None, :, :]).max(axis=2)
-    same_tile = np.all(tiles[:, None, :] == tiles[None, :, :], axis=2)
-    rows, cols = np.nonzero((gap <= 1) & same_tile)
-    graph = csr_matrix((np.ones(len(rows)), (rows, cols)), shape=(c, c))
+    rows: list[IndexArray] = []
+    cols: list[IndexArray] = []
+    # Half the 8 neighbours (edges are undirected), and the cell itself for repeated cells.
+    for di, dj in ((0, 0), (0, 1), (1, -1), (1, 0), (1, 1)):
+        wanted = keys + di * span + dj
+        at = np.minimum(np.searchsorted(sorted_keys, wanted), c - 1)
+        other = order[at]
+        is_edge = (sorted_keys[at] == wanted) & np.all(tiles[other] == tiles, axis=1)
+        rows.append(np.flatnonzero(is_edge))
+        cols.append(other[is_edge])
+    a, b = np.concatenate(rows), np.concatenate(cols)
+    graph = csr_matrix((np.ones(len(a)), (a, b)), shape=(c, c))
     _, labels = connected_components(graph, directed=False)
     _, first, inverse = np.unique(labels, return_index=True, return_inverse=True)
     renumbered: IndexArray = np.argsort(np.argsort(first)).astype(np.int64)[inverse.reshape(-1)]

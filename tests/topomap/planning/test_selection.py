@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 from scipy.sparse import csr_matrix
-from scipy.sparse.csgraph import dijkstra
+from scipy.sparse.csgraph import connected_components, dijkstra
 from scipy.spatial import cKDTree
 
 from topomap.config import FrontierConfig
@@ -208,6 +208,22 @@ def test_clusters_are_connected_cells_within_one_tile() -> None:
     # but lie in the next tile from (3,0); (0,3) is two cells from any other.
     assert labels.tolist() == [0, 0, 1, 2, 2, 3, 0]
     assert frontier_clusters(np.zeros((0, 2), np.int64)).tolist() == []
+    assert frontier_clusters(np.array([[2, 2], [9, 9], [2, 2]])).tolist() == [0, 1, 0]
+
+
+def test_clusters_match_the_pairwise_definition() -> None:
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        cells = np.unique(rng.integers(-6, 14, (60, 2)), axis=0)
+        rng.shuffle(cells)
+        gap = np.abs(cells[:, None] - cells[None, :]).max(axis=2)
+        tiles = np.floor_divide(cells, 4)
+        linked = (gap <= 1) & np.all(tiles[:, None] == tiles[None, :], axis=2)
+        _, expected = connected_components(csr_matrix(linked.astype(float)), directed=False)
+        labels = frontier_clusters(cells, tile_cells=4)
+        # The same partition: a label of one determines the label of the other, both ways.
+        pairs = set(zip(labels.tolist(), expected.tolist(), strict=True))
+        assert len(pairs) == len(set(labels.tolist())) == len(set(expected.tolist()))
 
 
 def _tour_cost(first: np.ndarray, between: np.ndarray, order: list[int]) -> float:
