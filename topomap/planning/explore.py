@@ -173,6 +173,8 @@ def select_frontier(
 ) -> int | None:
     """The candidate node with the least cost under ``config.selection``; ties -> lowest index.
 
+    ``TOUR`` takes the candidate of least path time in the first cluster of its tour.
+
     Args:
         topo: the map.
         candidates: (c,) frontier node indices.
