@@ -10,6 +10,7 @@ from explore_factories import SmallRun, explore_small, small_site
 from robot.backends.sim import SimFaults
 from robot.explorer import EndReason
 from robot.report import (
+    Coverage,
     classify_interventions,
     make_report,
     save_map_picture,
@@ -146,3 +147,32 @@ def test_stale_gps_stops_the_robot_and_ends_the_run(sim_robot: RobotConfig, tmp_
     braked = track[track[:, 0] * 1e-9 >= first_stop_s + 1.0]
     assert len(braked) >= 40
     assert np.ptp(braked[:, 1]) < 1e-6 and np.ptp(braked[:, 2]) < 1e-6
+
+
+def test_every_tick_is_timed_and_the_report_gives_the_quantiles(small_run: SmallRun) -> None:
+    result = small_run.result
+    assert len(result.tick_s) == len(result.model_tick_s) == len(result.node_ticks)
+    assert len(result.tick_s) >= len(result.trajectory)  # stale-sensor ticks have no pose
+    assert np.all(result.tick_s > 0)
+    assert np.all((result.model_tick_s >= 0) & (result.model_tick_s <= result.tick_s + 1e-9))
+    # A node is added at most once per tick, and every visited node but the first of a
+    # put-back came with one (the explorer adds the first node of the run at its first tick).
+    assert 0 < int(result.node_ticks.sum()) <= result.nodes
+    assert result.peak_rss_mb > 50
+    report = make_report(result, _coverage(small_run), small_run.robot.frontiers, "kinematic", {})
+    ticks = dict(report.tick_ms)
+    assert ticks["p50"] <= ticks["p99"] <= ticks["max"]
+    assert ticks["map_p99"] <= ticks["p99"] + 1e-6
+    assert ticks["node_p50"] >= ticks["p50"]  # node ticks carry the store writes and scoring
+    data = report.to_dict()
+    assert data["tick_ms"]["p99"] == pytest.approx(ticks["p99"], abs=0.01)
+    assert data["peak_rss_mb"] == pytest.approx(result.peak_rss_mb, abs=0.1)
+    assert "tick p50" in report.to_text() and "peak memory" in report.to_text()
+
+
+def _coverage(run: SmallRun) -> Coverage:
+    site = small_site()
+    with Store.open(run.db) as store:
+        topo = store.load_map(run.result.map_id, model="oracle-trav")
+    positions = site_positions(topo, run.result, site)
+    return truth_coverage(topo, run.robot.frontiers, site, run.backend.truth, positions)
