@@ -9,7 +9,7 @@ from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
 from topomap.errors import StoreError
-from topomap.store.edges import edge_ids_of, edge_indices
+from topomap.store.edges import IN_CHUNK, edge_ids_of, edge_indices, image_ids_of
 from topomap.store.engine import Database, now_ns
 from topomap.store.records import ModelInfo
 from topomap.store.schema import (
@@ -109,14 +109,9 @@ class PredictionRepository:
                 if is_update
                 else {idx: i for i, idx in edge_indices(s, map_id).items()}
             )
-            images = {
-                (node, camera): image_id
-                for image_id, node, camera in s.execute(
-                    select(ImageRow.id, ImageRow.node_idx, ImageRow.camera).where(
-                        ImageRow.map_id == map_id
-                    )
-                )
-            }
+            images = image_ids_of(
+                s, map_id, {int(v) for v, _, _, _ in image_probabilities} if is_update else None
+            )
             if is_update:
                 s.execute(
                     delete(PredictionRow).where(
@@ -124,14 +119,7 @@ class PredictionRepository:
                         PredictionRow.edge_id.in_(list(by_idx.values())),
                     )
                 )
-                for viewer, camera, target, _ in image_probabilities:
-                    s.execute(
-                        delete(PredictionRow).where(
-                            PredictionRow.model_id == model_id,
-                            PredictionRow.image_id == images.get((viewer, camera)),
-                            PredictionRow.target_idx == target,
-                        )
-                    )
+                _delete_image_predictions(s, model_id, images, image_probabilities)
             else:
                 s.execute(
                     delete(PredictionRow).where(
@@ -214,6 +202,41 @@ class PredictionRepository:
                 (int(node), str(camera), int(target or 0), float(p))
                 for node, camera, target, p in s.execute(query)
             ]
+
+
+def _delete_image_predictions(
+    s: Session,
+    model_id: int,
+    images: Mapping[tuple[int, str], int],
+    image_probabilities: Sequence[tuple[int, str, int, float]],
+) -> None:
+    """Delete ``model_id``'s rows of the (image, target) pairs of ``image_probabilities``.
+
+    One query for the pairs' images, rather than one DELETE per pair (each a scan of the
+    predictions, which have no index by image): a pair whose image is missing has no rows.
+    """
+    pairs = {
+        (images[(viewer, camera)], target)
+        for viewer, camera, target, _ in image_probabilities
+        if (viewer, camera) in images
+    }
+    image_ids = sorted({image_id for image_id, _ in pairs})
+    doomed: list[int] = []
+    for start in range(0, len(image_ids), IN_CHUNK):
+        chunk = image_ids[start : start + IN_CHUNK]
+        doomed.extend(
+            int(row_id)
+            for row_id, image_id, target in s.execute(
+                select(PredictionRow.id, PredictionRow.image_id, PredictionRow.target_idx).where(
+                    PredictionRow.model_id == model_id, PredictionRow.image_id.in_(chunk)
+                )
+            )
+            if (image_id, target) in pairs
+        )
+    for start in range(0, len(doomed), IN_CHUNK):
+        s.execute(
+            delete(PredictionRow).where(PredictionRow.id.in_(doomed[start : start + IN_CHUNK]))
+        )
 
 
 def _model_info(row: ModelRow) -> ModelInfo:

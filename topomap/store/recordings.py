@@ -7,7 +7,7 @@ import logging
 from collections.abc import Sequence
 
 import numpy as np
-from sqlalchemy import func, select
+from sqlalchemy import select
 from sqlalchemy.orm import Session
 
 from topomap.errors import StoreError
@@ -17,7 +17,7 @@ from topomap.store.engine import Database, now_ns
 from topomap.store.maps import get_or_create_map_row
 from topomap.store.records import NewMap, RecordingInfo, RecordingWrite, SampleRecord
 from topomap.store.schema import MapRow, NodeRow, RecordingRow, SampleRow
-from topomap.store.writes import insert_graph, insert_samples
+from topomap.store.writes import insert_graph, insert_samples, next_index
 
 logger = logging.getLogger(__name__)
 
@@ -112,14 +112,14 @@ class RecordingRepository:
     ) -> None:
         """Write the nodes, images, edges, visibility and samples ``write`` adds to a map."""
         self._check_cameras(map_row, write.cameras)
-        existing = s.scalar(select(func.count()).where(NodeRow.map_id == map_row.id)) or 0
+        existing = next_index(s, NodeRow.idx, NodeRow.map_id == map_row.id)
         if existing != write.first_new_node:
             raise StoreError(
                 f"map {map_row.name!r} has {existing} nodes but the write starts new nodes at "
                 f"{write.first_new_node}; reload the map and rebuild"
             )
         insert_graph(s, map_row.id, rec.id, write.built, write.first_new_node, write.images)
-        first_seq = s.scalar(select(func.count()).where(SampleRow.recording_id == rec.id)) or 0
+        first_seq = next_index(s, SampleRow.seq, SampleRow.recording_id == rec.id)
         insert_samples(s, rec.id, write.samples, first_seq)
         logger.debug(
             "stored %s: %d new nodes, %d images, %d samples",

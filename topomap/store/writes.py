@@ -7,12 +7,13 @@ import json
 from collections.abc import Sequence
 
 import numpy as np
-from sqlalchemy import func, insert, select
-from sqlalchemy.orm import Session
+from sqlalchemy import ColumnElement, func, insert, select
+from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from topomap.errors import StoreError
 from topomap.graph import BuiltMap
 from topomap.model import EdgeKind, NodeKind, Traversability, Visibility
+from topomap.store.edges import image_ids_of
 from topomap.store.records import ImageRecord, SampleRecord
 from topomap.store.schema import (
     EdgeRow,
@@ -62,7 +63,7 @@ def insert_graph(
         for i in new
     ]
     bulk_insert(s, NodeRow, node_rows)
-    existing_edges = s.scalar(select(func.count()).where(EdgeRow.map_id == map_id)) or 0
+    existing_edges = next_index(s, EdgeRow.idx, EdgeRow.map_id == map_id)
     is_new_edge = topo.edges.max(axis=1) >= first_new_node if topo.num_edges else np.zeros(0, bool)
     new_edges = np.nonzero(is_new_edge)[0]
     if len(new_edges) and new_edges[0] < existing_edges:
@@ -116,14 +117,8 @@ def insert_graph(
     rows_new = np.nonzero(is_new_vis)[0]
     if len(rows_new):
         names = camera_names(s, map_id)
-        image_ids = {
-            (node_idx, camera): image_id
-            for image_id, node_idx, camera in s.execute(
-                select(ImageRow.id, ImageRow.node_idx, ImageRow.camera).where(
-                    ImageRow.map_id == map_id
-                )
-            )
-        }
+        # Only the viewers' images: a map-wide read would cost O(nodes) at every node added.
+        image_ids = image_ids_of(s, map_id, set(table.viewer[rows_new].tolist()))
         vis_rows: list[dict[str, object]] = []
         for k in rows_new:
             viewer = int(table.viewer[k])
@@ -145,6 +140,16 @@ def insert_graph(
                 }
             )
         bulk_insert(s, VisibilityRow, vis_rows)
+
+
+def next_index(s: Session, index: InstrumentedAttribute[int], where: ColumnElement[bool]) -> int:
+    """The highest ``index`` of the rows ``where`` selects, plus one; 0 for none.
+
+    For rows numbered 0, 1, ... (a map's nodes and edges, a recording's samples) that is their
+    count, read from the end of a (parent, index) unique index instead of by counting them all.
+    """
+    found = s.scalar(select(func.max(index)).where(where))
+    return 0 if found is None else int(found) + 1
 
 
 def camera_names(s: Session, map_id: int) -> list[str]:
