@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from topomap.store.live_map import LiveMap
 from topomap.store.records import (
     ImageLabelRecord,
     ImageRecord,
@@ -23,6 +24,7 @@ __all__ = [
     "ImageLabelRecord",
     "ImageRecord",
     "LabelRecord",
+    "LiveMap",
     "MapInfo",
     "MapStats",
     "ModelInfo",

@@ -6,7 +6,7 @@ from collections import Counter
 from collections.abc import Sequence
 
 from sqlalchemy import ColumnElement, and_, func, or_, select, update
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import InstrumentedAttribute, Session
 
 from topomap.consensus import majority
 from topomap.errors import StoreError
@@ -155,12 +155,18 @@ def latest_labels(
     map_id: int,
     annotators: Sequence[str] | None,
     snapshot_id: int | None = None,
+    *,
+    is_label_scan: bool = False,
 ) -> dict[tuple[int, str], LabelRow]:
-    """(edge index, annotator) -> that annotator's latest standing label on the edge."""
+    """(edge index, annotator) -> that annotator's latest standing label on the edge.
+
+    With ``is_label_scan`` the query walks the store's labels and looks their edges up, rather
+    than the map's edges looking for labels: cheaper for a large map with few labels.
+    """
     query = (
         select(LabelRow, EdgeRow.idx)
         .join(EdgeRow, EdgeRow.id == LabelRow.edge_id)
-        .where(EdgeRow.map_id == map_id, standing(s, snapshot_id))
+        .where(map_of_edge(is_label_scan) == map_id, standing(s, snapshot_id))
         .order_by(LabelRow.id)
     )
     if annotators is None:
@@ -173,11 +179,23 @@ def latest_labels(
     return latest
 
 
+def map_of_edge(is_row_scan: bool) -> ColumnElement[int] | InstrumentedAttribute[int]:
+    """``edges.map_id``; with ``is_row_scan`` as ``map_id + 0``, which no index serves.
+
+    The planner then joins from the other table (labels, runtime marks: few rows) to the edges
+    by primary key, instead of from every edge of the map through the other table's index.
+    """
+    return EdgeRow.map_id + 0 if is_row_scan else EdgeRow.map_id
+
+
 def label_states(
-    s: Session, map_id: int, annotators: Sequence[str] | None
+    s: Session, map_id: int, annotators: Sequence[str] | None, *, is_label_scan: bool = False
 ) -> dict[int, Traversability]:
-    """Edge index -> the majority of the latest standing labels (see ``consensus.majority``)."""
-    latest = latest_labels(s, map_id, annotators)
+    """Edge index -> the majority of the latest standing labels (see ``consensus.majority``).
+
+    ``is_label_scan``: see :func:`latest_labels`.
+    """
+    latest = latest_labels(s, map_id, annotators, is_label_scan=is_label_scan)
     return majority({key: Traversability(row.state) for key, row in latest.items()})
 
 

@@ -187,8 +187,14 @@ def map_info(s: Session, row: MapRow) -> MapInfo:
     )
 
 
-def load_topo(s: Session, map_id: int) -> TopoMap:
-    """The map's nodes and edges with each edge's state as built or imported."""
+def load_topo(s: Session, map_id: int, after: TopoMap | None = None) -> TopoMap:
+    """The map's nodes and edges with each edge's state as built or imported.
+
+    With ``after`` (the map as read before, its states as built), only the nodes and edges
+    after its own are read, and appended to it: both are append-only in a map.
+    """
+    first_node = 0 if after is None else after.num_nodes
+    first_edge = 0 if after is None else after.num_edges
     kind_codes = {k.value: k.code for k in NodeKind}
     nodes = s.execute(
         select(
@@ -203,14 +209,16 @@ def load_topo(s: Session, map_id: int) -> TopoMap:
             NodeRow.qw,
             NodeRow.stamp_ns,
         )
-        .where(NodeRow.map_id == map_id)
+        .where(NodeRow.map_id == map_id, NodeRow.idx >= first_node)
         .order_by(NodeRow.idx)
     ).all()
     n = len(nodes)
     if n:
         cols = list(zip(*nodes, strict=True))
-        if not np.array_equal(np.asarray(cols[0]), np.arange(n)):
-            raise StoreError(f"map id {map_id}: node indices are not 0..{n - 1}")
+        if not np.array_equal(np.asarray(cols[0]), np.arange(first_node, first_node + n)):
+            raise StoreError(
+                f"map id {map_id}: node indices are not {first_node}..{first_node + n - 1}"
+            )
         positions = np.array(cols[2:5], dtype=np.float64).T
         orientations = np.array(cols[5:9], dtype=np.float64).T
         node_kinds = np.array([kind_codes[k] for k in cols[1]], dtype=np.int8)
@@ -223,7 +231,7 @@ def load_topo(s: Session, map_id: int) -> TopoMap:
     vis_codes = {v.value: v.code for v in Visibility}
     edges = s.execute(
         select(EdgeRow.a_idx, EdgeRow.b_idx, EdgeRow.kind, EdgeRow.state, EdgeRow.visibility)
-        .where(EdgeRow.map_id == map_id)
+        .where(EdgeRow.map_id == map_id, EdgeRow.idx >= first_edge)
         .order_by(EdgeRow.idx)
     ).all()
     if edges:
@@ -235,6 +243,15 @@ def load_topo(s: Session, map_id: int) -> TopoMap:
     else:
         edge_array = np.zeros((0, 2), np.int64)
         edge_kinds = edge_states = edge_vis = np.zeros(0, np.int8)
+    if after is not None:
+        positions = np.concatenate([after.positions, positions])
+        orientations = np.concatenate([after.orientations, orientations])
+        node_kinds = np.concatenate([after.node_kinds, node_kinds])
+        stamps = np.concatenate([after.stamps_ns, stamps])
+        edge_array = np.concatenate([after.edges, edge_array])
+        edge_kinds = np.concatenate([after.edge_kinds, edge_kinds])
+        edge_states = np.concatenate([after.edge_states, edge_states])
+        edge_vis = np.concatenate([after.edge_visibility, edge_vis])
     return TopoMap(
         positions=positions,
         orientations=orientations,

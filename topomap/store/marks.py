@@ -11,6 +11,7 @@ from topomap.errors import StoreError
 from topomap.model import Traversability
 from topomap.store.edges import edge_id
 from topomap.store.engine import Database, now_ns
+from topomap.store.labels import map_of_edge
 from topomap.store.schema import EdgeRow, RuntimeMarkRow
 
 
@@ -33,12 +34,18 @@ class RuntimeMarkRepository:
             )
 
 
-def runtime_mark_states(s: Session, map_id: int) -> Iterator[tuple[int, Traversability]]:
-    """(edge index, state) of every runtime mark on a map, oldest first."""
+def runtime_mark_states(
+    s: Session, map_id: int, *, is_mark_scan: bool = False
+) -> Iterator[tuple[int, Traversability]]:
+    """(edge index, state) of every runtime mark on a map, oldest first.
+
+    With ``is_mark_scan`` the query walks the store's marks and looks their edges up (see
+    :func:`topomap.store.labels.map_of_edge`).
+    """
     for idx, mark in s.execute(
         select(EdgeRow.idx, RuntimeMarkRow.state)
         .join(EdgeRow, EdgeRow.id == RuntimeMarkRow.edge_id)
-        .where(EdgeRow.map_id == map_id)
+        .where(map_of_edge(is_mark_scan) == map_id)
         .order_by(RuntimeMarkRow.id)
     ):
         yield int(idx), Traversability(mark)

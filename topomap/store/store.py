@@ -15,6 +15,7 @@ a session per transaction):
 ``predictions.py``         register_model, list_models, get_model, add_predictions,
                            edge_predictions, image_predictions
 ``marks.py``               add_runtime_mark
+``live_map.py``            refresh_map
 ``stats.py``               stats
 =========================  ========================================================
 """
@@ -34,6 +35,7 @@ from topomap.store.image_labels import ImageLabelRepository
 from topomap.store.images import ImageRepository
 from topomap.store.labels import ORACLE_ANNOTATOR, LabelRepository
 from topomap.store.leases import LeaseRepository
+from topomap.store.live_map import LiveMap, LiveMapRepository
 from topomap.store.maps import MapRepository
 from topomap.store.marks import RuntimeMarkRepository
 from topomap.store.predictions import PredictionRepository
@@ -80,6 +82,7 @@ class Store:
         self._leases = LeaseRepository(db)
         self._predictions = PredictionRepository(db)
         self._marks = RuntimeMarkRepository(db)
+        self._live = LiveMapRepository(db)
         self._stats = StatsRepository(db, self._maps)
 
     @classmethod
@@ -297,6 +300,28 @@ class Store:
     ) -> None:
         """Record that the robot found an edge ``state`` at run time (kept apart from labels)."""
         self._marks.add_runtime_mark(map_id, edge_index, state, cause)
+
+    # -- live_map.py --------------------------------------------------------------------------
+
+    def refresh_map(
+        self,
+        map_id: int,
+        previous: LiveMap | None = None,
+        *,
+        annotators: Sequence[str] | None = None,
+        model: str | None = None,
+        threshold: float = 0.5,
+    ) -> LiveMap:
+        """:meth:`load_map`'s map (``.topo``), read from ``previous`` on: the rows added since.
+
+        For a map that grows while it is read (the explorer's replan at each node): the cost is
+        that of the new nodes, edges and predictions and of the map's labels and runtime marks,
+        not of the whole map. Pass the result back as ``previous`` at the next call; None, or a
+        previous read with other arguments, reads the whole map.
+        """
+        return self._live.refresh_map(
+            map_id, previous, annotators=annotators, model=model, threshold=threshold
+        )
 
     # -- stats.py -----------------------------------------------------------------------------
 
