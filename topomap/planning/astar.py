@@ -12,7 +12,7 @@ from __future__ import annotations
 import heapq
 import math
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -58,8 +58,24 @@ class Adjacency:
     """(2M,) the map edge of each directed entry."""
     positions_m: FloatArray
     """(N, 3) node positions, for the A* heuristic."""
-    rows: tuple[list[int], list[int], list[float]]
-    """``indptr``, ``indices`` and ``weights_m`` as Python lists, for the search loop."""
+
+    _lists: list[tuple[list[int], list[int], list[float]]] = field(
+        default_factory=list, init=False, repr=False, compare=False
+    )
+    """:attr:`rows` once made (empty before)."""
+
+    @property
+    def rows(self) -> tuple[list[int], list[int], list[float]]:
+        """``indptr``, ``indices`` and ``weights_m`` as Python lists, for the pure-Python loop.
+
+        Made at the first call (O(N + M)), not with the graph: only :func:`plan_path_reference`
+        walks them; the compiled search, which the explorer uses, needs none.
+        """
+        if not self._lists:
+            self._lists.append(
+                (self.indptr.tolist(), self.indices.tolist(), self.weights_m.tolist())
+            )
+        return self._lists[0]
 
     @property
     def num_nodes(self) -> int:
@@ -98,10 +114,15 @@ def build_adjacency(
         keep = keep & allowed_nodes[edges[:, 0]] & allowed_nodes[edges[:, 1]]
     ids = np.flatnonzero(keep).astype(np.int64)
     a, b = edges[ids, 0], edges[ids, 1]
-    length = np.linalg.norm(positions[a] - positions[b], axis=1)
+    # Per coordinate: the same sums as np.linalg.norm(..., axis=1), bit for bit, without its
+    # slow reduction over rows of three.
+    x, y, z = positions.T
+    dx, dy, dz = x[a] - x[b], y[a] - y[b], z[a] - z[b]
+    length = np.sqrt(dx * dx + dy * dy + dz * dz)
     src = np.concatenate([a, b])
     dst = np.concatenate([b, a])
-    order = np.argsort(src, kind="stable")
+    # A stable sort either way; numpy radix-sorts 16-bit keys, so small maps sort in O(M).
+    order = np.argsort(src.astype(np.uint16) if n <= 1 << 16 else src, kind="stable")
     indptr = np.zeros(n + 1, dtype=np.int64)
     np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
     return Adjacency(
@@ -110,11 +131,6 @@ def build_adjacency(
         weights_m=np.concatenate([length, length])[order],
         edge_ids=np.concatenate([ids, ids])[order],
         positions_m=positions,
-        rows=(
-            indptr.tolist(),
-            dst[order].tolist(),
-            np.concatenate([length, length])[order].tolist(),
-        ),
     )
 
 
