@@ -20,7 +20,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from topomap.model import EdgeKind, TopoMap, Traversability
-from topomap.planning.astar_kernel import search
+from topomap.planning.astar_kernel import csr_rows, search
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -119,17 +119,13 @@ def build_adjacency(
     x, y, z = positions.T
     dx, dy, dz = x[a] - x[b], y[a] - y[b], z[a] - z[b]
     length = np.sqrt(dx * dx + dy * dy + dz * dz)
-    src = np.concatenate([a, b])
-    dst = np.concatenate([b, a])
-    # A stable sort either way; numpy radix-sorts 16-bit keys, so small maps sort in O(M).
-    order = np.argsort(src.astype(np.uint16) if n <= 1 << 16 else src, kind="stable")
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    # Rows in the order of a stable sort of the sources [a, b], by one counting sort.
+    indptr, indices, weights, edge_ids = csr_rows(n, a, b, length, ids)
     return Adjacency(
         indptr=indptr,
-        indices=dst[order],
-        weights_m=np.concatenate([length, length])[order],
-        edge_ids=np.concatenate([ids, ids])[order],
+        indices=indices,
+        weights_m=weights,
+        edge_ids=edge_ids,
         positions_m=positions,
     )
 

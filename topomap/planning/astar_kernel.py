@@ -8,6 +8,8 @@ Python work per node. The heuristic is computed lazily, per node reached: the st
 
 The pure-Python :func:`topomap.planning.astar.plan_path_reference` runs the same search with
 ``heapq`` and is what the tests compare this loop against.
+
+:data:`csr_rows` builds those CSR arrays from an edge list in one counting-sort pass.
 """
 
 from __future__ import annotations
@@ -174,3 +176,45 @@ def _search(
 
 search: SearchKernel = njit(cache=True, nogil=True)(_search)
 """The compiled :func:`_search`; the first call in a process compiles or loads the cache."""
+
+
+CsrKernel = Callable[
+    [int, IndexArray, IndexArray, FloatArray, IndexArray],
+    tuple[IndexArray, IndexArray, FloatArray, IndexArray],
+]
+"""(nodes, a, b, weights_m, edge_ids) -> (indptr, indices, weights_m, edge_ids) of the CSR."""
+
+
+def _csr_rows(
+    num_nodes: int, a: IndexArray, b: IndexArray, weights_m: FloatArray, edge_ids: IndexArray
+) -> tuple[IndexArray, IndexArray, FloatArray, IndexArray]:
+    """Both directions of the edges ``a[k]``-``b[k]`` (m,) in CSR rows, by counting sort.
+
+    Row ``u`` holds, in this order, the entries u -> b[k] for every k with a[k] == u, then
+    u -> a[k] for every k with b[k] == u, each in k order: what a stable argsort of the
+    sources ``[a, b]`` gives, in O(N + m) instead of O(m log m).
+    """
+    m = len(a)
+    indptr = np.zeros(num_nodes + 1, dtype=np.int64)
+    for k in range(m):
+        indptr[a[k] + 1] += 1
+        indptr[b[k] + 1] += 1
+    for u in range(num_nodes):
+        indptr[u + 1] += indptr[u]
+    fill = indptr[:-1].copy()
+    indices = np.empty(2 * m, dtype=np.int64)
+    weights = np.empty(2 * m, dtype=np.float64)
+    ids = np.empty(2 * m, dtype=np.int64)
+    for half in range(2):
+        sources, targets = (a, b) if half == 0 else (b, a)
+        for k in range(m):
+            u = sources[k]
+            slot = fill[u]
+            fill[u] = slot + 1
+            indices[slot] = targets[k]
+            weights[slot] = weights_m[k]
+            ids[slot] = edge_ids[k]
+    return indptr, indices, weights, ids
+
+
+csr_rows: CsrKernel = njit(cache=True, nogil=True)(_csr_rows)

@@ -106,6 +106,25 @@ def test_node_of_entry_finds_the_row_of_every_csr_entry() -> None:
     assert found == rows.tolist()
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 40), p=st.floats(0.0, 0.6))
+def test_adjacency_rows_are_a_stable_sort_of_both_directions(seed: int, n: int, p: float) -> None:
+    positions, edges = _random_graph(seed, n, p)
+    rng = np.random.default_rng(seed)
+    edges = edges[rng.permutation(len(edges))]  # any order, not only the canonical one
+    usable = rng.uniform(size=len(edges)) < 0.8
+    adjacency = build_adjacency(positions, edges, usable)
+    ids = np.flatnonzero(usable)
+    a, b = edges[ids, 0], edges[ids, 1]
+    length = np.linalg.norm(positions[a] - positions[b], axis=1)
+    order = np.argsort(np.concatenate([a, b]), kind="stable")
+    assert np.array_equal(adjacency.indices, np.concatenate([b, a])[order])
+    assert np.array_equal(adjacency.weights_m, np.concatenate([length, length])[order])
+    assert np.array_equal(adjacency.edge_ids, np.concatenate([ids, ids])[order])
+    counts = np.bincount(np.concatenate([a, b]), minlength=n)
+    assert np.array_equal(adjacency.indptr, np.concatenate([[0], np.cumsum(counts)]))
+
+
 def _line_map(states: list[Traversability], kinds: list[EdgeKind]) -> TopoMap:
     n = len(states) + 1
     positions = np.stack([np.arange(n, dtype=float), np.zeros(n), np.zeros(n)], axis=1)
