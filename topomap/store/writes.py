@@ -64,7 +64,9 @@ def insert_graph(
     ]
     bulk_insert(s, NodeRow, node_rows)
     existing_edges = next_index(s, EdgeRow.idx, EdgeRow.map_id == map_id)
-    is_new_edge = topo.edges.max(axis=1) >= first_new_node if topo.num_edges else np.zeros(0, bool)
+    # Edges are in canonical (b, a) order, so the new ones are a tail; np.maximum of the two
+    # columns is the row max without numpy's slow reduction over rows of two.
+    is_new_edge = np.maximum(topo.edges[:, 0], topo.edges[:, 1]) >= first_new_node
     new_edges = np.nonzero(is_new_edge)[0]
     if len(new_edges) and new_edges[0] < existing_edges:
         raise StoreError("new edges must come after the map's existing edges")

@@ -46,3 +46,26 @@ def test_prediction_update_keeps_the_other_predictions(tmp_path: Path, robot: Ro
     assert store.edge_predictions(map_id, "m") == {edges[0]: 0.9, edges[1]: 0.6, edges[2]: 0.1}
     assert store.image_predictions(map_id, "m") == [(0, "front", 1, 0.3)]
     store.close()
+
+
+def test_prediction_update_replaces_only_the_given_image_target_pairs(
+    tmp_path: Path, robot: RobotConfig
+) -> None:
+    store, map_id, edges = site_store(tmp_path, robot)
+    store.register_model("m", "trav", "runs/m", {})
+    store.register_model("other", "trav", "runs/o", {})
+    rows = [(0, "front", 1, 0.8), (0, "front", 2, 0.7), (1, "front", 2, 0.6), (0, "left", 1, 0.5)]
+    store.add_predictions(map_id, "m", {edges[0]: 0.9}, rows)
+    store.add_predictions(map_id, "other", {}, [(0, "front", 1, 0.1)])
+    store.add_predictions(
+        map_id, "m", {}, [(0, "front", 1, 0.2), (1, "front", 2, 0.3)], is_update=True
+    )
+    assert sorted(store.image_predictions(map_id, "m")) == [
+        (0, "front", 1, 0.2), (0, "front", 2, 0.7), (0, "left", 1, 0.5), (1, "front", 2, 0.3),
+    ]  # fmt: skip
+    assert store.image_predictions(map_id, "other") == [(0, "front", 1, 0.1)]
+    assert store.edge_predictions(map_id, "m") == {edges[0]: 0.9}
+    with pytest.raises(StoreError, match=r"node 0 has no 'rear' image"):
+        store.add_predictions(map_id, "m", {}, [(0, "rear", 1, 0.4)], is_update=True)
+    assert len(store.image_predictions(map_id, "m")) == 4
+    store.close()
