@@ -105,7 +105,9 @@ class FrontierGrid:
         cells = np.asarray(cells).reshape(-1, 2)
         if self.zone_cells is None:
             return np.ones(len(cells), dtype=bool)
-        inside: BoolArray = np.all((cells >= 0) & (cells < self.zone_cells), axis=1)
+        i, j, size = cells[:, 0], cells[:, 1], self.zone_cells
+        # Per column: np.all(..., axis=1) is numpy's slow reduction over rows of two.
+        inside: BoolArray = (i >= 0) & (i < size) & (j >= 0) & (j < size)
         return inside
 
 
