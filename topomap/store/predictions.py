@@ -212,8 +212,8 @@ def _delete_image_predictions(
 ) -> None:
     """Delete ``model_id``'s rows of the (image, target) pairs of ``image_probabilities``.
 
-    One query for the pairs' images, rather than one DELETE per pair (each a scan of the
-    predictions, which have no index by image): a pair whose image is missing has no rows.
+    One query for the pairs' images (through the (model, image) index) rather than one DELETE
+    per pair; a pair whose image is missing has no rows.
     """
     pairs = {
         (images[(viewer, camera)], target)

@@ -22,7 +22,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import DeclarativeBase, Mapped, mapped_column
 
-SCHEMA_REVISION = "0003"
+SCHEMA_REVISION = "0004"
 """The Alembic revision this code reads and writes."""
 
 
@@ -239,7 +239,12 @@ class PredictionRow(Base):
     """A model's traversability probability for an edge or for (image, target node)."""
 
     __tablename__ = "predictions"
-    __table_args__ = (Index("ix_predictions_model_edge", "model_id", "edge_id"),)
+    __table_args__ = (
+        Index("ix_predictions_model_edge", "model_id", "edge_id"),
+        Index("ix_predictions_model_image", "model_id", "image_id"),
+    )
+    """(model, image) since schema 0004: the explorer replaces a node's image predictions at
+    every node, which without it scans every prediction of the model."""
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     model_id: Mapped[int] = mapped_column(ForeignKey("models.id"))
     edge_id: Mapped[int | None] = mapped_column(ForeignKey("edges.id"), nullable=True)

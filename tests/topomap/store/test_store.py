@@ -111,7 +111,7 @@ def test_other_schema_version_is_refused(tmp_path: Path) -> None:
     con.execute("UPDATE alembic_version SET version_num = '0000'")
     con.commit()
     con.close()
-    with pytest.raises(StoreError, match=r"has schema version '0000'; this topomap expects '0003'"):
+    with pytest.raises(StoreError, match=r"has schema version '0000'; this topomap expects '0004'"):
         Store.open(db)
 
 
@@ -295,3 +295,30 @@ def test_live_recording_grows_in_steps(tmp_path: Path, robot: RobotConfig) -> No
         np.testing.assert_array_equal(loaded.topo.edges, built.topo.edges)
         with pytest.raises(StoreError, match="no recording with id 99"):
             store.extend_recording(99, write)
+
+
+def test_a_0003_store_upgrades_to_the_image_index_and_keeps_its_predictions(
+    tmp_path: Path, robot: RobotConfig
+) -> None:
+    db = tmp_path / "old.sqlite"
+    with Store.open(db) as store:
+        info = store.get_or_create_map("gault", "site-a", ORIGIN, robot)
+        store.add_recording(info.id, recording_write(robot, l_shaped_map(robot)))
+        store.register_model("m", "trav", "runs/m", {})
+        store.add_predictions(info.id, "m", {0: 0.9}, [(0, "front", 1, 0.8)])
+    con = sqlite3.connect(db)  # as a store made before schema 0004
+    con.execute("DROP INDEX ix_predictions_model_image")
+    con.execute("UPDATE alembic_version SET version_num = '0003'")
+    con.commit()
+    con.close()
+    with pytest.raises(StoreError, match=r"schema version '0003'.*db upgrade"):
+        Store.open(db)
+    assert main(["db", "upgrade", "--db", str(db)]) == 0
+    con = sqlite3.connect(db)
+    indexes = {row[1] for row in con.execute("PRAGMA index_list('predictions')")}
+    con.close()
+    assert "ix_predictions_model_image" in indexes
+    with Store.open(db, create=False) as store:
+        store.add_predictions(info.id, "m", {}, [(0, "front", 1, 0.3)], is_update=True)
+        assert store.image_predictions(info.id, "m") == [(0, "front", 1, 0.3)]
+        assert store.edge_predictions(info.id, "m") == {0: 0.9}
