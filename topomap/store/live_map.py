@@ -7,16 +7,16 @@ a map: O(map) per call, which the explorer's replan at every node cannot afford 
 are append-only), the prediction rows with a higher id than any it had read, and all the
 map's labels and runtime marks (few: a person's or a run's failures; they are found by
 walking the store's labels and marks, not the map's edges, so their cost is that of every
-label and mark in the store). Edge states are then
-resolved again over the whole map with numpy, by the rule of ``load_map``.
+label and mark in the store). Edge states are then resolved again over the whole map with
+numpy, by the rule of ``load_map``.
 
 Predictions can also be deleted without a replacement (``add_predictions`` without
-``is_update`` replaces a model's predictions on a map by fewer): the model's count of
-edge-level rows is checked against the rows read, and any mismatch, or new rows of the model
-on another map, falls back to a full read, as does a previous read of another map, model,
-threshold or set of annotators. On PostgreSQL a prediction written by a transaction that
-commits after a later-started one has been read may be missed (ids are not assigned in commit
-order there); SQLite serialises writers, so there the result is always ``load_map``'s.
+``is_update`` replaces a model's predictions on a map by fewer): such a replacement deletes
+every row of the model on the map, so the read keeps one of them (:attr:`LiveMap.witness_id`)
+and reads the whole map again when it is gone; so it does for a previous read of another map,
+model, threshold or set of annotators. On PostgreSQL a prediction written by a transaction
+that commits after a later-started one has been read may be missed (ids are not assigned in
+commit order there); SQLite serialises writers, so there the result is always ``load_map``'s.
 """
 
 from __future__ import annotations
@@ -48,20 +48,23 @@ class LiveMap:
 
     topo: TopoMap
     """The map exactly as :meth:`Store.load_map <topomap.store.Store.load_map>` gives it."""
+    built: TopoMap
+    """The same map with its edge states as built or imported."""
     map_id: int
     model: str | None
     threshold: float
     annotators: tuple[str, ...] | None
-    built_states: CodeArray
-    """(E,) edge states as built or imported."""
     probability: FloatArray
     """(E,) the model's latest edge-level probability (0 where ``is_predicted`` is False)."""
     is_predicted: BoolArray
     """(E,) whether the model has an edge-level prediction for the edge."""
     last_prediction_id: int
     """The highest prediction row id in the store when read (0 for none)."""
-    model_predictions: int
-    """The model's edge-level prediction rows, over every map, when read."""
+    witness_id: int
+    """The newest of the model's edge-level rows on the map when read (0 for none). Only
+    ``add_predictions`` deletes predictions: with ``is_update`` it writes a new row for every
+    edge whose row it deletes, and without, it deletes every row of the model on the map, this
+    one too. While this row stands, every deletion since the read came with a new row."""
 
 
 class LiveMapRepository:
@@ -110,28 +113,21 @@ def refresh_live_map(
         or previous.annotators != wanted
     ):
         return _full_read(s, map_id, model_id, model, threshold, wanted)
-    topo = load_topo(s, map_id, previous.topo.with_edge_states(previous.built_states))
-    added = topo.num_edges - len(previous.built_states)
+    built = load_topo(s, map_id, previous.built)
+    added = built.num_edges - previous.built.num_edges
     probability = np.concatenate([previous.probability, np.zeros(added)])
     is_predicted = np.concatenate([previous.is_predicted, np.zeros(added, dtype=bool)])
     last_id = _last_prediction_id(s)
-    count = 0
+    witness = previous.witness_id
     if model_id is not None:
-        count = _model_prediction_count(s, model_id)
-        replaced: set[int] = set()
-        rows = 0
-        for idx, p, row_map in _predictions_after(s, model_id, previous.last_prediction_id):
-            if row_map != map_id:
-                return _full_read(s, map_id, model_id, model, threshold, wanted)
-            if idx < len(previous.is_predicted) and previous.is_predicted[idx]:
-                replaced.add(idx)
+        if witness and s.get(PredictionRow, witness) is None:
+            return _full_read(s, map_id, model_id, model, threshold, wanted)
+        for idx, p, row_id in _predictions_after(s, model_id, previous.last_prediction_id, map_id):
             probability[idx] = p
             is_predicted[idx] = True
-            rows += 1
-        if previous.model_predictions + rows - len(replaced) != count:
-            return _full_read(s, map_id, model_id, model, threshold, wanted)
+            witness = row_id
     return _resolved(
-        s, map_id, topo, probability, is_predicted, last_id, count, model, threshold, wanted
+        s, map_id, built, probability, is_predicted, last_id, witness, model, threshold, wanted
     )
 
 
@@ -145,36 +141,35 @@ def _full_read(
 ) -> LiveMap:
     """Every row of the map, as ``load_map`` reads it."""
     last_id = _last_prediction_id(s)
-    topo = load_topo(s, map_id)
-    probability = np.zeros(topo.num_edges)
-    is_predicted = np.zeros(topo.num_edges, dtype=bool)
-    count = 0
+    built = load_topo(s, map_id)
+    probability = np.zeros(built.num_edges)
+    is_predicted = np.zeros(built.num_edges, dtype=bool)
+    witness = 0
     if model_id is not None:
-        count = _model_prediction_count(s, model_id)
-        for idx, p, _ in _predictions_after(s, model_id, 0, map_id):
+        for idx, p, row_id in _predictions_after(s, model_id, 0, map_id):
             probability[idx] = p
             is_predicted[idx] = True
+            witness = row_id
     return _resolved(
-        s, map_id, topo, probability, is_predicted, last_id, count, model, threshold, annotators
+        s, map_id, built, probability, is_predicted, last_id, witness, model, threshold, annotators
     )
 
 
 def _resolved(
     s: Session,
     map_id: int,
-    topo: TopoMap,
+    built: TopoMap,
     probability: FloatArray,
     is_predicted: BoolArray,
     last_id: int,
-    count: int,
+    witness_id: int,
     model: str | None,
     threshold: float,
     annotators: tuple[str, ...] | None,
 ) -> LiveMap:
-    """Resolve the edge states (``load_map``'s rule) over ``topo``'s as-built states."""
-    built = topo.edge_states
-    states = built.copy()
-    is_open = topo.edge_kinds != EdgeKind.DRIVEN.code
+    """Resolve the edge states (``load_map``'s rule) over ``built``'s as-built states."""
+    states = built.edge_states.copy()
+    is_open = built.edge_kinds != EdgeKind.DRIVEN.code
     predicted = is_predicted & is_open
     states[predicted] = np.where(
         probability[predicted] >= threshold,
@@ -187,16 +182,16 @@ def _resolved(
     for idx, mark in runtime_mark_states(s, map_id, is_mark_scan=True):
         states[idx] = mark.code
     return LiveMap(
-        topo=topo.with_edge_states(states),
+        topo=built.with_edge_states(states),
+        built=built,
         map_id=map_id,
         model=model,
         threshold=threshold,
         annotators=annotators,
-        built_states=built,
         probability=probability,
         is_predicted=is_predicted,
         last_prediction_id=last_id,
-        model_predictions=count,
+        witness_id=witness_id,
     )
 
 
@@ -204,36 +199,28 @@ def _last_prediction_id(s: Session) -> int:
     return int(s.scalar(select(func.max(PredictionRow.id))) or 0)
 
 
-def _model_prediction_count(s: Session, model_id: int) -> int:
-    """The model's edge-level prediction rows over every map (a count over its index)."""
-    return int(
-        s.scalar(
-            select(func.count()).where(
-                PredictionRow.model_id == model_id, PredictionRow.edge_id.is_not(None)
-            )
-        )
-        or 0
-    )
-
-
 def _predictions_after(
-    s: Session, model_id: int, after_id: int, map_id: int | None = None
+    s: Session, model_id: int, after_id: int, map_id: int
 ) -> list[tuple[int, float, int]]:
-    """(edge index, probability, map id) of the model's edge rows with id > ``after_id``.
+    """(edge index, probability, row id) of the model's edge rows on the map with id > ``after_id``.
 
-    Oldest first, so that the latest of an edge's rows wins. Without ``map_id`` the rows are
-    found by id range (the primary key), and the model is filtered here.
+    Oldest first, so that the latest of an edge's rows wins. The rows are found by id range
+    (the primary key) when ``after_id`` is given, and the model and map filtered here; the
+    whole map's through the map's edges otherwise.
     """
     query = (
-        select(EdgeRow.idx, PredictionRow.probability, EdgeRow.map_id, PredictionRow.model_id)
+        select(
+            EdgeRow.idx, PredictionRow.probability, PredictionRow.id, EdgeRow.map_id,
+            PredictionRow.model_id,
+        )
         .join(EdgeRow, EdgeRow.id == PredictionRow.edge_id)
         .where(PredictionRow.id > after_id)
         .order_by(PredictionRow.id)
-    )
-    if map_id is not None:
+    )  # fmt: skip
+    if after_id == 0:
         query = query.where(PredictionRow.model_id == model_id, EdgeRow.map_id == map_id)
     return [
-        (int(idx), float(p), int(row_map))
-        for idx, p, row_map, row_model in s.execute(query)
-        if row_model == model_id
+        (int(idx), float(p), int(row_id))
+        for idx, p, row_id, row_map, row_model in s.execute(query)
+        if row_model == model_id and row_map == map_id
     ]

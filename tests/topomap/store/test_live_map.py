@@ -126,6 +126,7 @@ def test_refresh_map_reads_everything_again_when_predictions_were_dropped(
     live = store.refresh_map(growth.map_id, live, model="m")
     assert_same_map(live.topo, store.load_map(growth.map_id, model="m"))
     assert int(live.is_predicted.sum()) == 1
+    assert live.witness_id > 0
     store.close()
 
 
