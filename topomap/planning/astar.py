@@ -20,7 +20,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from topomap.model import EdgeKind, TopoMap, Traversability
-from topomap.planning.astar_kernel import csr_rows, search
+from topomap.planning.astar_kernel import csr_rows, reached_from, search
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -82,6 +82,15 @@ class Adjacency:
         """N."""
         return len(self.indptr) - 1
 
+    def reached_from(self, start: int) -> BoolArray:
+        """(N,) True for the nodes in ``start``'s connected component (``start`` included).
+
+        The same nodes as ``components() == components()[start]``, in one compiled walk of
+        that component only.
+        """
+        reached: BoolArray = reached_from(self.indptr, self.indices, int(start))
+        return reached
+
     def components(self) -> IndexArray:
         """(N,) connected-component label of every node."""
         n = self.num_nodes
@@ -107,20 +116,13 @@ def build_adjacency(
             touching any other node are dropped. All when None.
     """
     positions = np.asarray(positions_m, dtype=np.float64)
-    n = len(positions)
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     keep = np.ones(len(edges), dtype=bool) if usable is None else np.asarray(usable, dtype=bool)
     if allowed_nodes is not None:
         keep = keep & allowed_nodes[edges[:, 0]] & allowed_nodes[edges[:, 1]]
     ids = np.flatnonzero(keep).astype(np.int64)
-    a, b = edges[ids, 0], edges[ids, 1]
-    # Per coordinate: the same sums as np.linalg.norm(..., axis=1), bit for bit, without its
-    # slow reduction over rows of three.
-    x, y, z = positions.T
-    dx, dy, dz = x[a] - x[b], y[a] - y[b], z[a] - z[b]
-    length = np.sqrt(dx * dx + dy * dy + dz * dz)
-    # Rows in the order of a stable sort of the sources [a, b], by one counting sort.
-    indptr, indices, weights, edge_ids = csr_rows(n, a, b, length, ids)
+    # Lengths and rows (those of a stable sort of the sources) in one compiled pass.
+    indptr, indices, weights, edge_ids = csr_rows(positions, edges, ids)
     return Adjacency(
         indptr=indptr,
         indices=indices,

@@ -9,7 +9,8 @@ Python work per node. The heuristic is computed lazily, per node reached: the st
 The pure-Python :func:`topomap.planning.astar.plan_path_reference` runs the same search with
 ``heapq`` and is what the tests compare this loop against.
 
-:data:`csr_rows` builds those CSR arrays from an edge list in one counting-sort pass.
+:data:`csr_rows` builds those CSR arrays from an edge list in one counting-sort pass, and
+:data:`reached_from` walks them for the nodes connected to one.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from numba import njit
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
 
 SearchKernel = Callable[
     [IndexArray, IndexArray, FloatArray, FloatArray, FloatArray, int, int],
@@ -179,26 +181,36 @@ search: SearchKernel = njit(cache=True, nogil=True)(_search)
 
 
 CsrKernel = Callable[
-    [int, IndexArray, IndexArray, FloatArray, IndexArray],
+    [FloatArray, IndexArray, IndexArray],
     tuple[IndexArray, IndexArray, FloatArray, IndexArray],
 ]
-"""(nodes, a, b, weights_m, edge_ids) -> (indptr, indices, weights_m, edge_ids) of the CSR."""
+"""(positions_m, edges, edge_ids) -> (indptr, indices, weights_m, edge_ids) of the CSR."""
 
 
 def _csr_rows(
-    num_nodes: int, a: IndexArray, b: IndexArray, weights_m: FloatArray, edge_ids: IndexArray
+    positions_m: FloatArray, edges: IndexArray, edge_ids: IndexArray
 ) -> tuple[IndexArray, IndexArray, FloatArray, IndexArray]:
-    """Both directions of the edges ``a[k]``-``b[k]`` (m,) in CSR rows, by counting sort.
+    """Both directions of the edges ``edges[edge_ids]`` in CSR rows, by counting sort.
 
-    Row ``u`` holds, in this order, the entries u -> b[k] for every k with a[k] == u, then
-    u -> a[k] for every k with b[k] == u, each in k order: what a stable argsort of the
-    sources ``[a, b]`` gives, in O(N + m) instead of O(m log m).
+    With a = ``edges[edge_ids, 0]`` and b = ``edges[edge_ids, 1]`` (m,), row ``u`` holds, in
+    this order, the entries u -> b[k] for every k with a[k] == u, then u -> a[k] for every k
+    with b[k] == u, each in k order: what a stable argsort of the sources ``[a, b]`` gives, in
+    O(N + m) instead of O(m log m). The weight of an entry is the 3-D distance between its
+    ends, summed as ``np.linalg.norm`` does (no fused multiply-add: numba's default).
     """
-    m = len(a)
+    num_nodes = len(positions_m)
+    m = len(edge_ids)
     indptr = np.zeros(num_nodes + 1, dtype=np.int64)
+    lengths = np.empty(m, dtype=np.float64)
     for k in range(m):
-        indptr[a[k] + 1] += 1
-        indptr[b[k] + 1] += 1
+        a = edges[edge_ids[k], 0]
+        b = edges[edge_ids[k], 1]
+        indptr[a + 1] += 1
+        indptr[b + 1] += 1
+        dx = positions_m[a, 0] - positions_m[b, 0]
+        dy = positions_m[a, 1] - positions_m[b, 1]
+        dz = positions_m[a, 2] - positions_m[b, 2]
+        lengths[k] = math.sqrt(dx * dx + dy * dy + dz * dz)
     for u in range(num_nodes):
         indptr[u + 1] += indptr[u]
     fill = indptr[:-1].copy()
@@ -206,15 +218,39 @@ def _csr_rows(
     weights = np.empty(2 * m, dtype=np.float64)
     ids = np.empty(2 * m, dtype=np.int64)
     for half in range(2):
-        sources, targets = (a, b) if half == 0 else (b, a)
         for k in range(m):
-            u = sources[k]
+            u = edges[edge_ids[k], half]
             slot = fill[u]
             fill[u] = slot + 1
-            indices[slot] = targets[k]
-            weights[slot] = weights_m[k]
+            indices[slot] = edges[edge_ids[k], 1 - half]
+            weights[slot] = lengths[k]
             ids[slot] = edge_ids[k]
     return indptr, indices, weights, ids
 
 
 csr_rows: CsrKernel = njit(cache=True, nogil=True)(_csr_rows)
+
+
+def _reached_from(indptr: IndexArray, indices: IndexArray, start: int) -> BoolArray:
+    """(N,) True for the nodes connected to ``start`` over the CSR rows (a breadth-first walk)."""
+    n = len(indptr) - 1
+    reached = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    reached[start] = True
+    queue[0] = start
+    head, tail = 0, 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        for k in range(indptr[u], indptr[u + 1]):
+            v = indices[k]
+            if not reached[v]:
+                reached[v] = True
+                queue[tail] = v
+                tail += 1
+    return reached
+
+
+reached_from: Callable[[IndexArray, IndexArray, int], BoolArray] = njit(cache=True, nogil=True)(
+    _reached_from
+)

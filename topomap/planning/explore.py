@@ -155,8 +155,7 @@ def reachable_frontiers(
     active = active_frontier_nodes(topo, frontiers, GridExtent.ZONE)
     if len(active) == 0:
         return active, active
-    labels = adjacency.components()
-    reachable: IndexArray = active[labels[active] == labels[start]]
+    reachable: IndexArray = active[adjacency.reached_from(start)[active]]
     return active, reachable
 
 

@@ -125,6 +125,16 @@ def test_adjacency_rows_are_a_stable_sort_of_both_directions(seed: int, n: int, 
     assert np.array_equal(adjacency.indptr, np.concatenate([[0], np.cumsum(counts)]))
 
 
+@settings(max_examples=40, deadline=None)
+@given(seed=st.integers(0, 2**31), n=st.integers(1, 40), p=st.floats(0.0, 0.2))
+def test_reached_from_is_the_connected_component_of_the_start(seed: int, n: int, p: float) -> None:
+    positions, edges = _random_graph(seed, n, p)
+    adjacency = build_adjacency(positions, edges)
+    labels = adjacency.components()
+    for start in range(n):
+        assert np.array_equal(adjacency.reached_from(start), labels == labels[start])
+
+
 def _line_map(states: list[Traversability], kinds: list[EdgeKind]) -> TopoMap:
     n = len(states) + 1
     positions = np.stack([np.arange(n, dtype=float), np.zeros(n), np.zeros(n)], axis=1)
