@@ -12,7 +12,7 @@ from __future__ import annotations
 import heapq
 import math
 from bisect import bisect_right
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
@@ -20,7 +20,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from topomap.model import EdgeKind, TopoMap, Traversability
-from topomap.planning.astar_kernel import search
+from topomap.planning.astar_kernel import csr_rows, reached_from, search
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
@@ -58,13 +58,38 @@ class Adjacency:
     """(2M,) the map edge of each directed entry."""
     positions_m: FloatArray
     """(N, 3) node positions, for the A* heuristic."""
-    rows: tuple[list[int], list[int], list[float]]
-    """``indptr``, ``indices`` and ``weights_m`` as Python lists, for the search loop."""
+
+    _lists: list[tuple[list[int], list[int], list[float]]] = field(
+        default_factory=list, init=False, repr=False, compare=False
+    )
+    """:attr:`rows` once made (empty before)."""
+
+    @property
+    def rows(self) -> tuple[list[int], list[int], list[float]]:
+        """``indptr``, ``indices`` and ``weights_m`` as Python lists, for the pure-Python loop.
+
+        Made at the first call (O(N + M)), not with the graph: only :func:`plan_path_reference`
+        walks them; the compiled search, which the explorer uses, needs none.
+        """
+        if not self._lists:
+            self._lists.append(
+                (self.indptr.tolist(), self.indices.tolist(), self.weights_m.tolist())
+            )
+        return self._lists[0]
 
     @property
     def num_nodes(self) -> int:
         """N."""
         return len(self.indptr) - 1
+
+    def reached_from(self, start: int) -> BoolArray:
+        """(N,) True for the nodes in ``start``'s connected component (``start`` included).
+
+        The same nodes as ``components() == components()[start]``, in one compiled walk of
+        that component only.
+        """
+        reached: BoolArray = reached_from(self.indptr, self.indices, int(start))
+        return reached
 
     def components(self) -> IndexArray:
         """(N,) connected-component label of every node."""
@@ -91,30 +116,19 @@ def build_adjacency(
             touching any other node are dropped. All when None.
     """
     positions = np.asarray(positions_m, dtype=np.float64)
-    n = len(positions)
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     keep = np.ones(len(edges), dtype=bool) if usable is None else np.asarray(usable, dtype=bool)
     if allowed_nodes is not None:
         keep = keep & allowed_nodes[edges[:, 0]] & allowed_nodes[edges[:, 1]]
     ids = np.flatnonzero(keep).astype(np.int64)
-    a, b = edges[ids, 0], edges[ids, 1]
-    length = np.linalg.norm(positions[a] - positions[b], axis=1)
-    src = np.concatenate([a, b])
-    dst = np.concatenate([b, a])
-    order = np.argsort(src, kind="stable")
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
+    # Lengths and rows (those of a stable sort of the sources) in one compiled pass.
+    indptr, indices, weights, edge_ids = csr_rows(positions, edges, ids)
     return Adjacency(
         indptr=indptr,
-        indices=dst[order],
-        weights_m=np.concatenate([length, length])[order],
-        edge_ids=np.concatenate([ids, ids])[order],
+        indices=indices,
+        weights_m=weights,
+        edge_ids=edge_ids,
         positions_m=positions,
-        rows=(
-            indptr.tolist(),
-            dst[order].tolist(),
-            np.concatenate([length, length])[order].tolist(),
-        ),
     )
 
 

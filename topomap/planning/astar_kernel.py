@@ -8,6 +8,9 @@ Python work per node. The heuristic is computed lazily, per node reached: the st
 
 The pure-Python :func:`topomap.planning.astar.plan_path_reference` runs the same search with
 ``heapq`` and is what the tests compare this loop against.
+
+:data:`csr_rows` builds those CSR arrays from an edge list in one counting-sort pass, and
+:data:`reached_from` walks them for the nodes connected to one.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from numba import njit
 
 FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
+BoolArray = npt.NDArray[np.bool_]
 
 SearchKernel = Callable[
     [IndexArray, IndexArray, FloatArray, FloatArray, FloatArray, int, int],
@@ -174,3 +178,79 @@ def _search(
 
 search: SearchKernel = njit(cache=True, nogil=True)(_search)
 """The compiled :func:`_search`; the first call in a process compiles or loads the cache."""
+
+
+CsrKernel = Callable[
+    [FloatArray, IndexArray, IndexArray],
+    tuple[IndexArray, IndexArray, FloatArray, IndexArray],
+]
+"""(positions_m, edges, edge_ids) -> (indptr, indices, weights_m, edge_ids) of the CSR."""
+
+
+def _csr_rows(
+    positions_m: FloatArray, edges: IndexArray, edge_ids: IndexArray
+) -> tuple[IndexArray, IndexArray, FloatArray, IndexArray]:
+    """Both directions of the edges ``edges[edge_ids]`` in CSR rows, by counting sort.
+
+    With a = ``edges[edge_ids, 0]`` and b = ``edges[edge_ids, 1]`` (m,), row ``u`` holds, in
+    this order, the entries u -> b[k] for every k with a[k] == u, then u -> a[k] for every k
+    with b[k] == u, each in k order: what a stable argsort of the sources ``[a, b]`` gives, in
+    O(N + m) instead of O(m log m). The weight of an entry is the 3-D distance between its
+    ends, summed as ``np.linalg.norm`` does (no fused multiply-add: numba's default).
+    """
+    num_nodes = len(positions_m)
+    m = len(edge_ids)
+    indptr = np.zeros(num_nodes + 1, dtype=np.int64)
+    lengths = np.empty(m, dtype=np.float64)
+    for k in range(m):
+        a = edges[edge_ids[k], 0]
+        b = edges[edge_ids[k], 1]
+        indptr[a + 1] += 1
+        indptr[b + 1] += 1
+        dx = positions_m[a, 0] - positions_m[b, 0]
+        dy = positions_m[a, 1] - positions_m[b, 1]
+        dz = positions_m[a, 2] - positions_m[b, 2]
+        lengths[k] = math.sqrt(dx * dx + dy * dy + dz * dz)
+    for u in range(num_nodes):
+        indptr[u + 1] += indptr[u]
+    fill = indptr[:-1].copy()
+    indices = np.empty(2 * m, dtype=np.int64)
+    weights = np.empty(2 * m, dtype=np.float64)
+    ids = np.empty(2 * m, dtype=np.int64)
+    for half in range(2):
+        for k in range(m):
+            u = edges[edge_ids[k], half]
+            slot = fill[u]
+            fill[u] = slot + 1
+            indices[slot] = edges[edge_ids[k], 1 - half]
+            weights[slot] = lengths[k]
+            ids[slot] = edge_ids[k]
+    return indptr, indices, weights, ids
+
+
+csr_rows: CsrKernel = njit(cache=True, nogil=True)(_csr_rows)
+
+
+def _reached_from(indptr: IndexArray, indices: IndexArray, start: int) -> BoolArray:
+    """(N,) True for the nodes connected to ``start`` over the CSR rows (a breadth-first walk)."""
+    n = len(indptr) - 1
+    reached = np.zeros(n, dtype=np.bool_)
+    queue = np.empty(n, dtype=np.int64)
+    reached[start] = True
+    queue[0] = start
+    head, tail = 0, 1
+    while head < tail:
+        u = queue[head]
+        head += 1
+        for k in range(indptr[u], indptr[u + 1]):
+            v = indices[k]
+            if not reached[v]:
+                reached[v] = True
+                queue[tail] = v
+                tail += 1
+    return reached
+
+
+reached_from: Callable[[IndexArray, IndexArray, int], BoolArray] = njit(cache=True, nogil=True)(
+    _reached_from
+)
