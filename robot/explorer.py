@@ -2,13 +2,14 @@
 
 This module keeps the clock and does the I/O; every decision is the pure state machine's
 (:func:`topomap.planning.explorer_state.step`): at each tick the loop feeds it what it sensed and
-carries out the actions it returns. It talks to the :class:`~robot.backends.base.RobotBackend`,
-the models and the :class:`~topomap.store.Store`, and logs. Every d metres a node is added with
-its images (:class:`topomap.graph.MapBuilder`), Trav_θ (an :class:`EdgeScorer`) predicts its new
-edges, and node, images, edges, frontiers and predictions are written to the store before the
-next tick, so a crash loses at most the current step. Edge states for planning are read back
-from the store (:meth:`~topomap.store.Store.load_map`), so labels that people give while the
-robot runs count at the next replan. A goal timeout or an intervention is written as a runtime
+carries out the actions it returns. It talks to the :class:`~robot.backends.base.RobotBackend`, the
+models and the :class:`~topomap.store.Store`, and logs. Every d metres a node is added with its
+images (:class:`topomap.graph.MapBuilder`), Trav_θ (an :class:`EdgeScorer`) predicts its new edges,
+and node, images, edges, frontiers and predictions are written to the store before the next tick,
+so a crash loses at most the current step. Edge states for planning are read back from the store
+(:meth:`~topomap.store.Store.refresh_map`: the rows added since the last read, labels and marks
+whole, so a replan costs about as much at 10^4 nodes as at 100), so labels that people give while
+the robot runs count at the next replan. A goal timeout or an intervention is written as a runtime
 mark (UNTRAVERSABLE) on the edge toward the waypoint, and triggers a replan.
 
 Safety: a GPS fix or camera image older than ``SafetyConfig.stale_s`` stops the robot; commands
@@ -67,7 +68,7 @@ from topomap.planning.explorer_state import (
     step,
 )
 from topomap.robot_config import RobotConfig
-from topomap.store import Store
+from topomap.store import LiveMap, Store
 from topomap.store.records import ImageRecord, RecordingWrite
 
 __all__ = [
@@ -191,6 +192,8 @@ class _Run:
     node_ticks: list[bool] = field(default_factory=list)
     added_node: bool = False
     """Whether the current tick added a node."""
+    live: LiveMap | None = None
+    """The map as last read back for planning; the next read starts from it."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -402,9 +405,13 @@ class Explorer:
                 if self._add_node(state, tick.T_world_robot, tick.elapsed_s, action):
                     return self._apply(state, NodeAdded(tick.T_world_robot[:2, 3]), tick)
             case Replan():
-                topo = self.store.load_map(
-                    state.map_id, model=self.scorer.name, threshold=self.config.threshold
+                state.live = self.store.refresh_map(
+                    state.map_id,
+                    state.live,
+                    model=self.scorer.name,
+                    threshold=self.config.threshold,
                 )
+                topo = state.live.topo
                 loaded = MapLoaded(
                     tick.observation.stamp_ns, tick.xy, tick.yaw, topo, state.stored_nodes > 0
                 )
@@ -497,7 +504,8 @@ class Explorer:
             self.store.extend_recording(state.recording_id, write)
         state.built = built
         state.stored_nodes = built.topo.num_nodes
-        new_edges = np.flatnonzero(built.topo.edges.max(axis=1) >= first).astype(np.int64)
+        edges = built.topo.edges
+        new_edges = np.flatnonzero(np.maximum(edges[:, 0], edges[:, 1]) >= first).astype(np.int64)
         started = time.perf_counter()
         scores = self.scorer.score_edges(
             built, new_edges, lambda node: self._decode(state.map_id, node)

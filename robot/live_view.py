@@ -1,14 +1,15 @@
 """A live viser view of an exploration run: the map as the store grows, the robot and its plan.
 
-:class:`LiveView` serves a 3D scene and a status panel. A background thread polls the store
-about once a second (:attr:`LiveViewConfig.refresh_s`) through its own read-only use of
-:class:`~topomap.store.Store` (the run writes every node as it happens), so the 5 Hz loop never
-waits on the view. It draws visited nodes coloured by height, edges coloured by resolved state
-(:mod:`topomap.palette`'s colours, shared with the labeling app and the run report's map
-picture; :func:`edge_colours`), frontier nodes, the robot's pose and its latest command from what a
-:class:`~robot.backends.recording.RecordingBackend` saw, and the explorer's own latest plan
-(:meth:`robot.explorer.Explorer.current_plan`: the A* path to the frontier it drives to and the
-waypoint it gave the goal controller).
+:class:`LiveView` serves a 3D scene and a status panel. A background thread polls the store about
+once a second (:attr:`LiveViewConfig.refresh_s`) through its own read-only use of
+:class:`~topomap.store.Store` (the run writes every node as it happens; each poll reads only the
+rows added since the last, :meth:`~topomap.store.Store.refresh_map`), so the 5 Hz loop never waits
+on the view, and a poll at 10^4 nodes costs what one at 100 does. It draws visited nodes coloured
+by height, edges coloured by resolved state (:mod:`topomap.palette`'s colours, shared with the
+labeling app and the run report's map picture; :func:`edge_colours`), frontier nodes, the robot's
+pose and its latest command from what a :class:`~robot.backends.recording.RecordingBackend` saw,
+and the explorer's own latest plan (:meth:`robot.explorer.Explorer.current_plan`: the A* path to
+the frontier it drives to and the waypoint it gave the goal controller).
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from topomap.errors import ConfigError, StoreError
 from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternion
 from topomap.geometry.geodesy import LocalFrame
 from topomap.model import NodeKind, TopoMap, Traversability
-from topomap.store import Store
+from topomap.store import LiveMap, Store
 from topomap.store.records import MapInfo
 from topomap.store.target import parse_db
 
@@ -157,6 +158,8 @@ class LiveView:
         self._store: Store | None = None
         self._info: MapInfo | None = None
         self._has_nodes = False
+        self._live: LiveMap | None = None
+        """The map as last polled; the next poll reads only what was added since."""
         self._drawn = _Drawn()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -246,9 +249,10 @@ class LiveView:
                 if self._store.load_built(self._info.id) is None:
                     return None
                 self._has_nodes = True
-            return self._store.load_map(
-                self._info.id, model=self.model, threshold=self.config.threshold
+            self._live = self._store.refresh_map(
+                self._info.id, self._live, model=self.model, threshold=self.config.threshold
             )
+            return self._live.topo
         except StoreError as err:
             logger.debug("live view: map not readable yet (%s)", err)
             return None
