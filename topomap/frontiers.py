@@ -123,6 +123,10 @@ def find_frontiers(visited_xy_m: FloatArray, grid: FrontierGrid) -> IndexArray:
     cells = cells[grid.contains(cells)]
     if len(cells) == 0:
         return np.zeros((0, 2), dtype=np.int64)
+    mask = frontier_mask(cells, grid)
+    if mask is not None:
+        on_lattice: IndexArray = np.argwhere(mask).astype(np.int64)  # row-major: (i, j) order
+        return on_lattice
     # Cells as int64 keys in (i, j) order, on a lattice one cell wider than the occupied box.
     low = cells.min(axis=0) - 1
     span = int(cells[:, 1].max() - low[1] + 2)
@@ -133,6 +137,29 @@ def find_frontiers(visited_xy_m: FloatArray, grid: FrontierGrid) -> IndexArray:
     frontier = np.stack([around // span + low[0], around % span + low[1]], axis=1)
     inside: IndexArray = frontier[grid.contains(frontier)]
     return inside
+
+
+DENSE_GRID_CELLS = 1 << 22
+"""A bounded grid of at most this many cells finds its frontiers on a dense boolean lattice."""
+
+
+def frontier_mask(occupied_cells: IndexArray, grid: FrontierGrid) -> BoolArray | None:
+    """(R, R) True at the frontier cells of ``occupied_cells`` (n, 2), all inside ``grid``.
+
+    Dense: O(n + R²) with no sort, against the O(n log n) of the keyed sets that
+    :func:`find_frontiers` falls back on. None where the grid is unbounded (``VISITED``) or has
+    more than :data:`DENSE_GRID_CELLS` cells.
+    """
+    size = grid.zone_cells
+    if size is None or size * size > DENSE_GRID_CELLS:
+        return None
+    occupied = np.zeros((size + 2, size + 2), dtype=bool)  # one free cell of padding around
+    occupied[occupied_cells[:, 0] + 1, occupied_cells[:, 1] + 1] = True
+    near = np.zeros((size, size), dtype=bool)
+    for di, dj in grid.offsets:  # symmetric: x is next to an occupied cell if x + offset is
+        near |= occupied[1 + di : size + 1 + di, 1 + dj : size + 1 + dj]
+    mask: BoolArray = near & ~occupied[1:-1, 1:-1]
+    return mask
 
 
 def is_cell_in(cells: IndexArray, of: IndexArray) -> BoolArray:
@@ -290,12 +317,22 @@ def active_frontier_nodes(
     grid = map_grid(topo, config, extent)
     if grid is None:
         return np.zeros(0, dtype=np.int64)
-    cells = find_frontiers(topo.positions[topo.visited_mask], grid)
     frontier_nodes = np.flatnonzero(topo.frontier_mask)
-    if len(cells) == 0 or len(frontier_nodes) == 0:
+    if len(frontier_nodes) == 0:
         return np.zeros(0, dtype=np.int64)
     node_cells = grid.cells_of(topo.positions[frontier_nodes])
-    is_active = is_cell_in(node_cells, cells)
+    occupied = grid.cells_of(topo.positions[topo.visited_mask])
+    occupied = occupied[grid.contains(occupied)]
+    mask = frontier_mask(occupied, grid) if len(occupied) else None
+    if mask is not None:
+        inside = grid.contains(node_cells)
+        is_active = np.zeros(len(frontier_nodes), dtype=bool)
+        is_active[inside] = mask[node_cells[inside, 0], node_cells[inside, 1]]
+    else:
+        cells = find_frontiers(topo.positions[topo.visited_mask], grid)
+        if len(cells) == 0:
+            return np.zeros(0, dtype=np.int64)
+        is_active = is_cell_in(node_cells, cells)
     is_newest = np.zeros(len(frontier_nodes), dtype=bool)
     is_newest[newest_per_cell(node_cells)] = True
     active: IndexArray = frontier_nodes[is_active & is_newest].astype(np.int64)
@@ -306,8 +343,10 @@ def newest_per_cell(cells: IndexArray) -> IndexArray:
     """Positions (u,), ascending, of the last row of each distinct cell in ``cells`` (m, 2)."""
     if len(cells) == 0:
         return np.zeros(0, dtype=np.int64)
-    reversed_cells = np.asarray(cells)[::-1]
-    _, first = np.unique(reversed_cells, axis=0, return_index=True)
+    cells = np.asarray(cells, dtype=np.int64).reshape(-1, 2)
+    low = cells.min(axis=0)
+    keys = (cells[:, 0] - low[0]) * int(cells[:, 1].max() - low[1] + 1) + (cells[:, 1] - low[1])
+    _, first = np.unique(keys[::-1], return_index=True)  # int keys: no row-wise unique
     last: IndexArray = np.sort(len(cells) - 1 - first).astype(np.int64)
     return last
 

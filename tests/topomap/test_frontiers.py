@@ -244,6 +244,26 @@ def test_incremental_frontier_nodes_match_scratch_cells(seed: int, n: int) -> No
         assert len(np.unique(all_cells, axis=0)) == len(all_cells)
 
 
+@settings(max_examples=30, deadline=None)
+@given(
+    seed=st.integers(min_value=0, max_value=2**16),
+    n=st.integers(min_value=1, max_value=300),
+    diagonal=st.booleans(),
+)
+def test_dense_lattice_finds_the_frontiers_the_keyed_sets_find(
+    seed: int, n: int, diagonal: bool
+) -> None:
+    # Points inside a 12-cell zone: the bounded grid takes the dense lattice, the unbounded
+    # (visited-extent) grid on the same lattice the sorted keys; inside the zone they agree.
+    config = FrontierConfig(zone_cells=12, diagonal_neighbours=diagonal)
+    xy = np.random.default_rng(seed).uniform(-11.9, 11.9, (n, 2))
+    xy[0] = 0.0
+    zone = FrontierGrid.around(xy[0], config, GridExtent.ZONE)
+    unbounded = FrontierGrid.around(xy[0], config, GridExtent.VISITED)
+    keyed = find_frontiers(xy, unbounded)
+    np.testing.assert_array_equal(find_frontiers(xy, zone), keyed[zone.contains(keyed)])
+
+
 def test_active_frontier_nodes_of_a_map_without_visited_nodes_is_empty() -> None:
     built = build_map(np.zeros((0, 3)), np.zeros((0, 4)), np.zeros(0, np.int64), MapConfig(), [])
     assert active_frontier_nodes(built.topo, ZONE).size == 0
