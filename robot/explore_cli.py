@@ -62,6 +62,7 @@ def explore(
     max_minutes: float = 30.0,
     seed: int = 0,
     goal_timeout_s: float = 30.0,
+    stall_s: float = math.inf,
     trav: str | None = None,
     bc: str | None = None,
     oracle: bool = False,
@@ -121,6 +122,8 @@ def explore(
         max_minutes: Stop after this much (simulated) time.
         seed: Seed of the sensor noise.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.
+        stall_s: A waypoint the robot has come no 0.25 m closer to for this long fails at once,
+            as a goal timeout (default: off; 10 s saves the battery the goal timeout waits out).
         trav: Trav_θ checkpoint folder, a shipped model's name, or ``oracle`` (the simulator's
             ground truth); default the shipped ``trav-sim`` for --sim.
         bc: π_θ checkpoint folder, a shipped model's name, or ``oracle`` (the ground-truth
@@ -166,7 +169,7 @@ def explore(
             db, out, robot_path=robot, trav=resolve_model(trav, "trav"),
             bc=resolve_model(bc, "bc"), map_name=map or f"explore-{site}",
             site=site, selection=chosen, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            backbone_weights=backbone_weights, record=target, live=view,
+            stall_s=stall_s, backbone_weights=backbone_weights, record=target, live=view,
             plan_threshold=threshold,
         )  # fmt: skip
     else:
@@ -176,6 +179,7 @@ def explore(
         report = run_sim(
             sim, db, out, size=size, robot_path=robot, map_name=map, selection=chosen,
             max_minutes=max_minutes, sensor_seed=seed, goal_timeout_s=goal_timeout_s,
+            stall_s=stall_s,
             trav=_sim_model(ORACLE if oracle else trav, "trav"),
             bc=_sim_model(ORACLE if oracle else bc, "bc"),
             backbone_weights=backbone_weights, record=target, live=view,

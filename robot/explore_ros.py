@@ -12,6 +12,7 @@ store are imported inside the functions.
 from __future__ import annotations
 
 import json
+import math
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -85,6 +86,7 @@ def explore_robot(
     selection: Selection = Selection.KINEMATIC,
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
+    stall_s: float = math.inf,
     threshold: float = 0.5,
     origin: GeoOrigin | None = None,
     record: RecordTarget = None,
@@ -106,6 +108,7 @@ def explore_robot(
         selection: Frontier ranking.
         max_minutes: The run ends after this much time.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.
+        stall_s: A waypoint with no progress toward it for this long fails at once.
         threshold: The probability at or above which a predicted edge is planned on.
         origin: WGS84 anchor of the map frame (default: the first GPS fix).
         record: Where the run's MCAP goes (``"auto"``: ``MAP.mcap`` next to the store).
@@ -126,8 +129,9 @@ def explore_robot(
     from topomap.store.target import parse_db
 
     config = explorer_config(
-        robot, selection, goal_timeout_s, max_minutes, is_realtime=True, threshold=threshold
-    )
+        robot, selection, goal_timeout_s, max_minutes, is_realtime=True, threshold=threshold,
+        stall_s=stall_s,
+    )  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     recording = recording_path(record, db, map_name)
     resolved = settings | {
@@ -176,6 +180,7 @@ def run_ros1(
     selection: Selection = Selection.KINEMATIC,
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
+    stall_s: float = math.inf,
     backbone_weights: Path | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
@@ -200,7 +205,7 @@ def run_ros1(
             backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
             site=site, settings=settings, models=report_models(trav, bc),
             selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            threshold=threshold, record=record, live=live,
+            stall_s=stall_s, threshold=threshold, record=record, live=live,
         )  # fmt: skip
     return run.report
 
@@ -217,6 +222,7 @@ def run_ros2(
     selection: Selection = Selection.KINEMATIC,
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
+    stall_s: float = math.inf,
     backbone_weights: Path | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
@@ -250,6 +256,6 @@ def run_ros2(
             backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
             site=site, settings=settings, models=report_models(trav, bc),
             selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            threshold=threshold, record=record, live=live,
+            stall_s=stall_s, threshold=threshold, record=record, live=live,
         )  # fmt: skip
     return run.report

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -41,10 +42,12 @@ def explorer_config(
     *,
     is_realtime: bool,
     threshold: float = 0.5,
+    stall_s: float = math.inf,
 ) -> ExplorerConfig:
     """The explorer's settings for ``robot``: frontier costs at its speed and turn-rate limits.
 
-    ``threshold`` is the probability at or above which a predicted edge is planned on.
+    ``threshold`` is the probability at or above which a predicted edge is planned on;
+    ``stall_s`` ends a waypoint the robot makes no progress toward (``ExploreConfig.stall_s``).
     """
     from robot.explorer import ExplorerConfig
     from topomap.planning.explore import ExploreConfig
@@ -55,6 +58,7 @@ def explorer_config(
             max_speed_mps=robot.limits.v_max_mps,
             max_turn_radps=robot.limits.omega_max_radps,
             goal_timeout_s=goal_timeout_s,
+            stall_s=stall_s,
         ),
         max_duration_s=max_minutes * 60.0,
         is_realtime=is_realtime,

@@ -61,6 +61,13 @@ class ExploreConfig:
     """A waypoint is reached when the robot is this close to it (horizontally)."""
     goal_timeout_s: float = 30.0
     """A waypoint not reached after this long marks its edge untraversable (π_θ gave up)."""
+    stall_s: float = math.inf
+    """A waypoint the robot has come no :attr:`stall_progress_m` closer to for this long counts
+    as a goal timeout at once (off by default: ``math.inf``). A goal controller that stops
+    (the oracle's finds no path) or pushes against a trunk otherwise waits out the whole
+    ``goal_timeout_s``: 66 timeouts cost the oracle 33 of its 120 minutes on a 1 ha site."""
+    stall_progress_m: float = 0.25
+    """Coming this much closer to the waypoint than ever before counts as progress."""
     align_above_rad: float = math.radians(60.0)
     """A waypoint given more than this off the robot's heading is first turned to on the spot,
     as the kinematic cost assumes (turn, then drive), before the goal controller drives;
@@ -87,6 +94,9 @@ class ExploreConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"ExploreConfig.{name}={value!r} must be a positive number")
+        for name in ("stall_s", "stall_progress_m"):
+            if not getattr(self, name) > 0:  # NaN fails too
+                raise ConfigError(f"ExploreConfig.{name}={getattr(self, name)!r} must be > 0")
         for name in ("driven_edge_strikes", "frontier_strikes"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"ExploreConfig.{name}={getattr(self, name)!r} must be >= 1")

@@ -121,6 +121,10 @@ class Goal:
     """The edge toward the waypoint; None for a move that is not a hop of a path."""
     is_aligning: bool = False
     """Turning on the spot toward the waypoint before the goal controller drives."""
+    closest_m: float = math.inf
+    """The robot's least distance to the target so far."""
+    closer_ns: int | None = None
+    """When the robot last came ``stall_progress_m`` closer than ever; None: not yet."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -301,6 +305,13 @@ def _check_goal(
         explore,
         cell_bounds,
     )
+    distance = float(np.hypot(*(goal.target_world[:2] - np.asarray(event.xy_m)[:2])))
+    if distance <= goal.closest_m - explore.stall_progress_m or goal.closer_ns is None:
+        goal = replace(goal, closest_m=min(distance, goal.closest_m), closer_ns=event.stamp_ns)
+        state = replace(state, goal=goal)
+    elif outcome is None and (event.stamp_ns - goal.closer_ns) * 1e-9 > explore.stall_s:
+        logger.info("no progress toward the waypoint in %.0f s", explore.stall_s)
+        outcome = Event.GOAL_TIMEOUT
     if outcome is Event.GOAL_TIMEOUT and goal.edge is None:
         logger.info("start-up move timed out")
     elif outcome is Event.GOAL_TIMEOUT and goal.edge is not None:

@@ -149,6 +149,42 @@ def test_a_goal_timeout_marks_the_edge_and_asks_for_a_replan() -> None:
     assert state.goal is None and state.timeouts == (edge,)
 
 
+def test_a_stall_fails_the_waypoint_early_but_slow_progress_keeps_it() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    edge = _edge(topo, EdgeKind.FRONTIER)
+    rules = dataclasses.replace(
+        RULES, explore=ExploreConfig(goal_timeout_s=30.0, stall_s=8.0, stall_progress_m=0.25)
+    )
+    start = dataclasses.replace(_driving(topo, edge), rules=rules)
+    assert start.goal is not None
+    target = start.goal.target_world[:2]
+    away = -(target - topo.positions[0, :2]) / np.linalg.norm(target - topo.positions[0, :2])
+
+    def at(distance_m: float) -> tuple[float, float]:
+        x, y = target + away * distance_m
+        return float(x), float(y)
+
+    # Creeping 0.3 m closer every 7 s: progress within every 8 s, no failure.
+    state = start
+    for k in range(4):
+        state, actions = step(state, _sensed(topo, at(3.0 - 0.3 * k), 7.0 * k))
+        assert state.goal is not None and not any(isinstance(a, MarkEdge) for a in actions)
+    # Then 0.1 m closer (jitter, no progress) 8.5 s after the last gain: failed before 30 s.
+    state, actions = step(state, _sensed(topo, at(2.1 - 0.1), 28.0))
+    assert state.goal is not None
+    state, actions = step(state, _sensed(topo, at(2.0), 29.5))
+    assert state.goal is None and state.timeouts == (edge,)
+    assert actions[0] == MarkEdge(edge, UNTRAVERSABLE, "goal timeout")
+    assert actions[-1] == Replan()  # after the node that 2 m from the last one is due
+    # Off by default: standing still waits out the whole goal timeout.
+    state = _driving(topo, edge)
+    for t_s in (0.0, 9.0, 20.0, 29.9):
+        state, actions = step(state, _sensed(topo, at(2.0), t_s))
+        assert state.goal is not None
+    state, actions = step(state, _sensed(topo, at(2.0), 30.1))
+    assert state.goal is None and state.timeouts == (edge,)
+
+
 def test_reaching_the_frontier_takes_a_node_there_whatever_the_spacing() -> None:
     topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
     edge = _edge(topo, EdgeKind.FRONTIER)
