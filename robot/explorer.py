@@ -89,6 +89,9 @@ __all__ = [
 
 logger = logging.getLogger(__name__)
 
+SLOW_TICK_S = 1.0
+"""A tick whose work beside the robot and the models takes longer is logged with its actions."""
+
 IMAGE_CACHE_NODES = 256
 """Nodes whose JPEGs the explorer keeps in memory for scoring their new edges; older nodes'
 images (an edge to a node from long ago, on a revisit) are read back from the store."""
@@ -192,6 +195,8 @@ class _Run:
     node_ticks: list[bool] = field(default_factory=list)
     added_node: bool = False
     """Whether the current tick added a node."""
+    tick_actions: list[str] = field(default_factory=list)
+    """The actions the current tick carried out, for the slow-tick log."""
     live: LiveMap | None = None
     """The map as last read back for planning; the next read starts from it."""
 
@@ -315,10 +320,18 @@ class Explorer:
                 next_tick = max(next_tick + period_s, time.monotonic() - period_s)
             started, in_backend, in_models = time.perf_counter(), state.backend_s, state.model_s
             state.added_node = False
+            state.tick_actions.clear()
             end = self._tick(state)
             state.tick_s.append(time.perf_counter() - started - (state.backend_s - in_backend))
             state.model_tick_s.append(state.model_s - in_models)
             state.node_ticks.append(state.added_node)
+            if state.tick_s[-1] - state.model_tick_s[-1] > SLOW_TICK_S:
+                logger.warning(
+                    "slow tick %d: %.0f ms beside the robot and the models (%s)",
+                    len(state.tick_s) - 1,
+                    (state.tick_s[-1] - state.model_tick_s[-1]) * 1e3,
+                    ", ".join(state.tick_actions) or "no action",
+                )
             if end is not None:
                 return end
 
@@ -384,6 +397,7 @@ class Explorer:
 
     def _perform(self, state: _Run, action: ExplorerAction, tick: _Tick) -> bool:
         """Carry out one action (and the events it answers with); True on Finish."""
+        state.tick_actions.append(type(action).__name__)
         match action:
             case Halt():
                 self._command(state, 0.0, 0.0)
