@@ -10,6 +10,7 @@ imported inside the functions, so ``topomap --help`` stays fast.
 from __future__ import annotations
 
 import math
+import signal
 from functools import partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
@@ -83,7 +84,8 @@ def explore(
     puts the simulator's ground-truth stand-ins in their place, an upper bound that the report
     labels as such. A ROS robot (``--ros1``, ``--ros2``) needs both models named. Writes
     ``OUT/report.json``, ``OUT/map.png`` and ``OUT/config.json``; ``--json`` prints the report as
-    one JSON object instead of text.
+    one JSON object instead of text. Ctrl-C or SIGTERM ends the run early with its report (end
+    ``interrupted``); a second Ctrl-C aborts.
 
     The run is recorded as one MCAP file of ROS 2 messages on the robot config's topics (three
     cameras, GPS, IMU, odometry and cmd_vel): ``MAP.mcap`` next to the store unless ``--record``
@@ -149,6 +151,8 @@ def explore(
     if record is not None and record.suffix != ".mcap":
         raise ConfigError(f"--record {record}: the recording must be a file ending in '.mcap'")
     chosen = Selection(selection)
+    # SIGTERM (a job scheduler, `timeout`, `kill`) ends the run as Ctrl-C does: with a report.
+    signal.signal(signal.SIGTERM, signal.default_int_handler)
     target: RecordTarget = (record or "auto") if mcap else None
     view = LiveViewConfig(port=port) if live else None
     threshold = _parse_threshold(plan_threshold)

@@ -267,7 +267,11 @@ class Explorer:
         return self._plan
 
     def run(self) -> RunResult:
-        """Explore until no reachable frontier is left, the time limit, or stale sensors."""
+        """Explore until no reachable frontier is left, the time limit, stale sensors, or Ctrl-C.
+
+        A KeyboardInterrupt during a tick ends the run as :attr:`EndReason.INTERRUPTED` with
+        its result (and so its report) as far as it got; one during the rest propagates.
+        """
         rules = ExplorerRules(
             explore=self.config.explore,
             frontiers=self.robot.frontiers,
@@ -321,7 +325,12 @@ class Explorer:
             started, in_backend, in_models = time.perf_counter(), state.backend_s, state.model_s
             state.added_node = False
             state.tick_actions.clear()
-            end = self._tick(state)
+            try:
+                end = self._tick(state)
+            except KeyboardInterrupt:
+                # The store is as the last finished transaction left it; the report is written.
+                logger.warning("interrupted: ending the run and writing its report")
+                return EndReason.INTERRUPTED
             state.tick_s.append(time.perf_counter() - started - (state.backend_s - in_backend))
             state.model_tick_s.append(state.model_s - in_models)
             state.node_ticks.append(state.added_node)

@@ -21,6 +21,8 @@ class EndReason(Enum):
     EXPLORED = "no reachable frontier left"
     TIME_LIMIT = "time limit"
     SENSORS = "sensors stale"
+    INTERRUPTED = "interrupted"
+    """Ctrl-C (or SIGTERM under ``topomap explore``): the run ends and its report is written."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -78,3 +79,33 @@ def test_killed_mid_run_the_store_keeps_a_consistent_map(tmp_path: Path) -> None
         # The map can be reloaded with states resolved and planned on again.
         resolved = store.load_map(info.id, model="oracle-trav")
     assert resolved.num_nodes == topo.num_nodes
+
+
+@pytest.mark.slow
+def test_sigterm_ends_the_run_with_its_report_and_a_consistent_map(tmp_path: Path) -> None:
+    db, out = tmp_path / "term.sqlite", tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=str(REPO))
+    env.setdefault("MUJOCO_GL", "egl")
+    command = [sys.executable, "-m", "topomap.cli", "explore", "--sim", "5", "--oracle"]
+    command += ["--max-minutes", "30", "--db", str(db), "--out", str(out), "--no-mcap", "--json"]
+    child = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    try:
+        deadline = time.monotonic() + 300.0
+        while _visited_nodes(db) < 8:
+            assert child.poll() is None, child.stderr.read().decode() if child.stderr else ""
+            assert time.monotonic() < deadline, "the explorer stored no 8 nodes in 300 s"
+            time.sleep(0.2)
+        child.send_signal(signal.SIGTERM)
+        stdout, stderr = child.communicate(timeout=120)
+    finally:
+        child.kill()
+        child.wait()
+    assert child.returncode == 0, stderr.decode()
+    assert b"interrupted: ending the run" in stderr
+    report = json.loads(stdout)
+    assert report["end"] == "interrupted"
+    assert json.loads((out / "report.json").read_text())["end"] == "interrupted"
+    assert (out / "map.png").stat().st_size > 0
+    # Well short of the 30 minutes, and the report counts what the store holds.
+    assert 0 < report["duration_s"] < 30 * 60
+    assert report["nodes"] == _visited_nodes(db) >= 8
