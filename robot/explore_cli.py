@@ -125,7 +125,8 @@ def explore(
         seed: Seed of the sensor noise.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.
         stall_s: A waypoint the robot has come no 0.25 m closer to for this long fails at once,
-            as a goal timeout (default: off; 10 s saves the battery the goal timeout waits out).
+            as a goal timeout (default: off; on 1 ha dev site 9201, 10 s drove 13 % further in
+            an hour but failed 50 waypoints instead of 30, and covered the same).
         trav: Trav_θ checkpoint folder, a shipped model's name, or ``oracle`` (the simulator's
             ground truth); default the shipped ``trav-sim`` for --sim.
         bc: π_θ checkpoint folder, a shipped model's name, or ``oracle`` (the ground-truth

@@ -65,7 +65,9 @@ class ExploreConfig:
     """A waypoint the robot has come no :attr:`stall_progress_m` closer to for this long counts
     as a goal timeout at once (off by default: ``math.inf``). A goal controller that stops
     (the oracle's finds no path) or pushes against a trunk otherwise waits out the whole
-    ``goal_timeout_s``: 66 timeouts cost the oracle 33 of its 120 minutes on a 1 ha site."""
+    ``goal_timeout_s``: 66 timeouts cost the oracle 33 of its 120 minutes on 1 ha site 9101.
+    Measured on 1 ha dev site 9201 (oracle, 60 min): 10 s drove 1,966 m instead of 1,737 m but
+    failed 50 waypoints instead of 30, and covered 31.0 % instead of 30.7 %: no gain, so off."""
     stall_progress_m: float = 0.25
     """Coming this much closer to the waypoint than ever before counts as progress."""
     align_above_rad: float = math.radians(60.0)
