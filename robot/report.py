@@ -28,7 +28,7 @@ from robot.sim.site import Site
 from robot.sim.truth import TruthGrid
 from topomap import palette
 from topomap.config import FrontierConfig
-from topomap.frontiers import FrontierGrid, GridExtent
+from topomap.frontiers import FrontierGrid, GridExtent, active_frontier_nodes
 from topomap.model import EdgeKind, TopoMap
 from topomap.palette import hex_colour
 
@@ -362,7 +362,9 @@ def save_map_picture(
     """PNG of the map in :mod:`topomap.palette`'s colours, with its legend.
 
     Nodes are coloured by height, edges by state, driven edges blue, frontier nodes magenta, as
-    in the labeling app and the live view.
+    in the labeling app and the live view. With ``frontiers`` only the active frontier nodes
+    (:func:`~topomap.frontiers.active_frontier_nodes`) are drawn: the retired ones, whose cells
+    were visited since, would cover an explored hectare in diamonds.
 
     Args:
         topo: the map (with resolved edge states).
@@ -391,6 +393,8 @@ def save_map_picture(
             colours = palette.edge_rgb(topo.edge_kinds, topo.edge_states) / 255.0
             driven = topo.edge_kinds == EdgeKind.DRIVEN.code
             widths = np.where(driven, max(0.5, 1.6 * shrink), max(0.12, 0.6 * shrink))
+            if span > 30.0:  # the dense r-edges of a large map fade, so its nodes show through
+                colours = np.column_stack([colours, np.where(driven, 1.0, 0.45)])
             ax.add_collection(LineCollection(list(segments), colors=colours, linewidths=widths))
         if trajectory_xy is not None and len(trajectory_xy):
             ax.plot(
@@ -404,12 +408,15 @@ def save_map_picture(
                 p[visited, 1],
                 c=p[visited, 2],
                 cmap=palette.HEIGHT_COLOURMAP,
-                s=max(1.0, 14 * shrink**2),
+                s=max(3.0, 14 * shrink**2),
                 linewidths=0,
                 zorder=3,
             )
             fig.colorbar(dots, ax=ax, shrink=0.7, label="height (m)")
         frontier = topo.frontier_mask
+        if frontiers is not None:
+            frontier = np.zeros(topo.num_nodes, dtype=bool)
+            frontier[active_frontier_nodes(topo, frontiers, GridExtent.ZONE)] = True
         ax.scatter(
             p[frontier, 0], p[frontier, 1], marker="D", facecolors="none",
             edgecolors=hex_colour(palette.FRONTIER_RGB), s=max(6.0, 16 * shrink**2),

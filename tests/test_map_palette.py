@@ -13,6 +13,8 @@ from labeltool.panels import map_view
 from robot import live_view
 from robot.report import save_map_picture
 from topomap import palette
+from topomap.config import FrontierConfig
+from topomap.frontiers import active_frontier_nodes
 from topomap.model import EdgeKind, NodeKind, TopoMap, Traversability
 
 REPO = Path(__file__).resolve().parents[1]
@@ -119,3 +121,29 @@ def test_no_map_view_spells_out_a_colour_of_its_own(module: str) -> None:
     # Shapes such as (0, 2, 3) are no colours; an RGB literal has a channel above 15.
     found += [m.group(0) for m in RGB_TUPLE.finditer(text) if max(map(int, m.groups())) > 15]
     assert not found, f"{module} has colours outside topomap/palette.py: {found}"
+
+
+def test_with_its_zone_the_map_png_draws_only_the_active_frontier_nodes(tmp_path: Path) -> None:
+    # Fan map: frontier nodes at y = 6, x = 0..10 (cell row j = 8 of a 20 m zone of λ = 2 m
+    # around the first node (0, 0)), two rows from the driven chain's cells. A visited node at
+    # (4.5, 6.5) occupies the cell of the frontier node at (4, 6) and makes its neighbours
+    # frontier cells: only the nodes at x = 2 and 6 are active.
+    fan = fan_map([])
+    topo = TopoMap(
+        np.vstack([fan.positions, [[4.5, 6.5, 0.0]]]),
+        np.vstack([fan.orientations, [[0.0, 0.0, 0.0, 1.0]]]),
+        np.append(fan.node_kinds, np.int8(NodeKind.VISITED.code)),
+        np.append(fan.stamps_ns, 99), fan.edges, fan.edge_kinds, fan.edge_states,
+        fan.edge_visibility,
+    )  # fmt: skip
+    zone = FrontierConfig(cell_size_m=2.0, zone_cells=10)
+    assert active_frontier_nodes(topo, zone).tolist() == [7, 9]
+    save_map_picture(fan_map([], has_frontiers=False), tmp_path / "none.png", frontiers=zone)
+    save_map_picture(topo, tmp_path / "all.png")
+    save_map_picture(topo, tmp_path / "active.png", frontiers=zone)
+    frontier = palette.FRONTIER_RGB
+    legend = pixels_near(tmp_path / "none.png", frontier)  # the legend's diamond
+    everything = pixels_near(tmp_path / "all.png", frontier) - legend
+    active = pixels_near(tmp_path / "active.png", frontier) - legend
+    assert everything > 0
+    assert active / everything == pytest.approx(2 / 6, abs=0.1)
