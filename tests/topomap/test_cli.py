@@ -137,3 +137,26 @@ def test_unknown_command_and_help(capsys: pytest.CaptureFixture[str]) -> None:
     assert "import-folder" not in out  # a deprecated spelling is not advertised
     assert main(["frobnicate"]) == 2
     assert main(["export"]) == 2
+
+
+@pytest.mark.slow  # a subprocess: seconds of imports
+def test_help_into_a_pipe_closed_early_exits_quietly() -> None:
+    # `topomap ingest --help | head -1`: the reader leaves after a line; no BrokenPipe traceback.
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=str(REPO), COLUMNS="80")
+    child = subprocess.Popen(
+        [sys.executable, "-m", "topomap.cli", "ingest", "--help"],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        bufsize=0,
+    )
+    assert child.stdout is not None and child.stderr is not None
+    assert child.stdout.read(1)
+    child.stdout.close()
+    stderr = child.stderr.read().decode()
+    assert child.wait(timeout=60) == 0, stderr
+    assert "Traceback" not in stderr
