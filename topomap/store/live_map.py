@@ -29,10 +29,10 @@ import numpy.typing as npt
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from topomap.model import EdgeKind, TopoMap, Traversability
+from topomap.model import TopoMap
 from topomap.store.engine import Database
 from topomap.store.labels import label_states
-from topomap.store.maps import load_topo
+from topomap.store.maps import load_topo, resolve_states
 from topomap.store.marks import runtime_mark_states
 from topomap.store.predictions import model_id_of
 from topomap.store.schema import EdgeRow, PredictionRow
@@ -122,10 +122,8 @@ def refresh_live_map(
     if model_id is not None:
         if witness and s.get(PredictionRow, witness) is None:
             return _full_read(s, map_id, model_id, model, threshold, wanted)
-        for idx, p, row_id in _predictions_after(s, model_id, previous.last_prediction_id, map_id):
-            probability[idx] = p
-            is_predicted[idx] = True
-            witness = row_id
+        after = previous.last_prediction_id
+        witness = _read_predictions(s, model_id, after, map_id, probability, is_predicted, witness)
     return _resolved(
         s, map_id, built, probability, is_predicted, last_id, witness, model, threshold, wanted
     )
@@ -146,10 +144,7 @@ def _full_read(
     is_predicted = np.zeros(built.num_edges, dtype=bool)
     witness = 0
     if model_id is not None:
-        for idx, p, row_id in _predictions_after(s, model_id, 0, map_id):
-            probability[idx] = p
-            is_predicted[idx] = True
-            witness = row_id
+        witness = _read_predictions(s, model_id, 0, map_id, probability, is_predicted, witness)
     return _resolved(
         s, map_id, built, probability, is_predicted, last_id, witness, model, threshold, annotators
     )
@@ -168,19 +163,14 @@ def _resolved(
     annotators: tuple[str, ...] | None,
 ) -> LiveMap:
     """Resolve the edge states (``load_map``'s rule) over ``built``'s as-built states."""
-    states = built.edge_states.copy()
-    is_open = built.edge_kinds != EdgeKind.DRIVEN.code
-    predicted = is_predicted & is_open
-    states[predicted] = np.where(
-        probability[predicted] >= threshold,
-        Traversability.TRAVERSABLE.code,
-        Traversability.UNTRAVERSABLE.code,
+    states = resolve_states(
+        built,
+        probability,
+        is_predicted,
+        threshold,
+        label_states(s, map_id, annotators, is_label_scan=True),
+        runtime_mark_states(s, map_id, is_mark_scan=True),
     )
-    for idx, state in label_states(s, map_id, annotators, is_label_scan=True).items():
-        if is_open[idx]:
-            states[idx] = state.code
-    for idx, mark in runtime_mark_states(s, map_id, is_mark_scan=True):
-        states[idx] = mark.code
     return LiveMap(
         topo=built.with_edge_states(states),
         built=built,
@@ -193,6 +183,26 @@ def _resolved(
         last_prediction_id=last_id,
         witness_id=witness_id,
     )
+
+
+def _read_predictions(
+    s: Session,
+    model_id: int,
+    after_id: int,
+    map_id: int,
+    probability: FloatArray,
+    is_predicted: BoolArray,
+    witness_id: int,
+) -> int:
+    """Write the model's predictions with ids above ``after_id`` into the two arrays (in place).
+
+    Returns the id of the last row read, the new witness; ``witness_id`` when none was read.
+    """
+    for idx, p, row_id in _predictions_after(s, model_id, after_id, map_id):
+        probability[idx] = p
+        is_predicted[idx] = True
+        witness_id = row_id
+    return witness_id
 
 
 def _last_prediction_id(s: Session) -> int:

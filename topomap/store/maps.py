@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
+import numpy.typing as npt
 from sqlalchemy import select
 from sqlalchemy.orm import Session
 
@@ -83,20 +84,19 @@ class MapRepository:
         """
         with self._db.read() as s:
             topo = load_topo(s, map_id)
-            states = topo.edge_states.copy()
+            probability = np.zeros(topo.num_edges)
+            is_predicted = np.zeros(topo.num_edges, dtype=bool)
             if model is not None:
-                for idx, probability in edge_prediction_rows(s, map_id, model_id_of(s, model)):
-                    if topo.edge_kinds[idx] != EdgeKind.DRIVEN.code:
-                        states[idx] = (
-                            Traversability.TRAVERSABLE.code
-                            if probability >= threshold
-                            else Traversability.UNTRAVERSABLE.code
-                        )
-            for idx, state in label_states(s, map_id, annotators).items():
-                if topo.edge_kinds[idx] != EdgeKind.DRIVEN.code:
-                    states[idx] = state.code
-            for idx, mark in runtime_mark_states(s, map_id):
-                states[idx] = mark.code
+                for idx, p in edge_prediction_rows(s, map_id, model_id_of(s, model)):
+                    probability[idx], is_predicted[idx] = p, True
+            states = resolve_states(
+                topo,
+                probability,
+                is_predicted,
+                threshold,
+                label_states(s, map_id, annotators),
+                runtime_mark_states(s, map_id),
+            )
         return topo.with_edge_states(states)
 
     def load_built(self, map_id: int) -> BuiltMap | None:
@@ -185,6 +185,35 @@ def map_info(s: Session, row: MapRow) -> MapInfo:
         robot=parse_robot_config(json.loads(row.robot_json)),
         cameras=cameras,
     )
+
+
+def resolve_states(
+    topo: TopoMap,
+    probability: npt.NDArray[np.float64],
+    is_predicted: npt.NDArray[np.bool_],
+    threshold: float,
+    labels: Mapping[int, Traversability],
+    marks: Iterable[tuple[int, Traversability]],
+) -> npt.NDArray[np.int8]:
+    """(E,) edge states by :meth:`MapRepository.load_map`'s rule over ``topo``'s built states.
+
+    Strongest last: the prediction (``probability >= threshold`` where ``is_predicted``), then
+    the labels, both on edges that are not driven, then the runtime marks on any edge.
+    """
+    states = topo.edge_states.copy()
+    is_open = topo.edge_kinds != EdgeKind.DRIVEN.code
+    predicted = is_predicted & is_open
+    states[predicted] = np.where(
+        probability[predicted] >= threshold,
+        Traversability.TRAVERSABLE.code,
+        Traversability.UNTRAVERSABLE.code,
+    )
+    for idx, state in labels.items():
+        if is_open[idx]:
+            states[idx] = state.code
+    for idx, mark in marks:
+        states[idx] = mark.code
+    return states
 
 
 def load_topo(s: Session, map_id: int, after: TopoMap | None = None) -> TopoMap:
