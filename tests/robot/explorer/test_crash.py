@@ -38,6 +38,15 @@ def _visited_nodes(db: Path) -> int:
     return 0 if built is None else int(built.topo.visited_mask.sum())
 
 
+def _wait_for_nodes(child: subprocess.Popen[bytes], db: Path, count: int) -> None:
+    """Until the running explorer ``child`` has stored ``count`` visited nodes in ``db``."""
+    deadline = time.monotonic() + 300.0
+    while _visited_nodes(db) < count:
+        assert child.poll() is None, child.stderr.read().decode() if child.stderr else ""
+        assert time.monotonic() < deadline, f"the explorer stored no {count} nodes in 300 s"
+        time.sleep(0.2)
+
+
 @pytest.mark.slow
 def test_killed_mid_run_the_store_keeps_a_consistent_map(tmp_path: Path) -> None:
     db = tmp_path / "crash.sqlite"
@@ -50,11 +59,7 @@ def test_killed_mid_run_the_store_keeps_a_consistent_map(tmp_path: Path) -> None
         stderr=subprocess.PIPE,
     )
     try:
-        deadline = time.monotonic() + 300.0
-        while _visited_nodes(db) < 8:
-            assert child.poll() is None, child.stderr.read().decode() if child.stderr else ""
-            assert time.monotonic() < deadline, "the explorer stored no 8 nodes in 300 s"
-            time.sleep(0.2)
+        _wait_for_nodes(child, db, 8)
         child.send_signal(signal.SIGKILL)
     finally:
         child.kill()
@@ -90,11 +95,7 @@ def test_sigterm_ends_the_run_with_its_report_and_a_consistent_map(tmp_path: Pat
     command += ["--max-minutes", "30", "--db", str(db), "--out", str(out), "--no-mcap", "--json"]
     child = subprocess.Popen(command, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 300.0
-        while _visited_nodes(db) < 8:
-            assert child.poll() is None, child.stderr.read().decode() if child.stderr else ""
-            assert time.monotonic() < deadline, "the explorer stored no 8 nodes in 300 s"
-            time.sleep(0.2)
+        _wait_for_nodes(child, db, 8)
         child.send_signal(signal.SIGTERM)
         stdout, stderr = child.communicate(timeout=120)
     finally:
