@@ -74,6 +74,8 @@ def explore(
     live: bool = False,
     port: int = 8081,
     plan_threshold: str = "0.5",
+    confidence_cost_m: float = 0.0,
+    incident_radius_m: float = 0.0,
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
 
@@ -140,6 +142,11 @@ def explore(
         port: Port of the live view (the next free one if taken).
         plan_threshold: Probability a predicted edge needs to be planned on (the paper: 0.5),
             or ``model`` for the threshold Trav_θ was validated at (FP <= 5 %).
+        confidence_cost_m: Plan with Trav_θ's probability p as a cost: a predicted edge costs
+            its length plus this many metres times -ln p (default 0: length alone, the paper).
+        incident_radius_m: Plan on no predicted edge that passes this close to where an
+            intervention happened earlier in the run (default 0: only the failed edge itself
+            is marked, the paper).
     """
     from models.shipped import ORACLE, resolve_model
     from robot.live_view import LiveViewConfig
@@ -157,6 +164,9 @@ def explore(
     target: RecordTarget = (record or "auto") if mcap else None
     view = LiveViewConfig(port=port) if live else None
     threshold = _parse_threshold(plan_threshold)
+    from robot.explore_run import ExploreTuning
+
+    tuning = ExploreTuning(stall_s, confidence_cost_m, incident_radius_m)
     if oracle and {trav, bc} - {None, ORACLE}:
         raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")
     if ros1 is not None or ros2:
@@ -174,7 +184,7 @@ def explore(
             db, out, robot_path=robot, trav=resolve_model(trav, "trav"),
             bc=resolve_model(bc, "bc"), map_name=map or f"explore-{site}",
             site=site, selection=chosen, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            stall_s=stall_s, backbone_weights=backbone_weights, record=target, live=view,
+            tuning=tuning, backbone_weights=backbone_weights, record=target, live=view,
             plan_threshold=threshold,
         )  # fmt: skip
     else:
@@ -184,7 +194,7 @@ def explore(
         report = run_sim(
             sim, db, out, size=size, robot_path=robot, map_name=map, selection=chosen,
             max_minutes=max_minutes, sensor_seed=seed, goal_timeout_s=goal_timeout_s,
-            stall_s=stall_s,
+            tuning=tuning,
             trav=_sim_model(ORACLE if oracle else trav, "trav"),
             bc=_sim_model(ORACLE if oracle else bc, "bc"),
             backbone_weights=backbone_weights, record=target, live=view,

@@ -12,13 +12,13 @@ store are imported inside the functions.
 from __future__ import annotations
 
 import json
-import math
 from contextlib import ExitStack
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 from robot.explore_run import (
+    ExploreTuning,
     PlanThreshold,
     RecordTarget,
     explorer_config,
@@ -86,7 +86,7 @@ def explore_robot(
     selection: Selection = Selection.KINEMATIC,
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
-    stall_s: float = math.inf,
+    tuning: ExploreTuning | None = None,
     threshold: float = 0.5,
     origin: GeoOrigin | None = None,
     record: RecordTarget = None,
@@ -108,7 +108,7 @@ def explore_robot(
         selection: Frontier ranking.
         max_minutes: The run ends after this much time.
         goal_timeout_s: A waypoint not reached in this time marks its edge untraversable.
-        stall_s: A waypoint with no progress toward it for this long fails at once.
+        tuning: What the run changes beyond the paper's explorer (:class:`ExploreTuning`).
         threshold: The probability at or above which a predicted edge is planned on.
         origin: WGS84 anchor of the map frame (default: the first GPS fix).
         record: Where the run's MCAP goes (``"auto"``: ``MAP.mcap`` next to the store).
@@ -130,7 +130,7 @@ def explore_robot(
 
     config = explorer_config(
         robot, selection, goal_timeout_s, max_minutes, is_realtime=True, threshold=threshold,
-        stall_s=stall_s,
+        tuning=tuning,
     )  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     recording = recording_path(record, db, map_name)
@@ -180,7 +180,7 @@ def run_ros1(
     selection: Selection = Selection.KINEMATIC,
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
-    stall_s: float = math.inf,
+    tuning: ExploreTuning | None = None,
     backbone_weights: Path | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
@@ -205,7 +205,7 @@ def run_ros1(
             backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
             site=site, settings=settings, models=report_models(trav, bc),
             selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            stall_s=stall_s, threshold=threshold, record=record, live=live,
+            tuning=tuning, threshold=threshold, record=record, live=live,
         )  # fmt: skip
     return run.report
 
@@ -222,7 +222,7 @@ def run_ros2(
     selection: Selection = Selection.KINEMATIC,
     max_minutes: float = 30.0,
     goal_timeout_s: float = 30.0,
-    stall_s: float = math.inf,
+    tuning: ExploreTuning | None = None,
     backbone_weights: Path | None = None,
     record: RecordTarget = None,
     live: LiveViewConfig | None = None,
@@ -256,6 +256,6 @@ def run_ros2(
             backend, robot, db, out, scorer=scorer, controller=controller, map_name=map_name,
             site=site, settings=settings, models=report_models(trav, bc),
             selection=selection, max_minutes=max_minutes, goal_timeout_s=goal_timeout_s,
-            stall_s=stall_s, threshold=threshold, record=record, live=live,
+            tuning=tuning, threshold=threshold, record=record, live=live,
         )  # fmt: skip
     return run.report

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -34,6 +35,21 @@ RecordTarget = Path | Literal["auto"] | None
 """Where a run's MCAP goes: a path, ``"auto"`` (``MAP.mcap`` next to the store) or nowhere."""
 
 
+@dataclass(frozen=True, slots=True)
+class ExploreTuning:
+    """What a run may change beyond the paper's explorer; the defaults are the paper's."""
+
+    stall_s: float = math.inf
+    """End a waypoint the robot makes no progress toward for this long
+    (:attr:`~topomap.planning.explore.ExploreConfig.stall_s`)."""
+    confidence_cost_m: float = 0.0
+    """Metres of cost per unit of -ln p on predicted edges
+    (:attr:`~topomap.planning.explore.ExploreConfig.confidence_cost_m`)."""
+    incident_radius_m: float = 0.0
+    """Plan on no predicted edge this close to an earlier intervention
+    (:attr:`~topomap.planning.explore.ExploreConfig.incident_radius_m`)."""
+
+
 def explorer_config(
     robot: RobotConfig,
     selection: Selection,
@@ -42,13 +58,14 @@ def explorer_config(
     *,
     is_realtime: bool,
     threshold: float = 0.5,
-    stall_s: float = math.inf,
+    tuning: ExploreTuning | None = None,
 ) -> ExplorerConfig:
     """The explorer's settings for ``robot``: frontier costs at its speed and turn-rate limits.
 
     ``threshold`` is the probability at or above which a predicted edge is planned on;
-    ``stall_s`` ends a waypoint the robot makes no progress toward (``ExploreConfig.stall_s``).
+    ``tuning`` what the run changes beyond the paper (:class:`ExploreTuning`).
     """
+    tuning = tuning or ExploreTuning()
     from robot.explorer import ExplorerConfig
     from topomap.planning.explore import ExploreConfig
 
@@ -58,7 +75,9 @@ def explorer_config(
             max_speed_mps=robot.limits.v_max_mps,
             max_turn_radps=robot.limits.omega_max_radps,
             goal_timeout_s=goal_timeout_s,
-            stall_s=stall_s,
+            stall_s=tuning.stall_s,
+            confidence_cost_m=tuning.confidence_cost_m,
+            incident_radius_m=tuning.incident_radius_m,
         ),
         max_duration_s=max_minutes * 60.0,
         is_realtime=is_realtime,

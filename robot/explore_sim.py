@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from robot.explore_run import (
+    ExploreTuning,
     PlanThreshold,
     RecordTarget,
     explorer_config,
@@ -65,7 +66,7 @@ def run_sim(
     max_minutes: float = 30.0,
     sensor_seed: int = 0,
     goal_timeout_s: float = 30.0,
-    stall_s: float = math.inf,
+    tuning: ExploreTuning | None = None,
     trav: Path | None = None,
     bc: Path | None = None,
     backbone_weights: Path | None = None,
@@ -83,8 +84,9 @@ def run_sim(
     also recorded as MCAP (:class:`~robot.backends.recording.RecordingBackend`; ``"auto"``:
     ``MAP.mcap`` next to the store); with ``live`` a viser view shows the map as it grows.
     ``plan_threshold`` is the probability an edge needs to be planned on: a number, or
-    ``"model"`` for the threshold ``trav`` was validated at (its ``stats.json``). ``stall_s``
-    ends a waypoint the robot has made no progress toward for that long (off by default).
+    ``"model"`` for the threshold ``trav`` was validated at (its ``stats.json``). ``tuning`` is
+    what the run changes beyond the paper's explorer (:class:`~robot.explore_run.ExploreTuning`;
+    all off by default).
     """
     os.environ.setdefault("MUJOCO_GL", "egl")
     import dataclasses
@@ -111,7 +113,7 @@ def run_sim(
     name = map_name or f"explore-{site.name}-{selection.value}"
     config = explorer_config(
         robot, selection, goal_timeout_s, max_minutes, is_realtime=False,
-        threshold=plan_threshold_of(plan_threshold, trav), stall_s=stall_s,
+        threshold=plan_threshold_of(plan_threshold, trav), tuning=tuning,
     )  # fmt: skip
     out.mkdir(parents=True, exist_ok=True)
     recording = recording_path(record, db, name)

@@ -40,6 +40,7 @@ from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternion
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import BuiltMap, MapBuilder
+from topomap.model import Traversability
 from topomap.planning.explore import ExploreConfig
 from topomap.planning.explorer_events import (
     AddNode,
@@ -392,7 +393,9 @@ class Explorer:
         event: ExplorerEvent
         if obs.interventions:
             causes = tuple((i.stamp_ns, i.cause) for i in obs.interventions)
-            event = Intervened(causes, topo)
+            before = state.trajectory[-2] if len(state.trajectory) > 1 else None
+            where = np.array(before[:2]) if before is not None else None
+            event = Intervened(causes, topo, where)
         else:
             occupancy = state.builder.occupancy
             grid = occupancy.grid if occupancy is not None else None
@@ -436,7 +439,12 @@ class Explorer:
                 )
                 topo = state.live.topo
                 loaded = MapLoaded(
-                    tick.observation.stamp_ns, tick.xy, tick.yaw, topo, state.stored_nodes > 0
+                    tick.observation.stamp_ns,
+                    tick.xy,
+                    tick.yaw,
+                    topo,
+                    state.stored_nodes > 0,
+                    self._confidence(state.live),
                 )
                 return self._apply(state, loaded, tick)
             case MarkEdge():
@@ -452,6 +460,18 @@ class Explorer:
             case Finish():
                 return True
         return False
+
+    def _confidence(self, live: LiveMap) -> FloatArray | None:
+        """(E,) Trav_θ's probability for predicted edges, 1 for the rest, when planning needs it.
+
+        An edge whose state a label or mark turned traversable against its prediction counts
+        as certain; one labelled traversable that the model also predicts keeps its probability.
+        """
+        if self.config.explore.confidence_cost_m == 0.0:
+            return None
+        is_doubted = live.is_predicted & (live.topo.edge_states == Traversability.TRAVERSABLE.code)
+        is_doubted &= live.probability >= self.config.threshold
+        return np.where(is_doubted, live.probability, 1.0)
 
     def _stop(self, state: _Run, stamp_ns: int, reason: str) -> None:
         if not state.stops or state.stops[-1].reason != reason:

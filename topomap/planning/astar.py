@@ -53,11 +53,14 @@ class Adjacency:
     indices: IndexArray
     """(2M,) neighbour node of each directed entry."""
     weights_m: FloatArray
-    """(2M,) edge length (3-D distance between the ends, metres)."""
+    """(2M,) edge cost: its length (3-D distance between the ends, metres), plus any extra cost
+    given to :func:`build_adjacency`."""
     edge_ids: IndexArray
     """(2M,) the map edge of each directed entry."""
     positions_m: FloatArray
     """(N, 3) node positions, for the A* heuristic."""
+    has_extra_cost: bool = False
+    """Some ``weights_m`` are more than the edge's length."""
 
     _lists: list[tuple[list[int], list[int], list[float]]] = field(
         default_factory=list, init=False, repr=False, compare=False
@@ -105,6 +108,7 @@ def build_adjacency(
     edges: IndexArray,
     usable: BoolArray | None = None,
     allowed_nodes: BoolArray | None = None,
+    extra_cost_m: FloatArray | None = None,
 ) -> Adjacency:
     """The CSR adjacency of ``edges`` (E, 2) between nodes at ``positions_m`` (N, 3).
 
@@ -114,6 +118,8 @@ def build_adjacency(
         usable: (E,) which edges to keep; all when None.
         allowed_nodes: (N,) nodes the graph may pass through (e.g. inside the zone); edges
             touching any other node are dropped. All when None.
+        extra_cost_m: (E,) metres (>= 0) added to each edge's length in ``weights_m``, so
+            the A* heuristic (straight-line distance) stays a lower bound. None adds nothing.
     """
     positions = np.asarray(positions_m, dtype=np.float64)
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
@@ -123,18 +129,36 @@ def build_adjacency(
     ids = np.flatnonzero(keep).astype(np.int64)
     # Lengths and rows (those of a stable sort of the sources) in one compiled pass.
     indptr, indices, weights, edge_ids = csr_rows(positions, edges, ids)
+    if extra_cost_m is not None:
+        extra = np.asarray(extra_cost_m, dtype=np.float64).reshape(-1)
+        if extra.shape != (len(edges),) or not bool(np.all(extra >= 0.0)):
+            raise ValueError(f"extra_cost_m must be ({len(edges)},) and >= 0, got {extra.shape}")
+        weights = weights + extra[edge_ids]
     return Adjacency(
         indptr=indptr,
         indices=indices,
         weights_m=weights,
         edge_ids=edge_ids,
         positions_m=positions,
+        has_extra_cost=extra_cost_m is not None,
     )
 
 
-def map_adjacency(topo: TopoMap, allowed_nodes: BoolArray | None = None) -> Adjacency:
-    """The planning graph of ``topo``: its :func:`traversable_edges` only."""
-    return build_adjacency(topo.positions, topo.edges, traversable_edges(topo), allowed_nodes)
+def map_adjacency(
+    topo: TopoMap,
+    allowed_nodes: BoolArray | None = None,
+    extra_cost_m: FloatArray | None = None,
+    excluded: BoolArray | None = None,
+) -> Adjacency:
+    """The planning graph of ``topo``: its :func:`traversable_edges` only.
+
+    ``extra_cost_m`` (E,) >= 0 is added to each edge's length (for instance a cost for doubt in
+    a predicted edge); None plans on lengths alone. ``excluded`` (E,) drops more edges.
+    """
+    usable = traversable_edges(topo)
+    if excluded is not None:
+        usable &= ~np.asarray(excluded, dtype=bool)
+    return build_adjacency(topo.positions, topo.edges, usable, allowed_nodes, extra_cost_m)
 
 
 @dataclass(frozen=True, slots=True)
@@ -209,8 +233,9 @@ def plan_path(
 ) -> Path | None:
     """The shortest path from ``start`` to ``goal`` by A*, or None when the goal is unreachable.
 
-    Edge weights are Euclidean lengths, so the straight-line distance to the goal is an
-    admissible and consistent heuristic and the path is optimal. With ``landmarks`` the
+    Edge weights are Euclidean lengths (plus any extra cost, which is >= 0), so the
+    straight-line distance to the goal is an admissible and consistent heuristic and the path
+    is the cheapest; ``length_m`` is its length in metres. With ``landmarks`` the
     heuristic is the larger of that and the ALT bound, still consistent, and much tighter on
     large graphs with detours.
 
@@ -234,6 +259,9 @@ def plan_path(
     nodes = np.empty(len(entries) + 1, dtype=np.int64)
     nodes[0] = start
     nodes[1:] = adjacency.indices[entries]
+    if adjacency.has_extra_cost:  # the cheapest path; its length is still in metres
+        steps = np.diff(adjacency.positions_m[nodes], axis=0)
+        cost = float(np.sqrt((steps * steps).sum(axis=1)).sum())
     return Path(nodes=nodes, edges=adjacency.edge_ids[entries].astype(np.int64), length_m=cost)
 
 

@@ -33,9 +33,10 @@ import numpy.typing as npt
 from topomap.config import FrontierConfig
 from topomap.errors import ConfigError
 from topomap.frontiers import GridExtent, active_frontier_nodes, map_grid
-from topomap.model import TopoMap, Traversability
+from topomap.model import EdgeKind, TopoMap, Traversability
 from topomap.planning.astar import Adjacency, Path, map_adjacency, plan_path
 from topomap.planning.heuristic import Selection, bearing_errors_rad, selection_costs
+from topomap.planning.incidents import edges_near
 from topomap.planning.selection import SelectionGraph, path_times_s, tour_choice
 
 logger = logging.getLogger(__name__)
@@ -86,6 +87,15 @@ class ExploreConfig:
     (its untraversable marks, its abandoned frontier nodes) gets one more try each, on the way to
     the frontier they would reopen (:func:`second_try`): π_θ fails at random, and one failure in
     a passage otherwise cuts off the region behind it for the rest of the run."""
+    confidence_cost_m: float = 0.0
+    """Plan with Trav_θ's probability p as a cost: an edge planned on its prediction (not
+    driven) costs its length plus this many metres times -ln p, so that of two ways the planner
+    takes the one the model is surer of (p = 0.6 costs 0.51 of these metres, p = 0.95 0.05).
+    0 plans on length alone, as the paper does."""
+    incident_radius_m: float = 0.0
+    """Plan on no predicted edge that passes this close to where an intervention happened
+    earlier in the run (:mod:`topomap.planning.incidents`); driven edges stay usable. 0 plans
+    as the paper does: only the failed edge itself is marked."""
     frontier_strikes: int = 2
     """A frontier node is abandoned (no longer a candidate; its cell may get another point)
     after this many failed last hops into it. Each failure marks the edge it was driven over, so
@@ -96,6 +106,14 @@ class ExploreConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"ExploreConfig.{name}={value!r} must be a positive number")
+        if not (math.isfinite(self.incident_radius_m) and self.incident_radius_m >= 0):
+            raise ConfigError(
+                f"ExploreConfig.incident_radius_m={self.incident_radius_m!r} must be >= 0"
+            )
+        if not (math.isfinite(self.confidence_cost_m) and self.confidence_cost_m >= 0):
+            raise ConfigError(
+                f"ExploreConfig.confidence_cost_m={self.confidence_cost_m!r} must be >= 0"
+            )
         for name in ("stall_s", "stall_progress_m"):
             if not getattr(self, name) > 0:  # NaN fails too
                 raise ConfigError(f"ExploreConfig.{name}={getattr(self, name)!r} must be > 0")
@@ -295,6 +313,37 @@ class PlanRequest:
     """(2,) the robot's position, map frame."""
     yaw_rad: float
     config: ExploreConfig
+    confidence: FloatArray | None = None
+    """(E,) the probability that each edge is traversable as planning knows it: Trav_θ's for
+    predicted edges, 1 for the rest; None takes every usable edge as certain. Used only with
+    ``config.confidence_cost_m`` > 0."""
+    incidents_xy_m: FloatArray | None = None
+    """(k, 2) where the run's interventions happened (the robot's last position before each);
+    used only with ``config.incident_radius_m`` > 0."""
+
+
+def incident_edges(request: PlanRequest) -> BoolArray | None:
+    """(E,) predicted edges too close to an earlier intervention to plan on; None: none."""
+    radius, points = request.config.incident_radius_m, request.incidents_xy_m
+    if radius == 0.0 or points is None or len(points) == 0:
+        return None
+    topo = request.topo
+    near = edges_near(topo.positions, topo.edges, points, radius)
+    near &= topo.edge_kinds != EdgeKind.DRIVEN.code
+    return near
+
+
+def doubt_cost_m(topo: TopoMap, confidence: FloatArray | None, cost_m: float) -> FloatArray | None:
+    """(E,) metres added to each edge's length for doubt: ``cost_m * -ln p``, 0 for driven edges.
+
+    None (plan on lengths alone) without ``confidence`` or with ``cost_m`` 0.
+    """
+    if confidence is None or cost_m == 0.0:
+        return None
+    p = np.clip(np.asarray(confidence, dtype=np.float64), 1e-3, 1.0)
+    extra: FloatArray = cost_m * -np.log(p)
+    extra[topo.edge_kinds == EdgeKind.DRIVEN.code] = 0.0
+    return extra
 
 
 def plan_next(
@@ -321,7 +370,8 @@ def plan_next(
     xy_m, config = request.xy_m, request.config
     allowed = zone_nodes(topo, frontiers)
     allowed[start] = True
-    adjacency = map_adjacency(topo, allowed)
+    extra = doubt_cost_m(topo, request.confidence, config.confidence_cost_m)
+    adjacency = map_adjacency(topo, allowed, extra, incident_edges(request))
     active, candidates = reachable_frontiers(topo, adjacency, start, frontiers)
     if abandoned is not None and len(abandoned):
         candidates = candidates[~np.isin(candidates, abandoned)]

@@ -61,6 +61,8 @@ class Intervened:
     """(stamp_ns, cause) of each intervention since the last tick; at least one."""
     topo: TopoMap | None
     """The run's map as built so far; None before its first node."""
+    xy_m: FloatArray | None = None
+    """(2,) where the robot was last sensed before it was stopped (map frame); None: unknown."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -81,6 +83,9 @@ class MapLoaded:
     topo: TopoMap
     has_nodes: bool
     """The run has stored a node."""
+    confidence: FloatArray | None = None
+    """(E,) the probability each edge is traversable, for planning with doubt as a cost
+    (:attr:`~topomap.planning.explore.PlanRequest.confidence`); None: not asked for."""
 
 
 @dataclass(frozen=True, slots=True)

@@ -166,6 +166,8 @@ class ExplorerState:
     interventions: tuple[InterventionRecord, ...] = ()
     timeouts: tuple[int, ...] = ()
     """Edges that had a goal timeout, one entry per timeout."""
+    incidents: tuple[tuple[float, float], ...] = ()
+    """(x, y) where each intervention happened: the robot's last position before it."""
     edge_failures: Mapping[int, int] = field(default_factory=dict)
     """Edge -> timeouts and interventions on it so far."""
     marked: frozenset[int] = frozenset()
@@ -215,9 +217,13 @@ def _intervened(state: ExplorerState, event: Intervened) -> Step:
         logger.info("intervention (%s) on edge %s: replanning", cause, edge)
     if goal is not None and goal.waypoint is not None and goal.waypoint == state.frontier:
         state = _abandon_frontier(state, goal.waypoint)
+    incidents = state.incidents
+    if event.xy_m is not None:
+        incidents = (*incidents, (float(event.xy_m[0]), float(event.xy_m[1])))
     state = replace(
         state,
         interventions=tuple(records),
+        incidents=incidents,
         goal=None,
         reached=None,
         connect_previous=False,
@@ -356,7 +362,10 @@ def _replan(state: ExplorerState, event: MapLoaded) -> Step:
     state = replace(state, reached=None)
     if start is None:
         raise RuntimeError("replanning before the first node was stored")
-    request = PlanRequest(topo, rules.frontiers, start, xy, yaw, rules.explore)
+    incidents = np.array(state.incidents, dtype=np.float64).reshape(-1, 2)
+    request = PlanRequest(
+        topo, rules.frontiers, start, xy, yaw, rules.explore, event.confidence, incidents
+    )
     decision = plan_next(request, state.frontier, np.array(state.abandoned, dtype=np.int64))
     state = replace(state, replans=state.replans + 1)
     path = decision.path
