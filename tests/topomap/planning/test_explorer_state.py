@@ -29,6 +29,7 @@ from topomap.planning.explorer_events import (
     Turn,
 )
 from topomap.planning.explorer_state import ExplorerRules, ExplorerState, Goal, step
+from topomap.planning.incidents import edges_near
 
 FRONTIERS = FrontierConfig(cell_size_m=2.0, zone_cells=10)
 RULES = ExplorerRules(
@@ -252,3 +253,29 @@ def test_unreachable_cells_get_new_nodes_then_second_tries_then_the_end() -> Non
     # Once tried, it is not tried again.
     again, actions = step(dataclasses.replace(tried, pending=state.pending), FrontiersRetried(0))
     assert actions == [Finish()] and again.second_tries == {edge}
+
+
+def test_an_intervention_remembers_where_it_happened_and_replans_avoid_the_spot() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    rules = dataclasses.replace(RULES, explore=ExploreConfig(incident_radius_m=0.5))
+    here = np.array([1.0, 0.0])
+    state, _ = step(ExplorerState(rules), MapLoaded(1, here, 0.0, topo, True))
+    assert state.goal is not None and state.goal.edge is not None
+    goal = state.goal
+    spot = 0.5 * (here + goal.target_world[:2])  # halfway along the edge it drives
+    state, _ = step(state, Intervened(((2, "collision"),), topo, spot))
+    assert state.incidents == ((float(spot[0]), float(spot[1])),)
+    assert state.marked == {goal.edge}
+    # An intervention the loop could not place (no pose before it) is not remembered.
+    same, _ = step(dataclasses.replace(state, goal=goal), Intervened(((3, "x"),), topo))
+    assert same.incidents == state.incidents
+    # The replan keeps clear of every predicted edge near the spot, not only the marked one.
+    near = edges_near(topo.positions, topo.edges, spot[None], 0.5)
+    near &= topo.edge_kinds != EdgeKind.DRIVEN.code
+    assert near.sum() > 1
+    again, _ = step(state, MapLoaded(4, here, 0.0, topo, True))
+    assert again.goal is not None and again.goal.edge is not None
+    assert not near[again.goal.edge]
+    # Without the radius (the paper) the same replan may take the edges near the spot.
+    paper, _ = step(dataclasses.replace(state, rules=RULES), MapLoaded(4, here, 0.0, topo, True))
+    assert paper.goal is not None and paper.goal.edge == goal.edge
