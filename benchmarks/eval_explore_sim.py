@@ -47,7 +47,7 @@ from typing import Any
 
 from sim_steps import REPO, TOPOMAP, parse_sites
 
-BUILT_IN = {"shipped": [], "oracle": ["--oracle"]}
+BUILT_IN = {"shipped": [], "oracle": ["--oracle"], "paper": ["--paper"]}
 """Configs known by name: their extra ``topomap explore`` options."""
 KEYS = ("coverage", "total", "traversability", "bc", "other", "distance_m", "duration_s")
 

@@ -20,7 +20,7 @@ from topomap.resources import SIM_ROBOT
 
 if TYPE_CHECKING:
     from models.shipped import ModelKind
-    from robot.explore_run import PlanThreshold, RecordTarget
+    from robot.explore_run import ExploreTuning, PlanThreshold, RecordTarget
 
 SelectionName = Literal["kinematic", "euclidean", "path-time", "tour"]
 """The values of :class:`~topomap.planning.heuristic.Selection` (a test keeps them equal)."""
@@ -49,6 +49,35 @@ def _sim_model(spec: str | None, kind: ModelKind) -> Path | None:
     return resolve_model(spec or "shipped", kind)
 
 
+def _tuning(
+    paper: bool, stall_s: float, incident_radius_m: float | None, confidence_cost_m: float | None
+) -> ExploreTuning:
+    """The run's :class:`ExploreTuning`: the paper's with ``--paper``, else the defaults."""
+    from robot.explore_run import ExploreTuning
+    from topomap.errors import ConfigError
+
+    given = {
+        "--stall-s": stall_s if math.isfinite(stall_s) else None,
+        "--incident-radius-m": incident_radius_m,
+        "--confidence-cost-m": confidence_cost_m,
+    }
+    if paper:
+        named = [f"{flag} {value}" for flag, value in given.items() if value is not None]
+        if named:
+            raise ConfigError(f"--paper contradicts {', '.join(named)}; give one")
+        return ExploreTuning.paper()
+    default = ExploreTuning()
+    return ExploreTuning(
+        stall_s=stall_s,
+        incident_radius_m=default.incident_radius_m
+        if incident_radius_m is None
+        else incident_radius_m,
+        confidence_cost_m=default.confidence_cost_m
+        if confidence_cost_m is None
+        else confidence_cost_m,
+    )
+
+
 def explore(
     db: str,
     out: Path,
@@ -74,8 +103,9 @@ def explore(
     live: bool = False,
     port: int = 8081,
     plan_threshold: str = "0.5",
-    confidence_cost_m: float = 0.0,
-    incident_radius_m: float = 0.0,
+    incident_radius_m: float | None = None,
+    confidence_cost_m: float | None = None,
+    paper: bool = False,
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
 
@@ -142,11 +172,13 @@ def explore(
         port: Port of the live view (the next free one if taken).
         plan_threshold: Probability a predicted edge needs to be planned on (the paper: 0.5),
             or ``model`` for the threshold Trav_θ was validated at (FP <= 5 %).
-        confidence_cost_m: Plan with Trav_θ's probability p as a cost: a predicted edge costs
-            its length plus this many metres times -ln p (default 0: length alone, the paper).
         incident_radius_m: Plan on no predicted edge that passes this close to where an
-            intervention happened earlier in the run (default 0: only the failed edge itself
-            is marked, the paper).
+            intervention happened earlier in the run (default 0.5; 0: only the failed edge
+            itself is marked, as in the paper).
+        confidence_cost_m: Plan with Trav_θ's probability p as a cost: a predicted edge costs
+            its length plus this many metres times -ln p (default 0: length alone).
+        paper: The paper's explorer exactly (no incident memory, no doubt cost, no stall
+            rule), for comparisons; contradicts the three options above.
     """
     from models.shipped import ORACLE, resolve_model
     from robot.live_view import LiveViewConfig
@@ -164,9 +196,7 @@ def explore(
     target: RecordTarget = (record or "auto") if mcap else None
     view = LiveViewConfig(port=port) if live else None
     threshold = _parse_threshold(plan_threshold)
-    from robot.explore_run import ExploreTuning
-
-    tuning = ExploreTuning(stall_s, confidence_cost_m, incident_radius_m)
+    tuning = _tuning(paper, stall_s, incident_radius_m, confidence_cost_m)
     if oracle and {trav, bc} - {None, ORACLE}:
         raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")
     if ros1 is not None or ros2:

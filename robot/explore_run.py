@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
+from topomap.planning.explore import CONFIDENCE_COST_M, INCIDENT_RADIUS_M
 from topomap.planning.heuristic import Selection
 
 if TYPE_CHECKING:
@@ -37,17 +38,22 @@ RecordTarget = Path | Literal["auto"] | None
 
 @dataclass(frozen=True, slots=True)
 class ExploreTuning:
-    """What a run may change beyond the paper's explorer; the defaults are the paper's."""
+    """What a run changes beyond the paper's explorer: the defaults, or :meth:`paper`."""
 
     stall_s: float = math.inf
     """End a waypoint the robot makes no progress toward for this long
     (:attr:`~topomap.planning.explore.ExploreConfig.stall_s`)."""
-    confidence_cost_m: float = 0.0
+    confidence_cost_m: float = CONFIDENCE_COST_M
     """Metres of cost per unit of -ln p on predicted edges
     (:attr:`~topomap.planning.explore.ExploreConfig.confidence_cost_m`)."""
-    incident_radius_m: float = 0.0
+    incident_radius_m: float = INCIDENT_RADIUS_M
     """Plan on no predicted edge this close to an earlier intervention
     (:attr:`~topomap.planning.explore.ExploreConfig.incident_radius_m`)."""
+
+    @classmethod
+    def paper(cls) -> ExploreTuning:
+        """The paper's explorer exactly: no stall rule, no incident memory, no doubt cost."""
+        return cls(stall_s=math.inf, confidence_cost_m=0.0, incident_radius_m=0.0)
 
 
 def explorer_config(

@@ -36,7 +36,6 @@ from topomap.frontiers import GridExtent, active_frontier_nodes, map_grid
 from topomap.model import EdgeKind, TopoMap, Traversability
 from topomap.planning.astar import Adjacency, Path, map_adjacency, plan_path
 from topomap.planning.heuristic import Selection, bearing_errors_rad, selection_costs
-from topomap.planning.incidents import edges_near
 from topomap.planning.selection import SelectionGraph, path_times_s, tour_choice
 
 logger = logging.getLogger(__name__)
@@ -45,6 +44,13 @@ FloatArray = npt.NDArray[np.float64]
 IndexArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 CodeArray = npt.NDArray[np.int8]
+
+
+INCIDENT_RADIUS_M = 0.5
+"""Default :attr:`ExploreConfig.incident_radius_m`: chosen on validation sites 301-304
+(``docs/explore/README.md``, "Fewer interventions")."""
+CONFIDENCE_COST_M = 0.0
+"""Default :attr:`ExploreConfig.confidence_cost_m` (off)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,12 +93,12 @@ class ExploreConfig:
     (its untraversable marks, its abandoned frontier nodes) gets one more try each, on the way to
     the frontier they would reopen (:func:`second_try`): π_θ fails at random, and one failure in
     a passage otherwise cuts off the region behind it for the rest of the run."""
-    confidence_cost_m: float = 0.0
+    confidence_cost_m: float = CONFIDENCE_COST_M
     """Plan with Trav_θ's probability p as a cost: an edge planned on its prediction (not
     driven) costs its length plus this many metres times -ln p, so that of two ways the planner
     takes the one the model is surer of (p = 0.6 costs 0.51 of these metres, p = 0.95 0.05).
     0 plans on length alone, as the paper does."""
-    incident_radius_m: float = 0.0
+    incident_radius_m: float = INCIDENT_RADIUS_M
     """Plan on no predicted edge that passes this close to where an intervention happened
     earlier in the run (:mod:`topomap.planning.incidents`); driven edges stay usable. 0 plans
     as the paper does: only the failed edge itself is marked."""
@@ -317,20 +323,21 @@ class PlanRequest:
     """(E,) the probability that each edge is traversable as planning knows it: Trav_θ's for
     predicted edges, 1 for the rest; None takes every usable edge as certain. Used only with
     ``config.confidence_cost_m`` > 0."""
-    incidents_xy_m: FloatArray | None = None
-    """(k, 2) where the run's interventions happened (the robot's last position before each);
-    used only with ``config.incident_radius_m`` > 0."""
+    near_incidents: BoolArray | None = None
+    """(E,) edges that pass within ``config.incident_radius_m`` of where an earlier
+    intervention happened (:mod:`topomap.planning.incidents`); None: none."""
 
 
 def incident_edges(request: PlanRequest) -> BoolArray | None:
-    """(E,) predicted edges too close to an earlier intervention to plan on; None: none."""
-    radius, points = request.config.incident_radius_m, request.incidents_xy_m
-    if radius == 0.0 or points is None or len(points) == 0:
+    """(E,) predicted edges too close to an earlier intervention to plan on; None: none.
+
+    Driven edges stay usable: the robot has been over them.
+    """
+    near = request.near_incidents
+    if near is None or not near.any():
         return None
-    topo = request.topo
-    near = edges_near(topo.positions, topo.edges, points, radius)
-    near &= topo.edge_kinds != EdgeKind.DRIVEN.code
-    return near
+    out: BoolArray = near & (request.topo.edge_kinds != EdgeKind.DRIVEN.code)
+    return out if out.any() else None
 
 
 def doubt_cost_m(topo: TopoMap, confidence: FloatArray | None, cost_m: float) -> FloatArray | None:

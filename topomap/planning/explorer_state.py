@@ -68,6 +68,7 @@ from topomap.planning.explorer_events import (
     Sensed,
     Turn,
 )
+from topomap.planning.incidents import NearIncidents, update_near
 
 logger = logging.getLogger(__name__)
 
@@ -168,6 +169,8 @@ class ExplorerState:
     """Edges that had a goal timeout, one entry per timeout."""
     incidents: tuple[tuple[float, float], ...] = ()
     """(x, y) where each intervention happened: the robot's last position before it."""
+    near_incidents: NearIncidents | None = None
+    """Which edges pass near those incidents, as of the last replan (updated incrementally)."""
     edge_failures: Mapping[int, int] = field(default_factory=dict)
     """Edge -> timeouts and interventions on it so far."""
     marked: frozenset[int] = frozenset()
@@ -362,9 +365,14 @@ def _replan(state: ExplorerState, event: MapLoaded) -> Step:
     state = replace(state, reached=None)
     if start is None:
         raise RuntimeError("replanning before the first node was stored")
-    incidents = np.array(state.incidents, dtype=np.float64).reshape(-1, 2)
+    near = None
+    radius = rules.explore.incident_radius_m
+    if radius > 0 and state.incidents:
+        points = np.array(state.incidents, dtype=np.float64)
+        found = update_near(state.near_incidents, topo.positions, topo.edges, points, radius)
+        state, near = replace(state, near_incidents=found), found.near
     request = PlanRequest(
-        topo, rules.frontiers, start, xy, yaw, rules.explore, event.confidence, incidents
+        topo, rules.frontiers, start, xy, yaw, rules.explore, event.confidence, near
     )
     decision = plan_next(request, state.frontier, np.array(state.abandoned, dtype=np.int64))
     state = replace(state, replans=state.replans + 1)

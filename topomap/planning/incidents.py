@@ -11,6 +11,8 @@ passes within a radius of one (:attr:`~topomap.planning.explore.ExploreConfig.in
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import numpy.typing as npt
 from scipy.spatial import cKDTree
@@ -52,3 +54,91 @@ def edges_near(
     gap = np.hypot(*(ap - t[:, None] * ab).T)
     near[edge_of[gap <= radius_m]] = True
     return near
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class NearIncidents:
+    """Which of a growing map's edges pass near which of a growing list of incidents."""
+
+    radius_m: float
+    points: int
+    """Incidents checked (the first ``points`` of the list)."""
+    near: BoolArray
+    """(E,) for the first E edges of the map: near one of those incidents."""
+
+
+def update_near(
+    previous: NearIncidents | None,
+    positions_m: FloatArray,
+    edges: IndexArray,
+    points_xy_m: FloatArray,
+    radius_m: float,
+) -> NearIncidents:
+    """:func:`edges_near` for a map and incident list that only grow, from the previous answer.
+
+    A run's edges and incidents are append-only, so only the new edges against every incident
+    and the new incidents against the old edges are checked: a replan at 10^4 nodes and
+    5 x 10^4 edges costs well under a millisecond instead of a k-d tree over every edge.
+    A ``previous`` for another radius, or for more edges or points than given, is ignored.
+    """
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    points = np.asarray(points_xy_m, dtype=np.float64).reshape(-1, 2)
+    if (
+        previous is None
+        or previous.radius_m != radius_m
+        or len(previous.near) > len(edges)
+        or previous.points > len(points)
+    ):
+        return NearIncidents(
+            radius_m, len(points), edges_near(positions_m, edges, points, radius_m)
+        )
+    old, k = len(previous.near), previous.points
+    near = np.zeros(len(edges), dtype=bool)
+    near[:old] = previous.near
+    xy = np.asarray(positions_m, dtype=np.float64)[:, :2]
+    if k < len(points) and old:
+        near[:old] |= _near_any(xy[edges[:old, 0]], xy[edges[:old, 1]], points[k:], radius_m)
+    if old < len(edges) and len(points):
+        near[old:] |= _near_any(xy[edges[old:, 0]], xy[edges[old:, 1]], points, radius_m)
+    return NearIncidents(radius_m, len(points), near)
+
+
+def _near_any(a: FloatArray, b: FloatArray, points: FloatArray, radius_m: float) -> BoolArray:
+    """(E,) segments a-b (E, 2) within ``radius_m`` of any of ``points`` (k, 2).
+
+    A few points against many segments (a new incident against the map) look only at the
+    segments whose first end lies within the longest segment plus the radius of the point, in
+    a box; many points against a few segments (new edges against every incident) go in blocks.
+    """
+    near = np.zeros(len(a), dtype=bool)
+    if len(a) == 0 or len(points) == 0:
+        return near
+    if len(points) <= _FEW_POINTS:
+        reach = radius_m + float(np.sqrt(((b - a) ** 2).sum(axis=1)).max())
+        for point in points:
+            rows = np.flatnonzero((np.abs(a - point) <= reach).all(axis=1))
+            if len(rows):
+                near[rows] |= _near_block(a[rows], b[rows], point[None, :], radius_m)
+        return near
+    block = max(1, _BLOCK // len(a))
+    for start in range(0, len(points), block):
+        near |= _near_block(a, b, points[start : start + block], radius_m)
+    return near
+
+
+def _near_block(a: FloatArray, b: FloatArray, points: FloatArray, radius_m: float) -> BoolArray:
+    """(E,) segments a-b (E, 2) within ``radius_m`` of any of ``points`` (j, 2), broadcast."""
+    ab = b - a
+    squared = (ab * ab).sum(axis=1)
+    safe = np.where(squared > 0, squared, 1.0)
+    ap = points[None, :, :] - a[:, None, :]  # (E, j, 2)
+    t = np.clip((ap * ab[:, None, :]).sum(axis=2) / safe[:, None], 0.0, 1.0)
+    gap = np.hypot(*np.moveaxis(ap - t[..., None] * ab[:, None, :], 2, 0))
+    out: BoolArray = (gap <= radius_m).any(axis=1)
+    return out
+
+
+_FEW_POINTS = 8
+"""Up to this many points, :func:`_near_any` looks at each point's box of segments."""
+_BLOCK = 1 << 20
+"""Segment-point pairs per block of :func:`_near_any` (about 50 MB of temporaries)."""

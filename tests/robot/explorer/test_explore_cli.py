@@ -82,3 +82,33 @@ def test_plan_threshold_must_be_a_probability_or_model(tmp_path: Path) -> None:
 
 def test_every_selection_can_be_chosen_on_the_command_line() -> None:
     assert get_args(SelectionName) == tuple(s.value for s in Selection)
+
+
+def test_paper_gives_the_papers_planner_and_contradicts_the_tuning_options(
+    tmp_path: Path,
+) -> None:
+    from robot.explore_cli import _tuning
+    from robot.explore_run import ExploreTuning, explorer_config
+    from topomap.planning.explore import ExploreConfig
+    from topomap.resources import SIM_ROBOT
+    from topomap.robot_config import load_robot_config
+
+    inf = float("inf")
+    assert _tuning(True, inf, None, None) == ExploreTuning.paper()
+    assert ExploreTuning.paper().incident_radius_m == 0.0 == ExploreTuning.paper().confidence_cost_m
+    default = _tuning(False, inf, None, None)
+    assert default == ExploreTuning() and default.incident_radius_m > 0
+    assert _tuning(False, 8.0, 0.0, 1.5) == ExploreTuning(8.0, 1.5, 0.0)
+    robot = load_robot_config(SIM_ROBOT)
+    config = explorer_config(robot, Selection.KINEMATIC, 30.0, 5.0, is_realtime=False)
+    assert config.explore.incident_radius_m == ExploreConfig().incident_radius_m > 0
+    paper = explorer_config(
+        robot, Selection.KINEMATIC, 30.0, 5.0, is_realtime=False, tuning=ExploreTuning.paper()
+    )
+    assert paper.explore.incident_radius_m == 0.0 and paper.explore.confidence_cost_m == 0.0
+    db, out = str(tmp_path / "x.sqlite"), tmp_path / "x"
+    with pytest.raises(ConfigError, match=r"--paper contradicts --incident-radius-m 0.3"):
+        explore(db=db, out=out, sim=5, paper=True, incident_radius_m=0.3)
+    with pytest.raises(ConfigError, match=r"--paper contradicts --stall-s 5.0"):
+        explore(db=db, out=out, sim=5, paper=True, stall_s=5.0)
+    assert not out.exists()

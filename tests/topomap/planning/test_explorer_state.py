@@ -277,5 +277,7 @@ def test_an_intervention_remembers_where_it_happened_and_replans_avoid_the_spot(
     assert again.goal is not None and again.goal.edge is not None
     assert not near[again.goal.edge]
     # Without the radius (the paper) the same replan may take the edges near the spot.
-    paper, _ = step(dataclasses.replace(state, rules=RULES), MapLoaded(4, here, 0.0, topo, True))
+    paper_rules = dataclasses.replace(RULES, explore=ExploreConfig(incident_radius_m=0.0))
+    paper_state = dataclasses.replace(state, rules=paper_rules)
+    paper, _ = step(paper_state, MapLoaded(4, here, 0.0, topo, True))
     assert paper.goal is not None and paper.goal.edge == goal.edge

@@ -18,7 +18,7 @@ from topomap.planning.explore import (
     incident_edges,
     plan_next,
 )
-from topomap.planning.incidents import edges_near
+from topomap.planning.incidents import edges_near, update_near
 
 _T = Traversability.TRAVERSABLE.code
 _V, _F = NodeKind.VISITED.code, NodeKind.FRONTIER.code
@@ -116,23 +116,51 @@ def test_doubt_cost_prefers_the_edges_the_model_is_sure_of() -> None:
     assert again.path is not None and again.path.nodes.tolist() == [0, 2, 1]
 
 
+def _near(topo: TopoMap, points: list[tuple[float, float]], radius: float = 0.5) -> np.ndarray:
+    return edges_near(topo.positions, topo.edges, np.array(points), radius)
+
+
 def test_an_earlier_incident_takes_the_predicted_edges_near_it_out_of_planning() -> None:
     topo = _two_ways()
     config = ExploreConfig(incident_radius_m=0.5)
-    incident = np.array([[2.3, -0.2]])  # beside node 2 on the straight way
-    request = _request(topo, config, incidents_xy_m=incident)
+    near = _near(topo, [(2.3, -0.2)])  # beside node 2 on the straight way
+    assert near.tolist() == [True, True, False, False]
+    request = _request(topo, config, near_incidents=near)
     blocked = incident_edges(request)
     assert blocked is not None and blocked.tolist() == [True, True, False, False]
     around = plan_next(request, None)
     assert around.path is not None and around.path.nodes.tolist() == [0, 3, 1]
-    # Off, or with no incident yet, the straight way.
-    for off in (_request(topo, ExploreConfig(), incidents_xy_m=incident), _request(topo, config)):
+    # With no incident, the straight way.
+    for off in (_request(topo, config), _request(topo, config, near_incidents=~near & False)):
         assert incident_edges(off) is None
         decision = plan_next(off, None)
         assert decision.path is not None and decision.path.nodes.tolist() == [0, 2, 1]
+    # A driven edge near the spot stays usable.
+    kinds = topo.edge_kinds.copy()
+    kinds[[0, 1]] = EdgeKind.DRIVEN.code
+    driven = _request(dataclasses.replace(topo, edge_kinds=kinds), config, near_incidents=near)
+    assert incident_edges(driven) is None  # nothing left to exclude
     # Incidents on both ways leave the frontier unreachable.
-    both = _request(topo, config, incidents_xy_m=np.array([[2.3, -0.2], [2.0, 1.2]]))
+    both = _request(topo, config, near_incidents=_near(topo, [(2.3, -0.2), (2.0, 1.2)]))
     assert plan_next(both, None).is_done
+
+
+def test_the_incremental_answer_equals_the_whole_one_as_map_and_incidents_grow() -> None:
+    rng = np.random.default_rng(5)
+    positions = np.c_[rng.uniform(0, 30, (400, 2)), np.zeros(400)]
+    edges = rng.integers(0, 400, (30000, 2))
+    edges = edges[np.hypot(*(positions[edges[:, 0], :2] - positions[edges[:, 1], :2]).T) < 3.0]
+    assert len(edges) > 500
+    points = rng.uniform(0, 30, (60, 2))
+    found = None
+    for e, k in [(10, 0), (10, 3), (200, 3), (200, 20), (len(edges), 21), (len(edges), 60)]:
+        found = update_near(found, positions, edges[:e], points[:k], 0.5)
+        np.testing.assert_array_equal(found.near, edges_near(positions, edges[:e], points[:k], 0.5))
+        assert found.points == k and len(found.near) == e
+    assert found is not None and found.near.any()
+    # Another radius, or a shorter list than before, starts afresh.
+    again = update_near(found, positions, edges, points[:5], 0.8)
+    np.testing.assert_array_equal(again.near, edges_near(positions, edges, points[:5], 0.8))
 
 
 def test_bad_tuning_values_are_named() -> None:
