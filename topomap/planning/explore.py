@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import Enum
 
 import numpy as np
@@ -416,6 +416,9 @@ class SecondTry:
     """(k,) the run's untraversable marks on the path to it, reopened."""
     is_reopened_frontier: bool
     """The frontier itself had been abandoned (after its failed last hops) and is reopened."""
+    forgiven: IndexArray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    """(f,) edges on the path that pass near an earlier incident, planned on once more (only
+    when no way without them is left)."""
 
 
 def second_try(
@@ -430,21 +433,38 @@ def second_try(
     ``marked`` (m,) were traversable again and its ``abandoned`` (a,) frontier nodes were
     candidates again, except those in ``final`` (f,) (abandoned after their second try). The
     marks on the path to that frontier, and the frontier itself if it was abandoned, get the
-    try; None when no frontier would be reachable even so, or nothing of the run's is in the
-    way.
+    try. Only when that finds nothing are the edges near earlier incidents
+    (``request.near_incidents``) planned on as well; those on the path are ``forgiven``. None
+    when no frontier would be reachable even so, or nothing of the run's is in the way.
     """
     marked = np.asarray(marked, dtype=np.int64)
     states = request.topo.edge_states.copy()
     states[marked] = Traversability.TRAVERSABLE.code
     reopened = replace(request, topo=request.topo.with_edge_states(states))
     decision = plan_next(reopened, None, final)
-    if decision.path is None or decision.frontier is None:
+    blocked = incident_edges(request)
+    if decision.path is None and blocked is not None:
+        decision = plan_next(replace(reopened, near_incidents=None), None, final)
+    else:
+        blocked = None
+    return _reopened_way(decision, marked, abandoned, blocked)
+
+
+def _reopened_way(
+    decision: Decision, marked: IndexArray, abandoned: IndexArray, blocked: BoolArray | None
+) -> SecondTry | None:
+    """The :class:`SecondTry` of a reopened ``decision``; ``blocked`` edges on it are forgiven."""
+    path, frontier = decision.path, decision.frontier
+    if path is None or frontier is None:
         return None
-    edges: IndexArray = np.intersect1d(decision.path.edges, marked).astype(np.int64)
-    is_reopened = bool(np.isin(decision.frontier, abandoned))
-    if len(edges) == 0 and not is_reopened:
+    edges: IndexArray = np.intersect1d(path.edges, marked).astype(np.int64)
+    forgiven = np.zeros(0, dtype=np.int64)
+    if blocked is not None:
+        forgiven = np.unique(path.edges[blocked[path.edges]]).astype(np.int64)
+    is_reopened = bool(np.isin(frontier, abandoned))
+    if len(edges) == 0 and not is_reopened and len(forgiven) == 0:
         return None
-    return SecondTry(decision.frontier, edges, is_reopened)
+    return SecondTry(frontier, edges, is_reopened, forgiven)
 
 
 def frontiers_to_retry(topo: TopoMap, decision: Decision, frontiers: FrontierConfig) -> IndexArray:

@@ -171,6 +171,8 @@ class ExplorerState:
     """(x, y) where each intervention happened: the robot's last position before it."""
     near_incidents: NearIncidents | None = None
     """Which edges pass near those incidents, as of the last replan (updated incrementally)."""
+    forgiven: frozenset[int] = frozenset()
+    """Edges near an incident that a second try planned on once more: no longer blocked."""
     edge_failures: Mapping[int, int] = field(default_factory=dict)
     """Edge -> timeouts and interventions on it so far."""
     marked: frozenset[int] = frozenset()
@@ -371,6 +373,9 @@ def _replan(state: ExplorerState, event: MapLoaded) -> Step:
         points = np.array(state.incidents, dtype=np.float64)
         found = update_near(state.near_incidents, topo.positions, topo.edges, points, radius)
         state, near = replace(state, near_incidents=found), found.near
+        if state.forgiven:
+            near = near.copy()
+            near[sorted(state.forgiven)] = False
     request = PlanRequest(
         topo, rules.frontiers, start, xy, yaw, rules.explore, event.confidence, near
     )
@@ -448,12 +453,15 @@ def _second_tries(state: ExplorerState, request: PlanRequest, active: int) -> St
     if chance is None:
         logger.info("no reachable frontier left (%d active in the zone)", active)
         return state, [Finish()]
-    edges = chance.edges.tolist()
+    edges, forgiven = chance.edges.tolist(), set(chance.forgiven.tolist())
     actions: list[ExplorerAction] = [
         MarkEdge(edge, Traversability.TRAVERSABLE, "second try after a failure") for edge in edges
     ]
     state = replace(
-        state, marked=state.marked - set(edges), second_tries=state.second_tries | set(edges)
+        state,
+        marked=state.marked - set(edges),
+        second_tries=state.second_tries | set(edges) | forgiven,
+        forgiven=state.forgiven | forgiven,
     )
     if chance.is_reopened_frontier:
         abandoned = list(state.abandoned)
@@ -465,7 +473,8 @@ def _second_tries(state: ExplorerState, request: PlanRequest, active: int) -> St
             frontier_failures={**state.frontier_failures, chance.frontier: 0},
         )
     logger.info(
-        "no frontier reachable: another try for frontier node %d%s over edges %s",
+        "no frontier reachable: another try for frontier node %d%s over edges %s%s",
         chance.frontier, " (reopened)" if chance.is_reopened_frontier else "", edges,
+        f" and {sorted(forgiven)} near earlier incidents" if forgiven else "",
     )  # fmt: skip
     return state, actions

@@ -281,3 +281,20 @@ def test_an_intervention_remembers_where_it_happened_and_replans_avoid_the_spot(
     paper_state = dataclasses.replace(state, rules=paper_rules)
     paper, _ = step(paper_state, MapLoaded(4, here, 0.0, topo, True))
     assert paper.goal is not None and paper.goal.edge == goal.edge
+
+
+def test_forgiven_edges_are_planned_on_again_despite_the_incident() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    rules = dataclasses.replace(RULES, explore=ExploreConfig(incident_radius_m=0.5))
+    here = np.array([1.0, 0.0])
+    free, _ = step(ExplorerState(rules), MapLoaded(1, here, 0.0, topo, True))
+    assert free.goal is not None and free.goal.edge is not None
+    spot = 0.5 * (here + free.goal.target_world[:2])
+    near = edges_near(topo.positions, topo.edges, spot[None], 0.5)
+    blocked = ExplorerState(rules, incidents=((float(spot[0]), float(spot[1])),))
+    avoided, _ = step(blocked, MapLoaded(2, here, 0.0, topo, True))
+    assert avoided.goal is not None and avoided.goal.edge is not None
+    assert not near[avoided.goal.edge]
+    forgiven = dataclasses.replace(blocked, forgiven=frozenset(np.flatnonzero(near).tolist()))
+    again, _ = step(forgiven, MapLoaded(3, here, 0.0, topo, True))
+    assert again.goal is not None and again.goal.edge == free.goal.edge

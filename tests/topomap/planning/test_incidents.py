@@ -17,6 +17,7 @@ from topomap.planning.explore import (
     doubt_cost_m,
     incident_edges,
     plan_next,
+    second_try,
 )
 from topomap.planning.incidents import edges_near, update_near
 
@@ -168,3 +169,26 @@ def test_bad_tuning_values_are_named() -> None:
         ExploreConfig(incident_radius_m=-1.0)
     with pytest.raises(ConfigError, match="confidence_cost_m"):
         ExploreConfig(confidence_cost_m=float("nan"))
+
+
+def test_a_second_try_forgives_incident_edges_only_when_no_other_way_is_left() -> None:
+    topo = _two_ways()
+    config = ExploreConfig(incident_radius_m=0.5)
+    none = np.zeros(0, np.int64)
+    # One way blocked: the other is open, so there is nothing to try again.
+    one = _request(topo, config, near_incidents=_near(topo, [(2.3, -0.2)]))
+    assert second_try(one, none, none) is None
+    # Both ways blocked: the second try plans over the shorter one and forgives its edges.
+    both = _request(topo, config, near_incidents=_near(topo, [(2.3, -0.2), (2.0, 1.2)]))
+    chance = second_try(both, none, none)
+    assert chance is not None and chance.frontier == 1
+    assert chance.forgiven.tolist() == [0, 1] and chance.edges.tolist() == []
+    # A mark that reopens a way beside the incidents is preferred to forgiving them.
+    marked = np.array([2, 3])
+    states = topo.edge_states.copy()
+    states[marked] = Traversability.UNTRAVERSABLE.code
+    near = _near(topo, [(2.3, -0.2)])
+    either = _request(topo.with_edge_states(states), config, near_incidents=near)
+    reopened = second_try(either, marked, none)
+    assert reopened is not None and reopened.edges.tolist() == [2, 3]
+    assert reopened.forgiven.tolist() == []
