@@ -7,8 +7,9 @@ seeds each::
         --sites 2001-2006 --seeds 0,1,2 --config shipped --config oracle --jobs 2
 
 Each run is ``topomap explore --sim SITE --seed SEED --json`` (20 m x 20 m, 30 simulated
-minutes at most) with the options of its ``--config``: ``shipped`` (the shipped models, the
-default of ``topomap explore``), ``oracle`` (the ground-truth stand-ins, an upper bound),
+minutes at most) with the options of its ``--config``: ``shipped`` (the shipped models and the
+default explorer, as ``topomap explore`` runs), ``oracle`` (the ground-truth stand-ins, an
+upper bound), ``paper`` (the shipped models with the paper's explorer, ``--paper``),
 ``NAME=OPTIONS`` for any other (``--config 'thr=--plan-threshold model'``). Runs already in WORK
 (their ``report.json``) are reused. Prints one row per run and, per config, the mean and
 standard deviation over runs of coverage, interventions per 100 m (total and per cause),
@@ -17,9 +18,26 @@ distance and simulated time; writes them to WORK/summary.json.
 Sites 301-304 shaped the explorer's failure handling: they are validation sites, for choices.
 Report test sites (2001 on) once.
 
-Measured 2026-12-17 on the 2-core CPU (two runs side by side), sites 2001-2006, noise seed 0,
-the shipped models of that day and the oracle stand-ins (after their chassis check),
-``--config shipped --config oracle``: mean ± sd over the six runs
+Measured 2026-12-24, two runs side by side, unseen sites 2101-2106, noise seeds 0-2,
+``--config shipped --config oracle --config paper`` (the explorer that remembers where it was
+stopped, the default since that day; the paper's): mean ± sd over the 18 runs of each
+
+=========  ==============  ====================  ==============  ==============  ===========
+config     coverage %      interventions/100 m   of which Trav   of which π_θ    distance m
+=========  ==============  ====================  ==============  ==============  ===========
+shipped    92.3 ± 7.7      8.0 ± 3.8 (7.9)       4.0 ± 2.9       3.9 ± 1.3       319 ± 53
+paper      94.7 ± 4.8      16.5 ± 10.5 (18.5)    6.5 ± 6.3       10.0 ± 5.3      418 ± 108
+oracle     96.0 ± 4.3      1.0 ± 1.3 (1.1)       0.0             1.0 ± 1.3       292 ± 67
+=========  ==============  ====================  ==============  ==============  ===========
+
+9 of 18 shipped runs reached 95 % of the reachable cells, 11 of 18 paper runs, 12 of 18
+oracle runs (site 2104 stops at 87-88 % even for the oracle). Validation runs and what each
+change did are in ``docs/explore/README.md``.
+
+Measured 2026-12-17 (the paper's explorer, then the default) on the 2-core CPU (two runs side
+by side), sites 2001-2006, noise seed 0, the shipped models of that day and the oracle
+stand-ins (after their chassis check), ``--config shipped --config oracle``: mean ± sd over
+the six runs
 
 =========  ==============  ====================  ==============  ==============  ===========
 config     coverage %      interventions/100 m   of which Trav   of which π_θ    distance m
