@@ -10,7 +10,9 @@ What ``step`` decides, on top of the planning steps of :mod:`topomap.planning.ex
   (:func:`~topomap.planning.explore.is_marked_after_failure`); a failed last hop into the
   frontier counts a strike against it, which is abandoned at ``frontier_strikes``; the next
   node after a put-back does not connect to the previous one, and node spacing counts from the
-  nearest visited node there (or every put-back adds a node on the same spot);
+  nearest visited node there (or every put-back adds a node on the same spot); where it
+  happened is remembered, and no replan uses a predicted edge near such a spot
+  (``ExploreConfig.incident_radius_m``) until a second try forgives it;
 - goals: arrival, or a goal timeout that counts a failure on its edge as an intervention does;
   reaching the frontier forces a node there (the cell is visited);
 - replans: the path to the frontier and its first waypoint, turned to on the spot when far off

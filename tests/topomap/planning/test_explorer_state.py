@@ -255,14 +255,23 @@ def test_unreachable_cells_get_new_nodes_then_second_tries_then_the_end() -> Non
     assert actions == [Finish()] and again.second_tries == {edge}
 
 
-def test_an_intervention_remembers_where_it_happened_and_replans_avoid_the_spot() -> None:
+INCIDENT_RULES = dataclasses.replace(RULES, explore=ExploreConfig(incident_radius_m=0.5))
+
+
+def _first_replan() -> tuple[TopoMap, np.ndarray, ExplorerState, np.ndarray]:
+    """A map, the robot's place, its first replan with incident memory, and the spot halfway
+    along the edge that replan drives."""
     topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
-    rules = dataclasses.replace(RULES, explore=ExploreConfig(incident_radius_m=0.5))
     here = np.array([1.0, 0.0])
-    state, _ = step(ExplorerState(rules), MapLoaded(1, here, 0.0, topo, True))
+    state, _ = step(ExplorerState(INCIDENT_RULES), MapLoaded(1, here, 0.0, topo, True))
     assert state.goal is not None and state.goal.edge is not None
+    return topo, here, state, 0.5 * (here + state.goal.target_world[:2])
+
+
+def test_an_intervention_remembers_where_it_happened_and_replans_avoid_the_spot() -> None:
+    topo, here, state, spot = _first_replan()
     goal = state.goal
-    spot = 0.5 * (here + goal.target_world[:2])  # halfway along the edge it drives
+    assert goal is not None
     state, _ = step(state, Intervened(((2, "collision"),), topo, spot))
     assert state.incidents == ((float(spot[0]), float(spot[1])),)
     assert state.marked == {goal.edge}
@@ -284,14 +293,10 @@ def test_an_intervention_remembers_where_it_happened_and_replans_avoid_the_spot(
 
 
 def test_forgiven_edges_are_planned_on_again_despite_the_incident() -> None:
-    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
-    rules = dataclasses.replace(RULES, explore=ExploreConfig(incident_radius_m=0.5))
-    here = np.array([1.0, 0.0])
-    free, _ = step(ExplorerState(rules), MapLoaded(1, here, 0.0, topo, True))
-    assert free.goal is not None and free.goal.edge is not None
-    spot = 0.5 * (here + free.goal.target_world[:2])
+    topo, here, free, spot = _first_replan()
+    assert free.goal is not None
     near = edges_near(topo.positions, topo.edges, spot[None], 0.5)
-    blocked = ExplorerState(rules, incidents=((float(spot[0]), float(spot[1])),))
+    blocked = ExplorerState(INCIDENT_RULES, incidents=((float(spot[0]), float(spot[1])),))
     avoided, _ = step(blocked, MapLoaded(2, here, 0.0, topo, True))
     assert avoided.goal is not None and avoided.goal.edge is not None
     assert not near[avoided.goal.edge]
