@@ -259,10 +259,16 @@ def plan_path(
     nodes = np.empty(len(entries) + 1, dtype=np.int64)
     nodes[0] = start
     nodes[1:] = adjacency.indices[entries]
-    if adjacency.has_extra_cost:  # the cheapest path; its length is still in metres
-        steps = np.diff(adjacency.positions_m[nodes], axis=0)
-        cost = float(np.sqrt((steps * steps).sum(axis=1)).sum())
-    return Path(nodes=nodes, edges=adjacency.edge_ids[entries].astype(np.int64), length_m=cost)
+    edges = adjacency.edge_ids[entries].astype(np.int64)
+    return Path(nodes=nodes, edges=edges, length_m=_length_m(adjacency, nodes, cost))
+
+
+def _length_m(adjacency: Adjacency, nodes: IndexArray, cost: float) -> float:
+    """The length in metres of the path through ``nodes`` whose summed weights are ``cost``."""
+    if not adjacency.has_extra_cost:
+        return float(cost)
+    steps = np.diff(adjacency.positions_m[nodes], axis=0)
+    return float(np.sqrt((steps * steps).sum(axis=1)).sum())
 
 
 def plan_path_reference(
@@ -311,8 +317,9 @@ def _trace(adjacency: Adjacency, parent: dict[int, int], goal: int, cost: float)
         nodes.append(node)
     nodes.reverse()
     entries.reverse()
+    path_nodes = np.array(nodes, dtype=np.int64)
     return Path(
-        nodes=np.array(nodes, dtype=np.int64),
+        nodes=path_nodes,
         edges=adjacency.edge_ids[np.array(entries, dtype=np.int64)].astype(np.int64),
-        length_m=float(cost),
+        length_m=_length_m(adjacency, path_nodes, cost),
     )

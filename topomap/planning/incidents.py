@@ -47,13 +47,19 @@ def edges_near(
         return near
     edge_of = np.repeat(np.arange(len(edges)), lengths)
     point_of = np.concatenate([np.asarray(c, dtype=np.int64) for c in candidates if c])
-    ab = b[edge_of] - a[edge_of]
-    ap = points[point_of] - a[edge_of]
-    squared = (ab * ab).sum(axis=1)
-    t = np.clip((ap * ab).sum(axis=1) / np.where(squared > 0, squared, 1.0), 0.0, 1.0)
-    gap = np.hypot(*(ap - t[:, None] * ab).T)
+    gap = _segment_gaps(a[edge_of], b[edge_of], points[point_of])
     near[edge_of[gap <= radius_m]] = True
     return near
+
+
+def _segment_gaps(a: FloatArray, b: FloatArray, points: FloatArray) -> FloatArray:
+    """Distance from each point to segment a-b; (..., 2) arrays that broadcast together."""
+    ab = b - a
+    ap = points - a
+    squared = (ab * ab).sum(axis=-1)
+    t = np.clip((ap * ab).sum(axis=-1) / np.where(squared > 0, squared, 1.0), 0.0, 1.0)
+    gaps: FloatArray = np.hypot(*np.moveaxis(ap - t[..., None] * ab, -1, 0))
+    return gaps
 
 
 @dataclass(frozen=True, slots=True, eq=False)
@@ -128,13 +134,8 @@ def _near_any(a: FloatArray, b: FloatArray, points: FloatArray, radius_m: float)
 
 def _near_block(a: FloatArray, b: FloatArray, points: FloatArray, radius_m: float) -> BoolArray:
     """(E,) segments a-b (E, 2) within ``radius_m`` of any of ``points`` (j, 2), broadcast."""
-    ab = b - a
-    squared = (ab * ab).sum(axis=1)
-    safe = np.where(squared > 0, squared, 1.0)
-    ap = points[None, :, :] - a[:, None, :]  # (E, j, 2)
-    t = np.clip((ap * ab[:, None, :]).sum(axis=2) / safe[:, None], 0.0, 1.0)
-    gap = np.hypot(*np.moveaxis(ap - t[..., None] * ab[:, None, :], 2, 0))
-    out: BoolArray = (gap <= radius_m).any(axis=1)
+    gaps = _segment_gaps(a[:, None, :], b[:, None, :], points[None, :, :])  # (E, j)
+    out: BoolArray = np.asarray((gaps <= radius_m).any(axis=1), dtype=bool)
     return out
 
 

@@ -26,7 +26,9 @@ _V, _F = NodeKind.VISITED.code, NodeKind.FRONTIER.code
 FRONTIERS = FrontierConfig(cell_size_m=2.0, zone_cells=10)
 
 
-def _brute_force(positions: np.ndarray, edges: np.ndarray, points: np.ndarray, r: float):
+def _brute_force(
+    positions: np.ndarray, edges: np.ndarray, points: np.ndarray, r: float
+) -> np.ndarray:
     out = np.zeros(len(edges), dtype=bool)
     for e, (i, j) in enumerate(edges):
         a, b = positions[i, :2], positions[j, :2]
