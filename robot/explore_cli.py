@@ -49,33 +49,25 @@ def _sim_model(spec: str | None, kind: ModelKind) -> Path | None:
     return resolve_model(spec or "shipped", kind)
 
 
-def _tuning(
-    paper: bool, stall_s: float, incident_radius_m: float | None, confidence_cost_m: float | None
-) -> ExploreTuning:
-    """The run's :class:`ExploreTuning`: the paper's with ``--paper``, else the defaults."""
+def _tuning(paper: bool, stall_s: float, **options: float | None) -> ExploreTuning:
+    """The run's :class:`ExploreTuning`: the paper's with ``--paper``, else the defaults.
+
+    ``options`` are the ``ExploreTuning`` fields given on the command line (None: not given).
+    """
+    from dataclasses import replace
+
     from robot.explore_run import ExploreTuning
     from topomap.errors import ConfigError
 
-    given = {
-        "--stall-s": stall_s if math.isfinite(stall_s) else None,
-        "--incident-radius-m": incident_radius_m,
-        "--confidence-cost-m": confidence_cost_m,
-    }
+    given = {name: value for name, value in options.items() if value is not None}
     if paper:
-        named = [f"{flag} {value}" for flag, value in given.items() if value is not None]
+        named = [f"--{name.replace('_', '-')} {value}" for name, value in given.items()]
+        if math.isfinite(stall_s):
+            named.insert(0, f"--stall-s {stall_s}")
         if named:
             raise ConfigError(f"--paper contradicts {', '.join(named)}; give one")
         return ExploreTuning.paper()
-    default = ExploreTuning()
-    return ExploreTuning(
-        stall_s=stall_s,
-        incident_radius_m=default.incident_radius_m
-        if incident_radius_m is None
-        else incident_radius_m,
-        confidence_cost_m=default.confidence_cost_m
-        if confidence_cost_m is None
-        else confidence_cost_m,
-    )
+    return replace(ExploreTuning(stall_s=stall_s), **given)
 
 
 def explore(
@@ -105,6 +97,7 @@ def explore(
     plan_threshold: str = "0.5",
     incident_radius_m: float | None = None,
     confidence_cost_m: float | None = None,
+    recheck_p: float | None = None,
     paper: bool = False,
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
@@ -177,8 +170,11 @@ def explore(
             itself is marked, as in the paper).
         confidence_cost_m: Plan with Trav_θ's probability p as a cost: a predicted edge costs
             its length plus this many metres times -ln p (default 0: length alone).
-        paper: The paper's explorer exactly (no incident memory, no doubt cost, no stall
-            rule), for comparisons; contradicts the three options above.
+        recheck_p: While driving a predicted edge, Trav_θ scores it again at every tick from
+            the robot's view; below this probability the robot stops itself before the hazard
+            (a self-stop, no human) and replans (default 0: judged once, as in the paper).
+        paper: The paper's explorer exactly (no incident memory, no doubt cost, no re-check,
+            no stall rule), for comparisons; contradicts the four options above.
     """
     from models.shipped import ORACLE, resolve_model
     from robot.live_view import LiveViewConfig
@@ -196,7 +192,13 @@ def explore(
     target: RecordTarget = (record or "auto") if mcap else None
     view = LiveViewConfig(port=port) if live else None
     threshold = _parse_threshold(plan_threshold)
-    tuning = _tuning(paper, stall_s, incident_radius_m, confidence_cost_m)
+    tuning = _tuning(
+        paper,
+        stall_s,
+        incident_radius_m=incident_radius_m,
+        confidence_cost_m=confidence_cost_m,
+        recheck_p=recheck_p,
+    )
     if oracle and {trav, bc} - {None, ORACLE}:
         raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")
     if ros1 is not None or ros2:

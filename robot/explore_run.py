@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-from topomap.planning.explore import CONFIDENCE_COST_M, INCIDENT_RADIUS_M
+from topomap.planning.explore import CONFIDENCE_COST_M, INCIDENT_RADIUS_M, RECHECK_P
 from topomap.planning.heuristic import Selection
 
 if TYPE_CHECKING:
@@ -50,10 +50,17 @@ class ExploreTuning:
     """Plan on no predicted edge this close to an earlier intervention
     (:attr:`~topomap.planning.explore.ExploreConfig.incident_radius_m`)."""
 
+    recheck_p: float = RECHECK_P
+    """Stop before a predicted edge that Trav_θ, scoring it again from the robot's view on the
+    way, gives less than this (:attr:`~topomap.planning.explore.ExploreConfig.recheck_p`)."""
+
     @classmethod
     def paper(cls) -> ExploreTuning:
-        """The paper's explorer exactly: no stall rule, no incident memory, no doubt cost."""
-        return cls(stall_s=math.inf, confidence_cost_m=0.0, incident_radius_m=0.0)
+        """The paper's explorer exactly.
+
+        No stall rule, no incident memory, no doubt cost, no re-check on the way.
+        """
+        return cls(stall_s=math.inf, confidence_cost_m=0.0, incident_radius_m=0.0, recheck_p=0.0)
 
 
 def explorer_config(
@@ -84,6 +91,7 @@ def explorer_config(
             stall_s=tuning.stall_s,
             confidence_cost_m=tuning.confidence_cost_m,
             incident_radius_m=tuning.incident_radius_m,
+            recheck_p=tuning.recheck_p,
         ),
         max_duration_s=max_minutes * 60.0,
         is_realtime=is_realtime,

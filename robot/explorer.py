@@ -40,7 +40,7 @@ from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import quaternion_from_rotation, yaw_from_quaternion
 from topomap.geometry.geodesy import GeoOrigin, LocalFrame
 from topomap.graph import BuiltMap, MapBuilder
-from topomap.model import Traversability
+from topomap.model import TopoMap, Traversability
 from topomap.planning.explore import ExploreConfig
 from topomap.planning.explorer_events import (
     AddNode,
@@ -66,6 +66,7 @@ from topomap.planning.explorer_state import (
     ExplorerRules,
     ExplorerState,
     InterventionRecord,
+    recheck_goal,
     step,
 )
 from topomap.robot_config import RobotConfig
@@ -123,6 +124,23 @@ class EdgeScorer(Protocol):
         images_of: Callable[[int], Mapping[str, ImageArray]],
     ) -> EdgeScores:
         """Probabilities for ``edges`` (k,) of ``built``; ``images_of(node)`` gives RGB images."""
+        ...
+
+    view_needs_images: bool
+    """Whether :meth:`score_view` reads the observation's camera images."""
+
+    def score_view(
+        self,
+        observation: Observation,
+        T_world_robot: FloatArray,
+        goal_world: FloatArray,
+        is_frontier: bool,
+    ) -> float | None:
+        """Probability that the robot can drive from where it is to ``goal_world`` (3,).
+
+        Definition 1 from this tick's view: the robot at ``T_world_robot`` (4, 4), map frame,
+        and the camera that sees the goal nearest its centre; None when no camera sees it.
+        """
         ...
 
 
@@ -293,9 +311,10 @@ class Explorer:
         duration = state.trajectory[-1][3] if state.trajectory else 0.0
         nodes = int(state.built.topo.visited_mask.sum()) if state.built is not None else 0
         logger.info(
-            "run %s ended (%s) after %.0f s: %d nodes, %d interventions, %d timeouts, %d stops",
+            "run %s ended (%s) after %.0f s: %d nodes, %d interventions, %d timeouts, "
+            "%d self-stops, %d safety stops",
             self.map_name, end.value, duration, nodes, len(decided.interventions),
-            len(decided.timeouts), len(state.stops),
+            len(decided.timeouts), len(decided.self_stops), len(state.stops),
         )  # fmt: skip
         return RunResult(
             map_id=state.map_id,
@@ -310,6 +329,7 @@ class Explorer:
             trajectory=np.array(state.trajectory, dtype=np.float64).reshape(-1, 4),
             origin=state.origin if state.origin is not None else GeoOrigin(0.0, 0.0, 0.0),
             frontier_retries=decided.frontier_retries,
+            self_stops=decided.self_stops,
             tick_s=np.array(state.tick_s, dtype=np.float64),
             model_tick_s=np.array(state.model_tick_s, dtype=np.float64),
             node_ticks=np.array(state.node_ticks, dtype=bool),
@@ -362,7 +382,9 @@ class Explorer:
     def _tick(self, state: _Run) -> EndReason | None:
         """One control tick: sense, step the state machine, act; the end reason, if it ends."""
         cfg = self.config
-        obs = self._observe(state, with_images=self.controller.needs_images)
+        rechecks = self.config.explore.recheck_p > 0 and state.decided.goal is not None
+        with_images = self.controller.needs_images or (rechecks and self.scorer.view_needs_images)
+        obs = self._observe(state, with_images=with_images)
         if state.start_ns is None:
             state.start_ns = obs.stamp_ns
         elapsed_s = (obs.stamp_ns - state.start_ns) * 1e-9
@@ -399,8 +421,19 @@ class Explorer:
         else:
             occupancy = state.builder.occupancy
             grid = occupancy.grid if occupancy is not None else None
-            event = Sensed(obs.stamp_ns, xy, yaw, topo, grid)
+            ahead_p = self._recheck(state, tick, topo) if rechecks else None
+            event = Sensed(obs.stamp_ns, xy, yaw, topo, grid, ahead_p)
         return EndReason.EXPLORED if self._apply(state, event, tick) else None
+
+    def _recheck(self, state: _Run, tick: _Tick, topo: TopoMap | None) -> float | None:
+        """Trav_θ's probability for the hop being driven from this tick's view, when asked."""
+        ask = recheck_goal(state.decided, topo, tick.xy)
+        if ask is None:
+            return None
+        started = time.perf_counter()
+        p = self.scorer.score_view(tick.observation, tick.T_world_robot, ask[0], ask[1])
+        state.model_s += time.perf_counter() - started
+        return p
 
     def _apply(self, state: _Run, event: ExplorerEvent, tick: _Tick) -> bool:
         """Step the state machine and carry out its actions in order; True when it finished."""

@@ -154,6 +154,8 @@ class RunReport:
     """(time s, cause text, edge) of each intervention."""
     frontier_retries: int = 0
     """Candidate frontier nodes added for cells whose frontier node could not be reached."""
+    self_stops: int = 0
+    """Times the robot stopped itself before an edge Trav_θ, looking again, called untraversable."""
     models: tuple[tuple[str, str], ...] = ()
     """(role, model) of the run: ``("trav", "data/models/trav-sim")``, ``("bc", "oracle")``."""
     tick_ms: tuple[tuple[str, float], ...] = ()
@@ -218,6 +220,7 @@ class RunReport:
             "is_upper_bound": self.is_upper_bound,
             "intervention_log": [list(row) for row in self.intervention_log],
             "frontier_retries": self.frontier_retries,
+            "self_stops": self.self_stops,
             "tick_ms": {k: round(v, 2) for k, v in self.tick_ms},
             "peak_rss_mb": round(self.peak_rss_mb, 1),
         }
@@ -243,7 +246,8 @@ class RunReport:
                 f"{math.degrees(self.turned_rad):.0f} deg, {self.nodes} nodes, "
                 f"{self.replans} replans, {self.frontier_retries} frontier retries",
                 f"  interventions {self.total_interventions} ({causes}); goal timeouts "
-                f"{self.goal_timeouts}; safety stops {self.safety_stops}",
+                f"{self.goal_timeouts}; self-stops {self.self_stops}; safety stops "
+                f"{self.safety_stops}",
                 f"  interventions per 100 m {rates['total']:.1f} ({per_cause}); "
                 + (
                     f"one every {between:.1f} m driven"
@@ -303,6 +307,7 @@ def make_report(
             (round(r.stamp_ns * 1e-9, 1), r.cause, r.edge) for r in result.interventions
         ),
         frontier_retries=result.frontier_retries,
+        self_stops=len(result.self_stops),
         models=tuple((models or {}).items()),
         tick_ms=_tick_summary(result),
         peak_rss_mb=result.peak_rss_mb,

@@ -52,6 +52,8 @@ class RunResult:
     origin: GeoOrigin
     frontier_retries: int = 0
     """Candidate frontier nodes added for cells whose frontier node could not be reached."""
+    self_stops: tuple[int, ...] = ()
+    """Edges the robot stopped itself on when Trav_θ, looking again, called them untraversable."""
     tick_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     """(K,) wall time of the explorer's own work at each tick (scoring new edges, frontiers,
     planning, store writes, π_θ's step), without the time spent in the robot backend."""

@@ -25,7 +25,7 @@ from models.policy.controller import BCController, Frame
 from models.trav.predict import TravPredictor, encode_goals_array
 from robot.backends.base import ImageArray, Observation
 from robot.explorer import EdgeScores
-from topomap.geometry.camera import CameraModel
+from topomap.geometry.camera import CameraModel, project
 from topomap.geometry.frames import invert_transform, transform_from_pose
 from topomap.graph import BuiltMap
 
@@ -117,6 +117,52 @@ class TravEdgeScorer:
             edge_p[edge] = max(edge_p.get(edge, 0.0), p)
             image_p.append((viewer, self.cameras[int(vis.camera[k])].name, target, p))
         return EdgeScores(edge_p, tuple(image_p))
+
+    view_needs_images = True
+
+    def score_view(
+        self,
+        observation: Observation,
+        T_world_robot: FloatArray,
+        goal_world: FloatArray,
+        is_frontier: bool,
+    ) -> float | None:
+        """Trav_θ from this tick's view: the camera that sees ``goal_world`` nearest its centre.
+
+        None when no camera with an image in ``observation`` sees the goal. One image is
+        encoded (about 33 ms on one core here); it is not kept.
+        """
+        goal = np.asarray(goal_world, dtype=np.float64).reshape(1, 3)
+        best: tuple[float, int, FloatArray, FloatArray] | None = None
+        for index, camera in enumerate(self.cameras):
+            if camera.name not in observation.images:
+                continue
+            pixels, visible = project(goal, T_world_robot, camera)
+            if not visible[0]:
+                continue
+            off_centre = abs(float(pixels[0, 0]) - camera.width / 2.0) / camera.width
+            if best is None or off_centre < best[0]:
+                T_camera_world = invert_transform(T_world_robot @ camera.T_base_camera)
+                in_camera = T_camera_world[:3, :3] @ goal[0] + T_camera_world[:3, 3]
+                best = (off_centre, index, in_camera, pixels[0])
+        if best is None:
+            return None
+        _, index, in_camera, pixel = best
+        camera = self.cameras[index]
+        image = observation.images[camera.name]
+        if image.shape[:2] != (TRAV_IMAGE_PX, TRAV_IMAGE_PX):
+            size = (TRAV_IMAGE_PX, TRAV_IMAGE_PX)
+            image = np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
+        reduced = self.predictor.reduced_features(["view"], lambda _: np.ascontiguousarray(image))
+        encoded = encode_goals_array(
+            in_camera[None, :],
+            pixel[None, :],
+            np.array([[camera.width, camera.height]], dtype=np.float64),
+            np.array([is_frontier]),
+            self.predictor,
+        )
+        index_tensor = torch.zeros(1, dtype=torch.int64)
+        return float(self.predictor.score_pairs(reduced, index_tensor, encoded)[0])
 
     def _reduced(
         self, keys: list[str], load: Callable[[str], npt.NDArray[np.uint8]]

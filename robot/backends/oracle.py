@@ -23,7 +23,7 @@ from robot.explorer import EdgeScores
 from robot.sim.oracle import OracleConfig, image_traversable, map_to_site
 from robot.sim.site import Site
 from robot.sim.truth import TruthGrid
-from topomap.geometry.camera import CameraModel
+from topomap.geometry.camera import CameraModel, project
 from topomap.geometry.frames import (
     quaternion_from_rotation,
     transform_from_pose,
@@ -97,6 +97,37 @@ class OracleEdgeScorer:
             image_p.append((viewer, camera.name, target, p))
             edge_p[edge] = max(edge_p.get(edge, 0.0), p)
         return EdgeScores(edge_p, tuple(image_p))
+
+    view_needs_images = False
+
+    def score_view(
+        self,
+        observation: Observation,
+        T_world_robot: FloatArray,
+        goal_world: FloatArray,
+        is_frontier: bool,
+    ) -> float | None:
+        """Definition 1 from the truth, for the robot where it is.
+
+        1 when a camera sees a safe path to ``goal_world`` (3,), 0 when one sees the goal but
+        none a path, None when none sees it.
+        """
+        del observation, is_frontier  # the truth needs neither
+        both = map_to_site(
+            np.stack([T_world_robot[:3, 3], np.asarray(goal_world, dtype=np.float64)]),
+            self.map_origin,
+            self.site,
+        )
+        T = T_world_robot.copy()
+        T[:3, 3] = both[0]
+        seen = False
+        for camera in self.cameras:
+            if not project(both[1][None, :], T, camera)[1][0]:
+                continue
+            seen = True
+            if image_traversable(self.site, self.truth, T, camera, both[1], self.config):
+                return 1.0
+        return 0.0 if seen else None
 
 
 _OFFSETS = ((0, 1), (1, 0), (1, 1), (1, -1))

@@ -51,6 +51,8 @@ INCIDENT_RADIUS_M = 0.5
 (``docs/explore/README.md``, "Fewer interventions")."""
 CONFIDENCE_COST_M = 0.0
 """Default :attr:`ExploreConfig.confidence_cost_m` (off)."""
+RECHECK_P = 0.0
+"""Default :attr:`ExploreConfig.recheck_p` (off)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +104,15 @@ class ExploreConfig:
     """Plan on no predicted edge that passes this close to where an intervention happened
     earlier in the run (:mod:`topomap.planning.incidents`); driven edges stay usable. 0 plans
     as the paper does: only the failed edge itself is marked."""
+    recheck_p: float = RECHECK_P
+    """While the robot drives a predicted edge, Trav_θ scores the hop again at every tick from
+    the robot's own view (the camera that sees the waypoint nearest its centre, the waypoint as
+    goal). Below this probability the robot stops itself before the hazard it now sees: the
+    edge counts a failure, as after a goal timeout, and the explorer replans; no human is
+    needed. 0 never looks again, as the paper: an edge is judged once, from its nodes' images."""
+    recheck_min_m: float = 1.0
+    """No re-check once the waypoint is this close: it drops out of the cameras' view, and
+    goals that near are not what Trav_θ learned from (its edges are 1 to 3 m long)."""
     frontier_strikes: int = 2
     """A frontier node is abandoned (no longer a candidate; its cell may get another point)
     after this many failed last hops into it. Each failure marks the edge it was driven over, so
@@ -120,7 +131,9 @@ class ExploreConfig:
             raise ConfigError(
                 f"ExploreConfig.confidence_cost_m={self.confidence_cost_m!r} must be >= 0"
             )
-        for name in ("stall_s", "stall_progress_m"):
+        if not 0.0 <= self.recheck_p < 1.0:  # NaN fails too
+            raise ConfigError(f"ExploreConfig.recheck_p={self.recheck_p!r} must be in [0, 1)")
+        for name in ("stall_s", "stall_progress_m", "recheck_min_m"):
             if not getattr(self, name) > 0:  # NaN fails too
                 raise ConfigError(f"ExploreConfig.{name}={getattr(self, name)!r} must be > 0")
         for name in ("driven_edge_strikes", "frontier_strikes"):

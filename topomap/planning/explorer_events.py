@@ -51,6 +51,9 @@ class Sensed:
     """The run's map as built so far; None before its first node."""
     grid: FrontierGrid | None
     """The frontier occupancy grid; None before the first node."""
+    ahead_p: float | None = None
+    """Trav_θ's probability for the hop being driven, scored again from this tick's view
+    (:func:`~topomap.planning.explorer_state.recheck_goal` says when); None: not scored."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -14,7 +14,10 @@ What ``step`` decides, on top of the planning steps of :mod:`topomap.planning.ex
   happened is remembered, and no replan uses a predicted edge near such a spot
   (``ExploreConfig.incident_radius_m``) until a second try forgives it;
 - goals: arrival, or a goal timeout that counts a failure on its edge as an intervention does;
-  reaching the frontier forces a node there (the cell is visited);
+  reaching the frontier forces a node there (the cell is visited); with
+  ``ExploreConfig.recheck_p``, a predicted edge that Trav_θ scores below it from the robot's
+  view on the way (:func:`recheck_goal`) stops the robot there, and counts a failure as a
+  timeout does (a self-stop, before the hazard and without a human);
 - replans: the path to the frontier and its first waypoint, turned to on the spot when far off
   the heading; when no frontier is reachable, a start-up scan turn (a quarter turn and a node,
   while the first nodes see no reachable frontier), else new candidate nodes for unreachable
@@ -169,6 +172,8 @@ class ExplorerState:
     interventions: tuple[InterventionRecord, ...] = ()
     timeouts: tuple[int, ...] = ()
     """Edges that had a goal timeout, one entry per timeout."""
+    self_stops: tuple[int, ...] = ()
+    """Edges the robot stopped itself on after a re-check (``ExploreConfig.recheck_p``)."""
     incidents: tuple[tuple[float, float], ...] = ()
     """(x, y) where each intervention happened: the robot's last position before it."""
     near_incidents: NearIncidents | None = None
@@ -300,6 +305,30 @@ def _sensed(state: ExplorerState, event: Sensed) -> Step:
     return state, [*actions, move]
 
 
+def recheck_goal(
+    state: ExplorerState, topo: TopoMap | None, xy: FloatArray
+) -> tuple[FloatArray, bool] | None:
+    """The hop to score again from this tick's view, if any.
+
+    (waypoint (3,), whether it is a frontier node) when the robot should look again
+    (:attr:`~topomap.planning.explore.ExploreConfig.recheck_p`); None otherwise.
+
+    Only while the goal controller drives a predicted (not DRIVEN) edge toward a waypoint
+    farther than ``recheck_min_m``; the loop answers with :attr:`Sensed.ahead_p`.
+    """
+    explore, goal = state.rules.explore, state.goal
+    if explore.recheck_p == 0.0 or goal is None or goal.edge is None or goal.waypoint is None:
+        return None
+    if goal.is_aligning or topo is None or goal.edge >= topo.num_edges:
+        return None
+    if topo.edge_kinds[goal.edge] == EdgeKind.DRIVEN.code:
+        return None
+    distance = float(np.hypot(*(goal.target_world[:2] - np.asarray(xy, dtype=np.float64)[:2])))
+    if distance <= explore.recheck_min_m:
+        return None
+    return goal.target_world, bool(topo.frontier_mask[goal.waypoint])
+
+
 def _check_goal(
     state: ExplorerState, event: Sensed, actions: list[ExplorerAction]
 ) -> ExplorerState:
@@ -325,6 +354,14 @@ def _check_goal(
     elif outcome is None and (event.stamp_ns - goal.closer_ns) * 1e-9 > explore.stall_s:
         logger.info("no progress toward the waypoint in %.0f s", explore.stall_s)
         outcome = Event.GOAL_TIMEOUT
+    p = event.ahead_p
+    if outcome is None and p is not None and p < explore.recheck_p and goal.edge is not None:
+        logger.info("Trav_θ gives edge %d p=%.2f from here: stopping before it", goal.edge, p)
+        state, _ = _edge_failed(state, event.topo, goal.edge, f"self-stop: p={p:.2f}", actions)
+        state = replace(state, self_stops=(*state.self_stops, goal.edge), goal=None)
+        if goal.waypoint is not None and goal.waypoint == state.frontier:
+            state = _abandon_frontier(state, goal.waypoint)
+        return state
     if outcome is Event.GOAL_TIMEOUT and goal.edge is None:
         logger.info("start-up move timed out")
     elif outcome is Event.GOAL_TIMEOUT and goal.edge is not None:

@@ -94,11 +94,15 @@ def test_paper_gives_the_papers_planner_and_contradicts_the_tuning_options(
     from topomap.robot_config import load_robot_config
 
     inf = float("inf")
-    assert _tuning(True, inf, None, None) == ExploreTuning.paper()
-    assert ExploreTuning.paper().incident_radius_m == 0.0 == ExploreTuning.paper().confidence_cost_m
-    default = _tuning(False, inf, None, None)
+    assert _tuning(True, inf, incident_radius_m=None) == ExploreTuning.paper()
+    paper_tuning = ExploreTuning.paper()
+    assert paper_tuning.incident_radius_m == 0.0 == paper_tuning.confidence_cost_m
+    assert paper_tuning.recheck_p == 0.0
+    default = _tuning(False, inf, incident_radius_m=None, recheck_p=None)
     assert default == ExploreTuning() and default.incident_radius_m > 0
-    assert _tuning(False, 8.0, 0.0, 1.5) == ExploreTuning(8.0, 1.5, 0.0)
+    assert _tuning(
+        False, 8.0, incident_radius_m=0.0, confidence_cost_m=1.5, recheck_p=0.3
+    ) == ExploreTuning(stall_s=8.0, confidence_cost_m=1.5, incident_radius_m=0.0, recheck_p=0.3)
     robot = load_robot_config(SIM_ROBOT)
     config = explorer_config(robot, Selection.KINEMATIC, 30.0, 5.0, is_realtime=False)
     assert config.explore.incident_radius_m == ExploreConfig().incident_radius_m > 0
@@ -106,9 +110,12 @@ def test_paper_gives_the_papers_planner_and_contradicts_the_tuning_options(
         robot, Selection.KINEMATIC, 30.0, 5.0, is_realtime=False, tuning=ExploreTuning.paper()
     )
     assert paper.explore.incident_radius_m == 0.0 and paper.explore.confidence_cost_m == 0.0
+    assert paper.explore.recheck_p == 0.0
     db, out = str(tmp_path / "x.sqlite"), tmp_path / "x"
     with pytest.raises(ConfigError, match=r"--paper contradicts --incident-radius-m 0.3"):
         explore(db=db, out=out, sim=5, paper=True, incident_radius_m=0.3)
     with pytest.raises(ConfigError, match=r"--paper contradicts --stall-s 5.0"):
         explore(db=db, out=out, sim=5, paper=True, stall_s=5.0)
+    with pytest.raises(ConfigError, match=r"--paper contradicts --stall-s 5.0, --recheck-p 0.4"):
+        explore(db=db, out=out, sim=5, paper=True, stall_s=5.0, recheck_p=0.4)
     assert not out.exists()
