@@ -98,6 +98,7 @@ def explore(
     incident_radius_m: float | None = None,
     confidence_cost_m: float | None = None,
     recheck_p: float | None = None,
+    heading_check_m: float | None = None,
     paper: bool = False,
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
@@ -173,8 +174,10 @@ def explore(
         recheck_p: While driving a predicted edge, Trav_θ scores it again at every tick from
             the robot's view; below this probability the robot stops itself before the hazard
             (a self-stop, no human) and replans (default 0: judged once, as in the paper).
+        heading_check_m: With --recheck-p, also score the point this far straight ahead of
+            the robot, on every hop (driven edges too), and stop below P as well (default 0).
         paper: The paper's explorer exactly (no incident memory, no doubt cost, no re-check,
-            no stall rule), for comparisons; contradicts the four options above.
+            no stall rule), for comparisons; contradicts the five options above.
     """
     from models.shipped import ORACLE, resolve_model
     from robot.live_view import LiveViewConfig
@@ -198,6 +201,7 @@ def explore(
         incident_radius_m=incident_radius_m,
         confidence_cost_m=confidence_cost_m,
         recheck_p=recheck_p,
+        heading_check_m=heading_check_m,
     )
     if oracle and {trav, bc} - {None, ORACLE}:
         raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")

@@ -14,7 +14,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
-from topomap.planning.explore import CONFIDENCE_COST_M, INCIDENT_RADIUS_M, RECHECK_P
+from topomap.planning.explore import (
+    CONFIDENCE_COST_M,
+    HEADING_CHECK_M,
+    INCIDENT_RADIUS_M,
+    RECHECK_P,
+)
 from topomap.planning.heuristic import Selection
 
 if TYPE_CHECKING:
@@ -53,6 +58,9 @@ class ExploreTuning:
     recheck_p: float = RECHECK_P
     """Stop before a predicted edge that Trav_θ, scoring it again from the robot's view on the
     way, gives less than this (:attr:`~topomap.planning.explore.ExploreConfig.recheck_p`)."""
+    heading_check_m: float = HEADING_CHECK_M
+    """With ``recheck_p``, also look at the point this far straight ahead
+    (:attr:`~topomap.planning.explore.ExploreConfig.heading_check_m`)."""
 
     @classmethod
     def paper(cls) -> ExploreTuning:
@@ -60,7 +68,13 @@ class ExploreTuning:
 
         No stall rule, no incident memory, no doubt cost, no re-check on the way.
         """
-        return cls(stall_s=math.inf, confidence_cost_m=0.0, incident_radius_m=0.0, recheck_p=0.0)
+        return cls(
+            stall_s=math.inf,
+            confidence_cost_m=0.0,
+            incident_radius_m=0.0,
+            recheck_p=0.0,
+            heading_check_m=0.0,
+        )
 
 
 def explorer_config(
@@ -92,6 +106,7 @@ def explorer_config(
             confidence_cost_m=tuning.confidence_cost_m,
             incident_radius_m=tuning.incident_radius_m,
             recheck_p=tuning.recheck_p,
+            heading_check_m=tuning.heading_check_m,
         ),
         max_duration_s=max_minutes * 60.0,
         is_realtime=is_realtime,

@@ -66,7 +66,7 @@ from topomap.planning.explorer_state import (
     ExplorerRules,
     ExplorerState,
     InterventionRecord,
-    recheck_goal,
+    recheck_goals,
     step,
 )
 from topomap.robot_config import RobotConfig
@@ -133,13 +133,14 @@ class EdgeScorer(Protocol):
         self,
         observation: Observation,
         T_world_robot: FloatArray,
-        goal_world: FloatArray,
-        is_frontier: bool,
-    ) -> float | None:
-        """Probability that the robot can drive from where it is to ``goal_world`` (3,).
+        goals_world: FloatArray,
+        is_frontier: npt.NDArray[np.bool_],
+    ) -> list[float | None]:
+        """Per goal of ``goals_world`` (k, 3), the probability that the robot can drive to it.
 
         Definition 1 from this tick's view: the robot at ``T_world_robot`` (4, 4), map frame,
-        and the camera that sees the goal nearest its centre; None when no camera sees it.
+        and the camera that sees the goal nearest its centre; None for a goal no camera sees.
+        ``is_frontier`` (k,) says which goals are frontier nodes.
         """
         ...
 
@@ -426,14 +427,15 @@ class Explorer:
         return EndReason.EXPLORED if self._apply(state, event, tick) else None
 
     def _recheck(self, state: _Run, tick: _Tick, topo: TopoMap | None) -> float | None:
-        """Trav_θ's probability for the hop being driven from this tick's view, when asked."""
-        ask = recheck_goal(state.decided, topo, tick.xy)
-        if ask is None:
+        """Trav_θ's least probability for the goals to look at again from this tick's view."""
+        goals, is_frontier = recheck_goals(state.decided, topo, tick.T_world_robot[:3, 3], tick.yaw)
+        if not len(goals):
             return None
         started = time.perf_counter()
-        p = self.scorer.score_view(tick.observation, tick.T_world_robot, ask[0], ask[1])
+        scores = self.scorer.score_view(tick.observation, tick.T_world_robot, goals, is_frontier)
         state.model_s += time.perf_counter() - started
-        return p
+        seen = [p for p in scores if p is not None]
+        return min(seen) if seen else None
 
     def _apply(self, state: _Run, event: ExplorerEvent, tick: _Tick) -> bool:
         """Step the state machine and carry out its actions in order; True when it finished."""

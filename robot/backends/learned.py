@@ -124,45 +124,60 @@ class TravEdgeScorer:
         self,
         observation: Observation,
         T_world_robot: FloatArray,
-        goal_world: FloatArray,
-        is_frontier: bool,
-    ) -> float | None:
-        """Trav_θ from this tick's view: the camera that sees ``goal_world`` nearest its centre.
+        goals_world: FloatArray,
+        is_frontier: npt.NDArray[np.bool_],
+    ) -> list[float | None]:
+        """Trav_θ from this tick's view, per goal: the camera that sees it nearest its centre.
 
-        None when no camera with an image in ``observation`` sees the goal. One image is
-        encoded (about 33 ms on one core here); it is not kept.
+        None for a goal that no camera with an image in ``observation`` sees. Each camera used
+        is encoded once (about 33 ms on one core here), and not kept.
         """
-        goal = np.asarray(goal_world, dtype=np.float64).reshape(1, 3)
-        best: tuple[float, int, FloatArray, FloatArray] | None = None
+        goals = np.asarray(goals_world, dtype=np.float64).reshape(-1, 3)
+        best: list[tuple[float, int, FloatArray, FloatArray] | None] = [None] * len(goals)
         for index, camera in enumerate(self.cameras):
             if camera.name not in observation.images:
                 continue
-            pixels, visible = project(goal, T_world_robot, camera)
-            if not visible[0]:
-                continue
-            off_centre = abs(float(pixels[0, 0]) - camera.width / 2.0) / camera.width
-            if best is None or off_centre < best[0]:
-                T_camera_world = invert_transform(T_world_robot @ camera.T_base_camera)
-                in_camera = T_camera_world[:3, :3] @ goal[0] + T_camera_world[:3, 3]
-                best = (off_centre, index, in_camera, pixels[0])
-        if best is None:
-            return None
-        _, index, in_camera, pixel = best
-        camera = self.cameras[index]
-        image = observation.images[camera.name]
-        if image.shape[:2] != (TRAV_IMAGE_PX, TRAV_IMAGE_PX):
-            size = (TRAV_IMAGE_PX, TRAV_IMAGE_PX)
-            image = np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
-        reduced = self.predictor.reduced_features(["view"], lambda _: np.ascontiguousarray(image))
+            pixels, visible = project(goals, T_world_robot, camera)
+            T_camera_world = invert_transform(T_world_robot @ camera.T_base_camera)
+            in_camera = goals @ T_camera_world[:3, :3].T + T_camera_world[:3, 3]
+            for k in np.flatnonzero(visible).tolist():
+                off_centre = abs(float(pixels[k, 0]) - camera.width / 2.0) / camera.width
+                chosen = best[k]
+                if chosen is None or off_centre < chosen[0]:
+                    best[k] = (off_centre, index, in_camera[k], pixels[k])
+        wanted = sorted({chosen[1] for chosen in best if chosen is not None})
+        if not wanted:
+            return [None] * len(goals)
+        keys = [str(index) for index in wanted]
+
+        def load(key: str) -> npt.NDArray[np.uint8]:
+            image = observation.images[self.cameras[int(key)].name]
+            if image.shape[:2] != (TRAV_IMAGE_PX, TRAV_IMAGE_PX):
+                size = (TRAV_IMAGE_PX, TRAV_IMAGE_PX)
+                return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
+            return np.ascontiguousarray(image, dtype=np.uint8)
+
+        reduced = self.predictor.reduced_features(keys, load)
+        seen = [(k, chosen) for k, chosen in enumerate(best) if chosen is not None]
         encoded = encode_goals_array(
-            in_camera[None, :],
-            pixel[None, :],
-            np.array([[camera.width, camera.height]], dtype=np.float64),
-            np.array([is_frontier]),
+            np.array([chosen[2] for _, chosen in seen]),
+            np.array([chosen[3] for _, chosen in seen]),
+            np.array(
+                [
+                    (self.cameras[chosen[1]].width, self.cameras[chosen[1]].height)
+                    for _, chosen in seen
+                ],
+                dtype=np.float64,
+            ),
+            np.asarray(is_frontier, dtype=bool)[[k for k, _ in seen]],
             self.predictor,
         )
-        index_tensor = torch.zeros(1, dtype=torch.int64)
-        return float(self.predictor.score_pairs(reduced, index_tensor, encoded)[0])
+        image_rows = torch.tensor([wanted.index(chosen[1]) for _, chosen in seen])
+        probabilities = self.predictor.score_pairs(reduced, image_rows, encoded).tolist()
+        out: list[float | None] = [None] * len(goals)
+        for (k, _), p in zip(seen, probabilities, strict=True):
+            out[k] = float(p)
+        return out
 
     def _reduced(
         self, keys: list[str], load: Callable[[str], npt.NDArray[np.uint8]]

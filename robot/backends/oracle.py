@@ -104,30 +104,29 @@ class OracleEdgeScorer:
         self,
         observation: Observation,
         T_world_robot: FloatArray,
-        goal_world: FloatArray,
-        is_frontier: bool,
-    ) -> float | None:
-        """Definition 1 from the truth, for the robot where it is.
+        goals_world: FloatArray,
+        is_frontier: npt.NDArray[np.bool_],
+    ) -> list[float | None]:
+        """Definition 1 from the truth, for the robot where it is, per goal of ``goals_world``.
 
-        1 when a camera sees a safe path to ``goal_world`` (3,), 0 when one sees the goal but
-        none a path, None when none sees it.
+        1 when a camera sees a safe path to the goal, 0 when one sees the goal but none a path,
+        None when none sees it.
         """
         del observation, is_frontier  # the truth needs neither
-        both = map_to_site(
-            np.stack([T_world_robot[:3, 3], np.asarray(goal_world, dtype=np.float64)]),
-            self.map_origin,
-            self.site,
+        goals = np.asarray(goals_world, dtype=np.float64).reshape(-1, 3)
+        points = map_to_site(
+            np.concatenate([T_world_robot[None, :3, 3], goals]), self.map_origin, self.site
         )
         T = T_world_robot.copy()
-        T[:3, 3] = both[0]
-        seen = False
-        for camera in self.cameras:
-            if not project(both[1][None, :], T, camera)[1][0]:
-                continue
-            seen = True
-            if image_traversable(self.site, self.truth, T, camera, both[1], self.config):
-                return 1.0
-        return 0.0 if seen else None
+        T[:3, 3] = points[0]
+        out: list[float | None] = []
+        for goal in points[1:]:
+            seeing = [c for c in self.cameras if project(goal[None, :], T, c)[1][0]]
+            ok = any(
+                image_traversable(self.site, self.truth, T, c, goal, self.config) for c in seeing
+            )
+            out.append((1.0 if ok else 0.0) if seeing else None)
+        return out
 
 
 _OFFSETS = ((0, 1), (1, 0), (1, 1), (1, -1))

@@ -53,6 +53,8 @@ CONFIDENCE_COST_M = 0.0
 """Default :attr:`ExploreConfig.confidence_cost_m` (off)."""
 RECHECK_P = 0.0
 """Default :attr:`ExploreConfig.recheck_p` (off)."""
+HEADING_CHECK_M = 0.0
+"""Default :attr:`ExploreConfig.heading_check_m` (off)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -113,6 +115,10 @@ class ExploreConfig:
     recheck_min_m: float = 1.0
     """No re-check once the waypoint is this close: it drops out of the cameras' view, and
     goals that near are not what Trav_θ learned from (its edges are 1 to 3 m long)."""
+    heading_check_m: float = HEADING_CHECK_M
+    """With :attr:`recheck_p`, also score the point this far straight ahead of the robot, on
+    every hop (driven edges too), and stop below ``recheck_p`` as well: the goal controller
+    heading into something. 0: only the waypoint is looked at again."""
     frontier_strikes: int = 2
     """A frontier node is abandoned (no longer a candidate; its cell may get another point)
     after this many failed last hops into it. Each failure marks the edge it was driven over, so
@@ -133,6 +139,10 @@ class ExploreConfig:
             )
         if not 0.0 <= self.recheck_p < 1.0:  # NaN fails too
             raise ConfigError(f"ExploreConfig.recheck_p={self.recheck_p!r} must be in [0, 1)")
+        if not (math.isfinite(self.heading_check_m) and self.heading_check_m >= 0):
+            raise ConfigError(
+                f"ExploreConfig.heading_check_m={self.heading_check_m!r} must be >= 0"
+            )
         for name in ("stall_s", "stall_progress_m", "recheck_min_m"):
             if not getattr(self, name) > 0:  # NaN fails too
                 raise ConfigError(f"ExploreConfig.{name}={getattr(self, name)!r} must be > 0")

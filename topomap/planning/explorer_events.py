@@ -52,8 +52,9 @@ class Sensed:
     grid: FrontierGrid | None
     """The frontier occupancy grid; None before the first node."""
     ahead_p: float | None = None
-    """Trav_θ's probability for the hop being driven, scored again from this tick's view
-    (:func:`~topomap.planning.explorer_state.recheck_goal` says when); None: not scored."""
+    """Trav_θ's least probability for the goals of
+    :func:`~topomap.planning.explorer_state.recheck_goals`, scored from this tick's view;
+    None: none asked for, or none in a camera's view."""
 
 
 @dataclass(frozen=True, slots=True, eq=False)

@@ -16,7 +16,7 @@ What ``step`` decides, on top of the planning steps of :mod:`topomap.planning.ex
 - goals: arrival, or a goal timeout that counts a failure on its edge as an intervention does;
   reaching the frontier forces a node there (the cell is visited); with
   ``ExploreConfig.recheck_p``, a predicted edge that Trav_θ scores below it from the robot's
-  view on the way (:func:`recheck_goal`) stops the robot there, and counts a failure as a
+  view on the way (:func:`recheck_goals`) stops the robot there, and counts a failure as a
   timeout does (a self-stop, before the hazard and without a human);
 - replans: the path to the frontier and its first waypoint, turned to on the spot when far off
   the heading; when no frontier is reachable, a start-up scan turn (a quarter turn and a node,
@@ -305,28 +305,36 @@ def _sensed(state: ExplorerState, event: Sensed) -> Step:
     return state, [*actions, move]
 
 
-def recheck_goal(
-    state: ExplorerState, topo: TopoMap | None, xy: FloatArray
-) -> tuple[FloatArray, bool] | None:
-    """The hop to score again from this tick's view, if any.
+def recheck_goals(
+    state: ExplorerState, topo: TopoMap | None, position: FloatArray, yaw: float
+) -> tuple[FloatArray, npt.NDArray[np.bool_]]:
+    """The goals to score again from this tick's view, and whether each is a frontier node.
 
-    (waypoint (3,), whether it is a frontier node) when the robot should look again
-    (:attr:`~topomap.planning.explore.ExploreConfig.recheck_p`); None otherwise.
-
-    Only while the goal controller drives a predicted (not DRIVEN) edge toward a waypoint
-    farther than ``recheck_min_m``; the loop answers with :attr:`Sensed.ahead_p`.
+    (k, 3) points and (k,) flags; k = 0 when the robot should not look again. While the goal
+    controller drives a hop of a path: its waypoint, when the edge is predicted (not DRIVEN)
+    and the waypoint farther than ``recheck_min_m``
+    (:attr:`~topomap.planning.explore.ExploreConfig.recheck_p`); and, with
+    ``heading_check_m``, the point that far straight ahead of the robot at ``position`` (3,),
+    heading ``yaw``, on any edge. The loop answers with :attr:`Sensed.ahead_p`.
     """
     explore, goal = state.rules.explore, state.goal
+    goals: list[FloatArray] = []
+    is_frontier: list[bool] = []
     if explore.recheck_p == 0.0 or goal is None or goal.edge is None or goal.waypoint is None:
-        return None
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
     if goal.is_aligning or topo is None or goal.edge >= topo.num_edges:
-        return None
-    if topo.edge_kinds[goal.edge] == EdgeKind.DRIVEN.code:
-        return None
-    distance = float(np.hypot(*(goal.target_world[:2] - np.asarray(xy, dtype=np.float64)[:2])))
-    if distance <= explore.recheck_min_m:
-        return None
-    return goal.target_world, bool(topo.frontier_mask[goal.waypoint])
+        return np.zeros((0, 3)), np.zeros(0, dtype=bool)
+    here = np.asarray(position, dtype=np.float64).reshape(3)
+    distance = float(np.hypot(*(goal.target_world[:2] - here[:2])))
+    is_driven = topo.edge_kinds[goal.edge] == EdgeKind.DRIVEN.code
+    if not is_driven and distance > explore.recheck_min_m:
+        goals.append(goal.target_world)
+        is_frontier.append(bool(topo.frontier_mask[goal.waypoint]))
+    if explore.heading_check_m > 0 and distance > explore.heading_check_m:
+        reach = explore.heading_check_m
+        goals.append(here + np.array([reach * math.cos(yaw), reach * math.sin(yaw), 0.0]))
+        is_frontier.append(False)
+    return np.array(goals, dtype=np.float64).reshape(-1, 3), np.array(is_frontier, dtype=bool)
 
 
 def _check_goal(

@@ -10,6 +10,7 @@ from models.backbones.small import SmallEncoder
 from models.trav.config import BackboneKind, GoalEncoding, Precision, TravConfig
 from models.trav.network import TravModel
 from models.trav.predict import TravPredictor, encode_goals_array
+from robot.backends.base import Observation
 from robot.backends.learned import TravEdgeScorer
 from topomap.config import FrontierConfig, MapConfig
 from topomap.geometry.frames import invert_transform, quaternion_from_yaw, transform_from_pose
@@ -80,3 +81,55 @@ def test_edge_scores_match_single_pair_predictions(
     assert scores.edges.keys() == expected_edges.keys()
     for edge, p in expected_edges.items():
         assert scores.edges[edge] == pytest.approx(p, abs=1e-5)
+
+
+@pytest.mark.slow
+def test_a_view_from_a_nodes_pose_scores_as_that_nodes_sighting(
+    sim_robot: RobotConfig,
+) -> None:
+    torch.manual_seed(0)
+    config = TravConfig(
+        backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32,
+        goal_encoding=GoalEncoding.PATCH_DEPTH, freeze_backbone=False, has_goal_pooling=True,
+        has_flat_features=False, has_target_kind=True,
+    )  # fmt: skip
+    predictor = TravPredictor(
+        TravModel(config, SmallEncoder(64, seed=3)).eval(), precision=Precision.FP32
+    )
+    cameras = tuple(c.model() for c in sim_robot.cameras)
+    builder = MapBuilder(MapConfig(), cameras, FrontierConfig())
+    for k, yaw in enumerate([0.0, 0.0, 0.4, 0.8, 1.2, 1.6]):
+        xy = np.array([np.cos(yaw), np.sin(yaw)]) * 1.2 * k
+        builder.add_node(np.array([*xy, 0.0]), quaternion_from_yaw(yaw + 2.5), k)
+    builder.update_frontiers()
+    built = builder.snapshot()
+    topo, vis = built.topo, built.visibility
+    rng = np.random.default_rng(1)
+    images = {
+        n: {c.name: rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for c in cameras}
+        for n in range(topo.num_nodes)
+    }
+    scorer = TravEdgeScorer(predictor, cameras, "tiny")
+    scores = scorer.score_edges(built, np.arange(topo.num_edges), images.__getitem__)
+    sightings: dict[tuple[int, int], list[tuple[float, float]]] = {}
+    for (viewer, _, target, p), k in zip(scores.images, range(len(vis)), strict=True):
+        width = cameras[int(vis.camera[k])].width
+        off_centre = abs(float(vis.pixel[k, 0]) - width / 2.0) / width
+        sightings.setdefault((viewer, target), []).append((off_centre, p))
+    assert len(sightings) >= 4
+    for (viewer, target), seen in sightings.items():
+        T = transform_from_pose(topo.positions[viewer], topo.orientations[viewer])
+        observation = Observation(0, None, None, -1, 0.0, 0.0, {}, images[viewer])
+        (p,) = scorer.score_view(
+            observation, T, topo.positions[[target]], topo.frontier_mask[[target]]
+        )
+        assert p == pytest.approx(min(seen)[1], abs=1e-5)
+    # No camera sees a goal straight above the robot; none without images either.
+    T = transform_from_pose(topo.positions[0], topo.orientations[0])
+    above = topo.positions[0] + np.array([0.0, 0.0, 5.0])
+    observation = Observation(0, None, None, -1, 0.0, 0.0, {}, images[0])
+    no = np.zeros(2, dtype=bool)
+    both = np.stack([above, topo.positions[1]])
+    assert scorer.score_view(observation, T, both, no)[0] is None
+    blind = Observation(0, None, None, -1, 0.0, 0.0, {}, {})
+    assert scorer.score_view(blind, T, both, no) == [None, None]

@@ -28,7 +28,13 @@ from topomap.planning.explorer_events import (
     Sensed,
     Turn,
 )
-from topomap.planning.explorer_state import ExplorerRules, ExplorerState, Goal, step
+from topomap.planning.explorer_state import (
+    ExplorerRules,
+    ExplorerState,
+    Goal,
+    recheck_goals,
+    step,
+)
 from topomap.planning.incidents import edges_near
 
 FRONTIERS = FrontierConfig(cell_size_m=2.0, zone_cells=10)
@@ -148,6 +154,57 @@ def test_a_goal_timeout_marks_the_edge_and_asks_for_a_replan() -> None:
     state, actions = step(state, _sensed(topo, (0.0, 0.0), 31.0))
     assert actions == [MarkEdge(edge, UNTRAVERSABLE, "goal timeout"), Replan()]
     assert state.goal is None and state.timeouts == (edge,)
+
+
+def test_a_recheck_below_its_probability_stops_the_robot_itself_before_the_edge() -> None:
+    topo = _map([(0.0, 0.0), (1.0, 0.0)], Traversability.TRAVERSABLE)
+    # A frontier edge from node 0 (at the origin) to a frontier node more than 1.5 m away.
+    frontier_edges = np.flatnonzero(topo.edge_kinds == EdgeKind.FRONTIER.code)
+    far = [
+        int(e)
+        for e in frontier_edges
+        if topo.edges[e, 0] == 0 and np.hypot(*topo.positions[topo.edges[e, 1], :2]) > 1.5
+    ]
+    edge = far[0]
+    rules = dataclasses.replace(
+        RULES, explore=ExploreConfig(goal_timeout_s=30.0, recheck_p=0.4, recheck_min_m=1.0)
+    )
+    start = dataclasses.replace(_driving(topo, edge, to_frontier=True), rules=rules)
+    assert start.goal is not None and start.frontier is not None
+    here = np.zeros(3)
+    goals, is_frontier = recheck_goals(_driving(topo, edge), topo, here, 0.0)
+    assert goals.shape == (0, 3)  # off by default
+    goals, is_frontier = recheck_goals(start, topo, here, 0.0)
+    np.testing.assert_array_equal(goals, [start.goal.target_world])
+    assert is_frontier.tolist() == [True]  # the waypoint is a frontier node
+    # Not while turning toward the waypoint, not once it is near, not on a DRIVEN edge.
+    aligning = dataclasses.replace(start, goal=dataclasses.replace(start.goal, is_aligning=True))
+    assert len(recheck_goals(aligning, topo, here, 0.0)[0]) == 0
+    near = np.array([*(start.goal.target_world[:2] * 0.9), 0.0])
+    assert len(recheck_goals(start, topo, near, 0.0)[0]) == 0
+    driven = dataclasses.replace(_driving(topo, _edge(topo, EdgeKind.DRIVEN)), rules=rules)
+    assert len(recheck_goals(driven, topo, here, 0.0)[0]) == 0
+    # With a heading check, also the point that far straight ahead, on driven edges too.
+    heading = dataclasses.replace(
+        rules, explore=dataclasses.replace(rules.explore, heading_check_m=0.5)
+    )
+    goals, is_frontier = recheck_goals(
+        dataclasses.replace(start, rules=heading), topo, here, math.pi / 2
+    )
+    np.testing.assert_allclose(goals, [start.goal.target_world, [0.0, 0.5, 0.0]], atol=1e-12)
+    assert is_frontier.tolist() == [True, False]
+    driven = dataclasses.replace(driven, rules=heading)
+    goals, _ = recheck_goals(driven, topo, np.array([0.2, 0.0, 0.0]), 0.0)
+    np.testing.assert_allclose(goals, [[0.7, 0.0, 0.0]], atol=1e-12)
+    # Looking again at or above the probability: drive on.
+    state, actions = step(start, dataclasses.replace(_sensed(topo, (0.0, 0.0), 1.0), ahead_p=0.4))
+    assert [type(a) for a in actions] == [Drive] and state.goal is not None
+    # Below it: the robot stops itself; a failure as after a timeout, and no intervention.
+    state, actions = step(state, dataclasses.replace(_sensed(topo, (0.1, 0.0), 1.2), ahead_p=0.15))
+    assert actions == [MarkEdge(edge, UNTRAVERSABLE, "self-stop: p=0.15"), Replan()]
+    assert state.goal is None and state.self_stops == (edge,) and state.marked == {edge}
+    assert state.interventions == () and state.timeouts == ()
+    assert state.frontier_failures == {start.frontier: 1}
 
 
 def test_a_stall_fails_the_waypoint_early_but_slow_progress_keeps_it() -> None:
