@@ -67,7 +67,9 @@ from sim_steps import REPO, TOPOMAP, parse_sites
 
 BUILT_IN = {"shipped": [], "oracle": ["--oracle"], "paper": ["--paper"]}
 """Configs known by name: their extra ``topomap explore`` options."""
-KEYS = ("coverage", "total", "traversability", "bc", "other", "distance_m", "duration_s")
+KEYS = (
+    "coverage", "total", "traversability", "bc", "other", "self_stops", "distance_m", "duration_s",
+)  # fmt: skip
 
 
 def _configs(specs: list[str]) -> dict[str, list[str]]:
@@ -107,6 +109,7 @@ def _row(report: dict[str, Any]) -> dict[str, float]:
         "traversability": rates["traversability"],
         "bc": rates["bc"],
         "other": rates["other"],
+        "self_stops": float(report.get("self_stops", 0)),
         "distance_m": report["distance_m"],
         "duration_s": report["duration_s"],
     }
@@ -147,7 +150,10 @@ def main() -> None:
         rows[config].append(row)
         values = " ".join(f"{row[k]:>14.1f}" for k in KEYS)
         print(f"{config:>10} {site:>5} {seed:>4} {values}   {report['end']}")
-    print("\nmean ± standard deviation over runs (coverage %, interventions per 100 m, m, s):")
+    print(
+        "\nmean ± standard deviation over runs (coverage %, interventions per 100 m, self-stops"
+        " per run, m, s):"
+    )
     for config, got in rows.items():
         spread = {k: _spread([r[k] for r in got]) for k in KEYS}
         pooled_distance = sum(r["distance_m"] for r in got)

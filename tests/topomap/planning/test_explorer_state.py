@@ -184,6 +184,12 @@ def test_a_recheck_below_its_probability_stops_the_robot_itself_before_the_edge(
     assert len(recheck_goals(start, topo, near, 0.0)[0]) == 0
     driven = dataclasses.replace(_driving(topo, _edge(topo, EdgeKind.DRIVEN)), rules=rules)
     assert len(recheck_goals(driven, topo, here, 0.0)[0]) == 0
+    # Not on a second try: a reopened mark, or the last hop into a reopened frontier.
+    assert (
+        len(recheck_goals(dataclasses.replace(start, second_tries={edge}), topo, here, 0.0)[0]) == 0
+    )
+    reopened = dataclasses.replace(start, final_abandoned=frozenset({start.frontier}))
+    assert len(recheck_goals(reopened, topo, here, 0.0)[0]) == 0
     # With a heading check, also the point that far straight ahead, on driven edges too.
     heading = dataclasses.replace(
         rules, explore=dataclasses.replace(rules.explore, heading_check_m=0.5)
