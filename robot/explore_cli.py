@@ -9,11 +9,12 @@ imported inside the functions, so ``topomap --help`` stays fast.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import signal
 from functools import partial
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 from topomap.planning.heuristic import Selection
 from topomap.resources import SIM_ROBOT
@@ -59,7 +60,7 @@ def _tuning(paper: bool, stall_s: float, **options: float | None) -> ExploreTuni
     from robot.explore_run import ExploreTuning
     from topomap.errors import ConfigError
 
-    given = {name: value for name, value in options.items() if value is not None}
+    given: dict[str, Any] = {name: value for name, value in options.items() if value is not None}
     if paper:
         named = [f"--{name.replace('_', '-')} {value}" for name, value in given.items()]
         if math.isfinite(stall_s):
@@ -99,6 +100,7 @@ def explore(
     confidence_cost_m: float | None = None,
     recheck_p: float | None = None,
     heading_check_m: float | None = None,
+    recheck_second_tries: bool = True,
     paper: bool = False,
 ) -> None:
     """Explore a zone by frontiers, writing the map into the store as it grows, and report.
@@ -173,9 +175,14 @@ def explore(
             its length plus this many metres times -ln p (default 0: length alone).
         recheck_p: While driving a predicted edge, Trav_θ scores it again at every tick from
             the robot's view; below this probability the robot stops itself before the hazard
-            (a self-stop, no human) and replans (default 0: judged once, as in the paper).
+            (a self-stop, no human) and replans (default 0.5; 0: each edge is judged once,
+            from its nodes' images, as in the paper).
         heading_check_m: With --recheck-p, also score the point this far straight ahead of
-            the robot, on every hop (driven edges too), and stop below P as well (default 0).
+            the robot, on every hop (driven edges too), and stop below P as well (default 1.0;
+            0: only the waypoint).
+        recheck_second_tries: Look again on second tries too (``--no-recheck-second-tries``
+            drives a reopened mark or frontier without a re-check: more coverage, more
+            interventions).
         paper: The paper's explorer exactly (no incident memory, no doubt cost, no re-check,
             no stall rule), for comparisons; contradicts the five options above.
     """
@@ -203,6 +210,8 @@ def explore(
         recheck_p=recheck_p,
         heading_check_m=heading_check_m,
     )
+    if not paper:
+        tuning = dataclasses.replace(tuning, recheck_second_tries=recheck_second_tries)
     if oracle and {trav, bc} - {None, ORACLE}:
         raise ConfigError(f"--oracle contradicts --trav {trav} / --bc {bc}; give one")
     if ros1 is not None or ros2:

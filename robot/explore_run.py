@@ -61,6 +61,9 @@ class ExploreTuning:
     heading_check_m: float = HEADING_CHECK_M
     """With ``recheck_p``, also look at the point this far straight ahead
     (:attr:`~topomap.planning.explore.ExploreConfig.heading_check_m`)."""
+    recheck_second_tries: bool = True
+    """Look again on second tries too
+    (:attr:`~topomap.planning.explore.ExploreConfig.recheck_second_tries`)."""
 
     @classmethod
     def paper(cls) -> ExploreTuning:
@@ -107,6 +110,7 @@ def explorer_config(
             incident_radius_m=tuning.incident_radius_m,
             recheck_p=tuning.recheck_p,
             heading_check_m=tuning.heading_check_m,
+            recheck_second_tries=tuning.recheck_second_tries,
         ),
         max_duration_s=max_minutes * 60.0,
         is_realtime=is_realtime,

@@ -51,10 +51,11 @@ INCIDENT_RADIUS_M = 0.5
 (``docs/explore/README.md``, "Fewer interventions")."""
 CONFIDENCE_COST_M = 0.0
 """Default :attr:`ExploreConfig.confidence_cost_m` (off)."""
-RECHECK_P = 0.0
-"""Default :attr:`ExploreConfig.recheck_p` (off)."""
-HEADING_CHECK_M = 0.0
-"""Default :attr:`ExploreConfig.heading_check_m` (off)."""
+RECHECK_P = 0.5
+"""Default :attr:`ExploreConfig.recheck_p`: chosen on validation sites 301-304 with
+:data:`HEADING_CHECK_M` (``docs/explore/README.md``, "Looking again on the way")."""
+HEADING_CHECK_M = 1.0
+"""Default :attr:`ExploreConfig.heading_check_m`."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +120,9 @@ class ExploreConfig:
     """With :attr:`recheck_p`, also score the point this far straight ahead of the robot, on
     every hop (driven edges too), and stop below ``recheck_p`` as well: the goal controller
     heading into something. 0: only the waypoint is looked at again."""
+    recheck_second_tries: bool = True
+    """Look again on second tries too. False drives a reopened mark or frontier without a
+    re-check (more coverage, more interventions)."""
     frontier_strikes: int = 2
     """A frontier node is abandoned (no longer a candidate; its cell may get another point)
     after this many failed last hops into it. Each failure marks the edge it was driven over, so

@@ -315,8 +315,8 @@ def recheck_goals(
     and the waypoint farther than ``recheck_min_m``
     (:attr:`~topomap.planning.explore.ExploreConfig.recheck_p`); and, with
     ``heading_check_m``, the point that far straight ahead of the robot at ``position`` (3,),
-    heading ``yaw``, on any edge. Never on a second try. The loop answers with
-    :attr:`Sensed.ahead_p`.
+    heading ``yaw``, on any edge; on a second try only with ``recheck_second_tries``. The loop
+    answers with :attr:`Sensed.ahead_p`.
     """
     explore, goal = state.rules.explore, state.goal
     goals: list[FloatArray] = []
@@ -325,9 +325,9 @@ def recheck_goals(
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
     if goal.is_aligning or topo is None or goal.edge >= topo.num_edges:
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
-    if goal.edge in state.second_tries or goal.waypoint in state.final_abandoned:
-        # A second try (a reopened mark or frontier) is driven without looking again: looking
-        # again is what ruled it out, and it is the last way to what lies behind.
+    is_second_try = goal.edge in state.second_tries or goal.waypoint in state.final_abandoned
+    if is_second_try and not explore.recheck_second_tries:
+        # Looking again may be what ruled it out, and it is the last way to what lies behind.
         return np.zeros((0, 3)), np.zeros(0, dtype=bool)
     here = np.asarray(position, dtype=np.float64).reshape(3)
     distance = float(np.hypot(*(goal.target_world[:2] - here[:2])))

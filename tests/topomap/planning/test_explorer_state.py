@@ -167,13 +167,19 @@ def test_a_recheck_below_its_probability_stops_the_robot_itself_before_the_edge(
     ]
     edge = far[0]
     rules = dataclasses.replace(
-        RULES, explore=ExploreConfig(goal_timeout_s=30.0, recheck_p=0.4, recheck_min_m=1.0)
+        RULES,
+        explore=ExploreConfig(
+            goal_timeout_s=30.0, recheck_p=0.4, recheck_min_m=1.0, heading_check_m=0.0
+        ),
     )
     start = dataclasses.replace(_driving(topo, edge, to_frontier=True), rules=rules)
     assert start.goal is not None and start.frontier is not None
     here = np.zeros(3)
-    goals, is_frontier = recheck_goals(_driving(topo, edge), topo, here, 0.0)
-    assert goals.shape == (0, 3)  # off by default
+    off = dataclasses.replace(RULES, explore=ExploreConfig(recheck_p=0.0))
+    goals, is_frontier = recheck_goals(
+        dataclasses.replace(_driving(topo, edge), rules=off), topo, here, 0.0
+    )
+    assert goals.shape == (0, 3)  # off
     goals, is_frontier = recheck_goals(start, topo, here, 0.0)
     np.testing.assert_array_equal(goals, [start.goal.target_world])
     assert is_frontier.tolist() == [True]  # the waypoint is a frontier node
@@ -184,12 +190,17 @@ def test_a_recheck_below_its_probability_stops_the_robot_itself_before_the_edge(
     assert len(recheck_goals(start, topo, near, 0.0)[0]) == 0
     driven = dataclasses.replace(_driving(topo, _edge(topo, EdgeKind.DRIVEN)), rules=rules)
     assert len(recheck_goals(driven, topo, here, 0.0)[0]) == 0
-    # Not on a second try: a reopened mark, or the last hop into a reopened frontier.
-    assert (
-        len(recheck_goals(dataclasses.replace(start, second_tries={edge}), topo, here, 0.0)[0]) == 0
-    )
+    # On a second try (a reopened mark, or the last hop into a reopened frontier) only when
+    # recheck_second_tries says so.
+    again = dataclasses.replace(start, second_tries=frozenset({edge}))
     reopened = dataclasses.replace(start, final_abandoned=frozenset({start.frontier}))
-    assert len(recheck_goals(reopened, topo, here, 0.0)[0]) == 0
+    assert len(recheck_goals(again, topo, here, 0.0)[0]) == 1
+    unchecked = dataclasses.replace(
+        rules, explore=dataclasses.replace(rules.explore, recheck_second_tries=False)
+    )
+    for tried in (again, reopened):
+        unchecked_try = dataclasses.replace(tried, rules=unchecked)
+        assert len(recheck_goals(unchecked_try, topo, here, 0.0)[0]) == 0
     # With a heading check, also the point that far straight ahead, on driven edges too.
     heading = dataclasses.replace(
         rules, explore=dataclasses.replace(rules.explore, heading_check_m=0.5)
