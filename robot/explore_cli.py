@@ -184,7 +184,8 @@ def explore(
             drives a reopened mark or frontier without a re-check: more coverage, more
             interventions).
         paper: The paper's explorer exactly (no incident memory, no doubt cost, no re-check,
-            no stall rule), for comparisons; contradicts the five options above.
+            no stall rule), for comparisons; contradicts --stall-s, --incident-radius-m,
+            --confidence-cost-m, --recheck-p and --heading-check-m.
     """
     from models.shipped import ORACLE, resolve_model
     from robot.live_view import LiveViewConfig
