@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 import torch
 
@@ -13,9 +14,37 @@ from models.trav.predict import TravPredictor, encode_goals_array
 from robot.backends.base import Observation
 from robot.backends.learned import TravEdgeScorer
 from topomap.config import FrontierConfig, MapConfig
+from topomap.geometry.camera import CameraModel
 from topomap.geometry.frames import invert_transform, quaternion_from_yaw, transform_from_pose
-from topomap.graph import MapBuilder
+from topomap.graph import BuiltMap, MapBuilder
 from topomap.robot_config import RobotConfig
+
+
+def _tiny_predictor(config: TravConfig) -> TravPredictor:
+    torch.manual_seed(0)
+    return TravPredictor(
+        TravModel(config, SmallEncoder(64, seed=3)).eval(), precision=Precision.FP32
+    )
+
+
+def _bent_line(
+    robot: RobotConfig, seed: int
+) -> tuple[tuple[CameraModel, ...], BuiltMap, dict[int, dict[str, npt.NDArray[np.uint8]]]]:
+    """A bent line of nodes (later ones see earlier ones in their side and rear-side cameras),
+    with random images."""
+    cameras = tuple(c.model() for c in robot.cameras)
+    builder = MapBuilder(MapConfig(), cameras, FrontierConfig())
+    for k, yaw in enumerate([0.0, 0.0, 0.4, 0.8, 1.2, 1.6]):
+        xy = np.array([np.cos(yaw), np.sin(yaw)]) * 1.2 * k
+        builder.add_node(np.array([*xy, 0.0]), quaternion_from_yaw(yaw + 2.5), k)
+    builder.update_frontiers()
+    built = builder.snapshot()
+    rng = np.random.default_rng(seed)
+    images = {
+        n: {c.name: rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for c in cameras}
+        for n in range(built.topo.num_nodes)
+    }
+    return cameras, built, images
 
 
 @pytest.mark.slow
@@ -27,28 +56,13 @@ from topomap.robot_config import RobotConfig
 def test_edge_scores_match_single_pair_predictions(
     sim_robot: RobotConfig, encoding: GoalEncoding, has_target_kind: bool
 ) -> None:
-    torch.manual_seed(0)
     config = TravConfig(
         backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32, goal_encoding=encoding,
         freeze_backbone=False, has_goal_pooling=False, has_flat_features=True,
         has_target_kind=has_target_kind,
     )  # fmt: skip
-    predictor = TravPredictor(
-        TravModel(config, SmallEncoder(64, seed=3)).eval(), precision=Precision.FP32
-    )
-    cameras = tuple(c.model() for c in sim_robot.cameras)
-    builder = MapBuilder(MapConfig(), cameras, FrontierConfig())
-    # A bent line of nodes: later nodes see earlier ones in their side and rear-side cameras.
-    for k, yaw in enumerate([0.0, 0.0, 0.4, 0.8, 1.2, 1.6]):
-        xy = np.array([np.cos(yaw), np.sin(yaw)]) * 1.2 * k
-        builder.add_node(np.array([*xy, 0.0]), quaternion_from_yaw(yaw + 2.5), k)
-    builder.update_frontiers()
-    built = builder.snapshot()
-    rng = np.random.default_rng(0)
-    images = {
-        n: {c.name: rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for c in cameras}
-        for n in range(built.topo.num_nodes)
-    }
+    predictor = _tiny_predictor(config)
+    cameras, built, images = _bent_line(sim_robot, seed=0)
     edges = np.arange(built.topo.num_edges, dtype=np.int64)
     scores = TravEdgeScorer(predictor, cameras, "tiny").score_edges(
         built, edges, images.__getitem__
@@ -87,28 +101,14 @@ def test_edge_scores_match_single_pair_predictions(
 def test_a_view_from_a_nodes_pose_scores_as_that_nodes_sighting(
     sim_robot: RobotConfig,
 ) -> None:
-    torch.manual_seed(0)
     config = TravConfig(
         backbone=BackboneKind.SMALL, embed_dim=64, hidden_dim=32,
         goal_encoding=GoalEncoding.PATCH_DEPTH, freeze_backbone=False, has_goal_pooling=True,
         has_flat_features=False, has_target_kind=True,
     )  # fmt: skip
-    predictor = TravPredictor(
-        TravModel(config, SmallEncoder(64, seed=3)).eval(), precision=Precision.FP32
-    )
-    cameras = tuple(c.model() for c in sim_robot.cameras)
-    builder = MapBuilder(MapConfig(), cameras, FrontierConfig())
-    for k, yaw in enumerate([0.0, 0.0, 0.4, 0.8, 1.2, 1.6]):
-        xy = np.array([np.cos(yaw), np.sin(yaw)]) * 1.2 * k
-        builder.add_node(np.array([*xy, 0.0]), quaternion_from_yaw(yaw + 2.5), k)
-    builder.update_frontiers()
-    built = builder.snapshot()
+    predictor = _tiny_predictor(config)
+    cameras, built, images = _bent_line(sim_robot, seed=1)
     topo, vis = built.topo, built.visibility
-    rng = np.random.default_rng(1)
-    images = {
-        n: {c.name: rng.integers(0, 255, (224, 224, 3), dtype=np.uint8) for c in cameras}
-        for n in range(topo.num_nodes)
-    }
     scorer = TravEdgeScorer(predictor, cameras, "tiny")
     scores = scorer.score_edges(built, np.arange(topo.num_edges), images.__getitem__)
     sightings: dict[tuple[int, int], list[tuple[float, float]]] = {}
@@ -120,10 +120,10 @@ def test_a_view_from_a_nodes_pose_scores_as_that_nodes_sighting(
     for (viewer, target), seen in sightings.items():
         T = transform_from_pose(topo.positions[viewer], topo.orientations[viewer])
         observation = Observation(0, None, None, -1, 0.0, 0.0, {}, images[viewer])
-        (p,) = scorer.score_view(
+        (viewed,) = scorer.score_view(
             observation, T, topo.positions[[target]], topo.frontier_mask[[target]]
         )
-        assert p == pytest.approx(min(seen)[1], abs=1e-5)
+        assert viewed == pytest.approx(min(seen)[1], abs=1e-5)
     # No camera sees a goal straight above the robot; none without images either.
     T = transform_from_pose(topo.positions[0], topo.orientations[0])
     above = topo.positions[0] + np.array([0.0, 0.0, 5.0])
