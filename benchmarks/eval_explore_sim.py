@@ -18,6 +18,12 @@ distance and simulated time; writes them to WORK/summary.json.
 Sites 301-304 shaped the explorer's failure handling: they are validation sites, for choices.
 Report test sites (2001 on) once.
 
+Measured 2026-12-24 (stop 24: the robot looks again on the way, the default since), unseen
+sites 2301-2306, noise seeds 0-2, ``--config shipped --config oracle``: shipped 79.3 ± 23.8 %
+coverage (4 of 18 runs >= 95 %; site 2303 29-31 %), 3.1 ± 2.1 interventions per 100 m (Trav
+1.4, π_θ 1.7), 90 self-stops per run; oracle 96.5 ± 4.3 % (12 of 18), 0.3 ± 0.3. Without
+looking again (``--config 'before=--recheck-p 0'``, noise seed 0): 84.4 ± 24.3 %, 8.7 ± 4.5.
+
 Measured 2026-12-24, two runs side by side, unseen sites 2101-2106, noise seeds 0-2,
 ``--config shipped --config oracle --config paper`` (the explorer that remembers where it was
 stopped, the default since that day; the paper's): mean ± sd over the 18 runs of each
