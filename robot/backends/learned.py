@@ -40,6 +40,14 @@ FEATURE_CACHE_IMAGES = 1024
 """Images whose reduced Trav_θ features the scorer keeps (about 10 KiB each)."""
 
 
+def _trav_input(image: ImageArray) -> npt.NDArray[np.uint8]:
+    """``image`` as Trav_θ takes it: TRAV_IMAGE_PX square, contiguous uint8 RGB."""
+    if image.shape[:2] != (TRAV_IMAGE_PX, TRAV_IMAGE_PX):
+        size = (TRAV_IMAGE_PX, TRAV_IMAGE_PX)
+        return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
+    return np.ascontiguousarray(image, dtype=np.uint8)
+
+
 class TravEdgeScorer:
     """Trav_θ as the explorer's :class:`~robot.explorer.EdgeScorer`."""
 
@@ -80,11 +88,7 @@ class TravEdgeScorer:
             viewer, camera = (int(part) for part in key.split(":"))
             if viewer not in decoded:
                 decoded[viewer] = images_of(viewer)
-            image = decoded[viewer][self.cameras[camera].name]
-            if image.shape[:2] != (TRAV_IMAGE_PX, TRAV_IMAGE_PX):
-                size = (TRAV_IMAGE_PX, TRAV_IMAGE_PX)
-                return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
-            return np.ascontiguousarray(image, dtype=np.uint8)
+            return _trav_input(decoded[viewer][self.cameras[camera].name])
 
         reduced = self._reduced(unique, load)
         position = {key: i for i, key in enumerate(unique)}
@@ -151,11 +155,7 @@ class TravEdgeScorer:
         keys = [str(index) for index in wanted]
 
         def load(key: str) -> npt.NDArray[np.uint8]:
-            image = observation.images[self.cameras[int(key)].name]
-            if image.shape[:2] != (TRAV_IMAGE_PX, TRAV_IMAGE_PX):
-                size = (TRAV_IMAGE_PX, TRAV_IMAGE_PX)
-                return np.asarray(cv2.resize(image, size, interpolation=cv2.INTER_AREA), np.uint8)
-            return np.ascontiguousarray(image, dtype=np.uint8)
+            return _trav_input(observation.images[self.cameras[int(key)].name])
 
         reduced = self.predictor.reduced_features(keys, load)
         seen = [(k, chosen) for k, chosen in enumerate(best) if chosen is not None]
